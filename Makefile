@@ -1,0 +1,33 @@
+# Tandem: `make demo` runs vehicle and tower on the embedded simulated world;
+# `make test` runs every test. Both install missing system packages first.
+SHELL := /bin/bash
+export CARGO_TARGET_DIR ?= /var/tmp/tandem-target
+CARGO ?= cargo
+
+.PHONY: deps demo test lint bench bench-latency bench-deadman
+
+deps:
+	@scripts/install-deps.sh
+
+demo: deps
+	$(CARGO) build --release --bins
+	TANDEM_BIN_DIR=$(CARGO_TARGET_DIR)/release $(CARGO_TARGET_DIR)/release/tandem-demo
+
+test: deps
+	$(CARGO) build --bins
+	$(CARGO) nextest run --workspace --no-fail-fast
+	TANDEM_BIN_DIR=$(CARGO_TARGET_DIR)/debug tests/python/run.sh
+
+lint:
+	$(CARGO) fmt --all -- --check
+	$(CARGO) clippy --workspace --all-targets -- -D warnings
+
+bench: bench-latency bench-deadman
+
+bench-latency: deps
+	$(CARGO) build --release --bins
+	TANDEM_BIN_DIR=$(CARGO_TARGET_DIR)/release $(CARGO_TARGET_DIR)/release/tandem-bench latency --commands 5000
+
+bench-deadman: deps
+	$(CARGO) build --release --bins
+	TANDEM_BIN_DIR=$(CARGO_TARGET_DIR)/release $(CARGO_TARGET_DIR)/release/tandem-bench deadman --kills 20

@@ -1,0 +1,447 @@
+//! Lanelet2 maps from OSM XML: nodes, ways and `type=lanelet` relations,
+//! projected to a local metric frame, with centrelines and a reference path
+//! along a route of successive lanelets.
+//!
+//! Coordinates: nodes with `local_x`/`local_y` tags (metres) are used as they
+//! are; otherwise `lat`/`lon` (WGS84) are projected to a local east-north
+//! frame tangent at the origin (the `origin` argument, else the first node),
+//! exactly through ECEF, like GeographicLib's `LocalCartesian`.
+//!
+//! Limits: areas and regulatory elements are counted, not yet interpreted;
+//! the centreline is the mean of the two bounds resampled by arc length.
+use crate::geometry::{Polyline, Vec2};
+use std::collections::{BTreeMap, HashMap, HashSet};
+use std::path::{Path, PathBuf};
+
+/// A map that could not be loaded.
+#[derive(Debug, thiserror::Error)]
+pub enum MapError {
+    /// The file could not be read.
+    #[error("{path}: cannot read map: {source}")]
+    Read {
+        /// File path.
+        path: PathBuf,
+        /// Underlying error.
+        source: std::io::Error,
+    },
+    /// The file is not well-formed XML.
+    #[error("{path}: invalid XML: {message}")]
+    Xml {
+        /// File path.
+        path: PathBuf,
+        /// Parser message.
+        message: String,
+    },
+    /// An element is missing data or refers to something absent.
+    #[error("{path}: {what}")]
+    Invalid {
+        /// File path.
+        path: PathBuf,
+        /// What is wrong, naming the element id.
+        what: String,
+    },
+    /// The requested route is not a chain of successive lanelets.
+    #[error("route: {0}")]
+    Route(String),
+}
+
+/// Geodetic origin of the local frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GeoOrigin {
+    /// Latitude in degrees.
+    pub lat_deg: f64,
+    /// Longitude in degrees.
+    pub lon_deg: f64,
+}
+
+/// One lanelet: a left and a right bound oriented in the driving direction.
+#[derive(Debug, Clone)]
+pub struct Lanelet {
+    /// Relation id.
+    pub id: i64,
+    /// Left bound node ids, in driving direction.
+    pub left_nodes: Vec<i64>,
+    /// Right bound node ids, in driving direction.
+    pub right_nodes: Vec<i64>,
+    /// Left bound geometry.
+    pub left: Vec<Vec2>,
+    /// Right bound geometry.
+    pub right: Vec<Vec2>,
+    /// `subtype` tag (road, crosswalk, walkway, ...).
+    pub subtype: String,
+    /// `one_way` tag (defaults to yes for roads).
+    pub one_way: bool,
+}
+
+impl Lanelet {
+    /// Centreline as the mean of both bounds resampled by arc length.
+    pub fn centerline(&self) -> Vec<Vec2> {
+        let (Ok(l), Ok(r)) = (
+            Polyline::new(self.left.clone()),
+            Polyline::new(self.right.clone()),
+        ) else {
+            return Vec::new();
+        };
+        let n = ((l.length().max(r.length()) / 0.5).ceil() as usize + 1).max(2);
+        l.resample(n)
+            .into_iter()
+            .zip(r.resample(n))
+            .map(|(a, b)| a.add(b).scale(0.5))
+            .collect()
+    }
+}
+
+/// A loaded Lanelet2 map.
+#[derive(Debug, Clone)]
+pub struct LaneletMap {
+    /// Source file.
+    pub path: PathBuf,
+    /// Lanelets by id.
+    pub lanelets: BTreeMap<i64, Lanelet>,
+    /// Number of `type=multipolygon` area relations.
+    pub area_count: usize,
+    /// Number of `type=regulatory_element` relations.
+    pub regulatory_element_count: usize,
+    /// Origin used for lat/lon projection, if any node was geodetic.
+    pub origin: Option<GeoOrigin>,
+}
+
+const WGS84_A: f64 = 6_378_137.0;
+const WGS84_F: f64 = 1.0 / 298.257_223_563;
+
+fn ecef(lat_deg: f64, lon_deg: f64) -> [f64; 3] {
+    let e2 = WGS84_F * (2.0 - WGS84_F);
+    let (lat, lon) = (lat_deg.to_radians(), lon_deg.to_radians());
+    let n = WGS84_A / (1.0 - e2 * lat.sin().powi(2)).sqrt();
+    [
+        n * lat.cos() * lon.cos(),
+        n * lat.cos() * lon.sin(),
+        n * (1.0 - e2) * lat.sin(),
+    ]
+}
+
+/// Projects WGS84 latitude/longitude to east/north metres about `origin`
+/// (height zero), through ECEF.
+pub fn project_enu(origin: GeoOrigin, lat_deg: f64, lon_deg: f64) -> Vec2 {
+    let o = ecef(origin.lat_deg, origin.lon_deg);
+    let p = ecef(lat_deg, lon_deg);
+    let d = [p[0] - o[0], p[1] - o[1], p[2] - o[2]];
+    let (lat, lon) = (origin.lat_deg.to_radians(), origin.lon_deg.to_radians());
+    let east = -lon.sin() * d[0] + lon.cos() * d[1];
+    let north = -lat.sin() * lon.cos() * d[0] - lat.sin() * lon.sin() * d[1] + lat.cos() * d[2];
+    Vec2::new(east, north)
+}
+
+impl LaneletMap {
+    /// Loads an OSM file. `origin` overrides the projection origin.
+    pub fn load(path: &Path, origin: Option<GeoOrigin>) -> Result<Self, MapError> {
+        let text = std::fs::read_to_string(path).map_err(|source| MapError::Read {
+            path: path.to_owned(),
+            source,
+        })?;
+        Self::parse(&text, path, origin)
+    }
+
+    /// Parses OSM text; `path` is only used in errors.
+    pub fn parse(text: &str, path: &Path, origin: Option<GeoOrigin>) -> Result<Self, MapError> {
+        let invalid = |what: String| MapError::Invalid {
+            path: path.to_owned(),
+            what,
+        };
+        let doc = roxmltree::Document::parse(text).map_err(|e| MapError::Xml {
+            path: path.to_owned(),
+            message: e.to_string(),
+        })?;
+        let tag = |n: roxmltree::Node, k: &str| -> Option<String> {
+            n.children()
+                .filter(|c| c.has_tag_name("tag"))
+                .find(|c| c.attribute("k") == Some(k))
+                .and_then(|c| c.attribute("v").map(str::to_owned))
+        };
+        let num = |n: roxmltree::Node, a: &str| -> Option<f64> {
+            n.attribute(a).and_then(|v| v.trim().parse().ok())
+        };
+
+        let mut origin = origin;
+        let mut used_geo = false;
+        let mut nodes: HashMap<i64, Vec2> = HashMap::new();
+        for n in doc.descendants().filter(|n| n.has_tag_name("node")) {
+            let id: i64 = n
+                .attribute("id")
+                .and_then(|v| v.parse().ok())
+                .ok_or_else(|| invalid("node without a numeric id".into()))?;
+            let local = match (tag(n, "local_x"), tag(n, "local_y")) {
+                (Some(x), Some(y)) => match (x.parse::<f64>(), y.parse::<f64>()) {
+                    (Ok(x), Ok(y)) => Some(Vec2::new(x, y)),
+                    _ => {
+                        return Err(invalid(format!(
+                            "node {id}: local_x/local_y are not numbers"
+                        )))
+                    }
+                },
+                _ => None,
+            };
+            let p = match local {
+                Some(p) => p,
+                None => {
+                    let (Some(lat), Some(lon)) = (num(n, "lat"), num(n, "lon")) else {
+                        return Err(invalid(format!(
+                            "node {id}: neither local_x/local_y nor lat/lon"
+                        )));
+                    };
+                    let o = *origin.get_or_insert(GeoOrigin {
+                        lat_deg: lat,
+                        lon_deg: lon,
+                    });
+                    used_geo = true;
+                    project_enu(o, lat, lon)
+                }
+            };
+            nodes.insert(id, p);
+        }
+
+        let mut ways: HashMap<i64, Vec<i64>> = HashMap::new();
+        for w in doc.descendants().filter(|n| n.has_tag_name("way")) {
+            let id: i64 = w
+                .attribute("id")
+                .and_then(|v| v.parse().ok())
+                .ok_or_else(|| invalid("way without a numeric id".into()))?;
+            let refs: Vec<i64> = w
+                .children()
+                .filter(|c| c.has_tag_name("nd"))
+                .filter_map(|c| c.attribute("ref").and_then(|r| r.parse().ok()))
+                .collect();
+            ways.insert(id, refs);
+        }
+
+        let mut lanelets = BTreeMap::new();
+        let (mut area_count, mut regulatory_element_count) = (0, 0);
+        for r in doc.descendants().filter(|n| n.has_tag_name("relation")) {
+            let id: i64 = r
+                .attribute("id")
+                .and_then(|v| v.parse().ok())
+                .ok_or_else(|| invalid("relation without a numeric id".into()))?;
+            match tag(r, "type").as_deref() {
+                Some("lanelet") => {}
+                Some("multipolygon") => {
+                    area_count += 1;
+                    continue;
+                }
+                Some("regulatory_element") => {
+                    regulatory_element_count += 1;
+                    continue;
+                }
+                _ => continue,
+            }
+            let member = |role: &str| -> Option<i64> {
+                r.children()
+                    .filter(|c| c.has_tag_name("member"))
+                    .find(|c| {
+                        c.attribute("role") == Some(role) && c.attribute("type") == Some("way")
+                    })
+                    .and_then(|c| c.attribute("ref").and_then(|v| v.parse().ok()))
+            };
+            let bound = |role: &str| -> Result<Vec<i64>, MapError> {
+                let wid = member(role)
+                    .ok_or_else(|| invalid(format!("lanelet {id}: no {role} bound")))?;
+                let refs = ways.get(&wid).ok_or_else(|| {
+                    invalid(format!(
+                        "lanelet {id}: {role} bound way {wid} not in the map"
+                    ))
+                })?;
+                if refs.len() < 2 {
+                    return Err(invalid(format!(
+                        "lanelet {id}: {role} bound way {wid} has fewer than 2 nodes"
+                    )));
+                }
+                Ok(refs.clone())
+            };
+            let left_nodes = bound("left")?;
+            let mut right_nodes = bound("right")?;
+            let pts = |ids: &[i64]| -> Result<Vec<Vec2>, MapError> {
+                ids.iter()
+                    .map(|n| {
+                        nodes.get(n).copied().ok_or_else(|| {
+                            invalid(format!("lanelet {id}: node {n} not in the map"))
+                        })
+                    })
+                    .collect()
+            };
+            let left = pts(&left_nodes)?;
+            let mut right = pts(&right_nodes)?;
+            // Bounds drawn against each other: orient the right bound like the left.
+            let (l0, l1) = (left[0], left[left.len() - 1]);
+            let (r0, r1) = (right[0], right[right.len() - 1]);
+            if l0.dist(r1) + l1.dist(r0) < l0.dist(r0) + l1.dist(r1) {
+                right.reverse();
+                right_nodes.reverse();
+            }
+            let subtype = tag(r, "subtype").unwrap_or_else(|| "road".into());
+            let one_way = tag(r, "one_way").map(|v| v != "no").unwrap_or(true);
+            lanelets.insert(
+                id,
+                Lanelet {
+                    id,
+                    left_nodes,
+                    right_nodes,
+                    left,
+                    right,
+                    subtype,
+                    one_way,
+                },
+            );
+        }
+        Ok(Self {
+            path: path.to_owned(),
+            lanelets,
+            area_count,
+            regulatory_element_count,
+            origin: if used_geo { origin } else { None },
+        })
+    }
+
+    /// Lanelets that directly follow `id` (bounds continue at shared nodes).
+    pub fn successors(&self, id: i64) -> Vec<i64> {
+        let Some(a) = self.lanelets.get(&id) else {
+            return Vec::new();
+        };
+        let (al, ar) = (
+            *a.left_nodes.last().unwrap(),
+            *a.right_nodes.last().unwrap(),
+        );
+        self.lanelets
+            .values()
+            .filter(|b| b.id != id && b.left_nodes[0] == al && b.right_nodes[0] == ar)
+            .map(|b| b.id)
+            .collect()
+    }
+
+    /// The longest chain of successive road lanelets (by centreline length),
+    /// the default route when none is configured. Deterministic: ties go to
+    /// the smaller lanelet ids.
+    pub fn longest_route(&self) -> Vec<i64> {
+        let len: HashMap<i64, f64> = self
+            .lanelets
+            .values()
+            .map(|l| {
+                (
+                    l.id,
+                    Polyline::new(l.centerline())
+                        .map(|p| p.length())
+                        .unwrap_or(0.0),
+                )
+            })
+            .collect();
+        let succ: HashMap<i64, Vec<i64>> = self
+            .lanelets
+            .keys()
+            .map(|&id| (id, self.successors(id)))
+            .collect();
+        let mut best: (f64, Vec<i64>) = (0.0, Vec::new());
+        for &start in self
+            .lanelets
+            .keys()
+            .filter(|id| self.lanelets[id].subtype == "road")
+        {
+            // Depth-first over simple paths, bounded to keep large maps cheap.
+            let mut stack = vec![(vec![start], len[&start])];
+            let mut expanded = 0usize;
+            while let Some((path, l)) = stack.pop() {
+                expanded += 1;
+                if l > best.0 + 1e-9 {
+                    best = (l, path.clone());
+                }
+                if expanded > 20_000 {
+                    break;
+                }
+                let last = *path.last().unwrap();
+                let seen: HashSet<i64> = path.iter().copied().collect();
+                for &n in succ[&last].iter().rev() {
+                    if !seen.contains(&n) && self.lanelets[&n].subtype == "road" {
+                        let mut p = path.clone();
+                        p.push(n);
+                        stack.push((p, l + len[&n]));
+                    }
+                }
+            }
+        }
+        best.1
+    }
+
+    /// The reference path along `route` (lanelet ids in driving order), the
+    /// concatenated centrelines.
+    pub fn reference_path(&self, route: &[i64]) -> Result<Polyline, MapError> {
+        let mut pts = Vec::new();
+        for (i, id) in route.iter().enumerate() {
+            let l = self
+                .lanelets
+                .get(id)
+                .ok_or_else(|| MapError::Route(format!("lanelet {id} is not in the map")))?;
+            if i > 0 && !self.successors(route[i - 1]).contains(id) {
+                return Err(MapError::Route(format!(
+                    "lanelet {id} does not follow lanelet {}",
+                    route[i - 1]
+                )));
+            }
+            pts.extend(l.centerline());
+        }
+        Polyline::new(pts).map_err(|_| MapError::Route("route has no length".into()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const TRACK: &str = r#"<osm>
+      <node id="1"><tag k="local_x" v="0"/><tag k="local_y" v="1.75"/></node>
+      <node id="2"><tag k="local_x" v="10"/><tag k="local_y" v="1.75"/></node>
+      <node id="3"><tag k="local_x" v="20"/><tag k="local_y" v="1.75"/></node>
+      <node id="4"><tag k="local_x" v="0"/><tag k="local_y" v="-1.75"/></node>
+      <node id="5"><tag k="local_x" v="10"/><tag k="local_y" v="-1.75"/></node>
+      <node id="6"><tag k="local_x" v="20"/><tag k="local_y" v="-1.75"/></node>
+      <way id="10"><nd ref="1"/><nd ref="2"/></way>
+      <way id="11"><nd ref="5"/><nd ref="4"/></way>
+      <way id="12"><nd ref="2"/><nd ref="3"/></way>
+      <way id="13"><nd ref="5"/><nd ref="6"/></way>
+      <relation id="100"><member type="way" ref="10" role="left"/><member type="way" ref="11" role="right"/><tag k="type" v="lanelet"/><tag k="subtype" v="road"/></relation>
+      <relation id="101"><member type="way" ref="12" role="left"/><member type="way" ref="13" role="right"/><tag k="type" v="lanelet"/><tag k="subtype" v="road"/></relation>
+    </osm>"#;
+
+    #[test]
+    fn loads_local_map_orients_bounds_and_routes() {
+        let m = LaneletMap::parse(TRACK, Path::new("t.osm"), None).unwrap();
+        assert_eq!(m.lanelets.len(), 2);
+        assert_eq!(
+            m.lanelets[&100].right_nodes,
+            vec![4, 5],
+            "right bound reversed"
+        );
+        assert_eq!(m.successors(100), vec![101]);
+        assert_eq!(m.longest_route(), vec![100, 101]);
+        let path = m.reference_path(&[100, 101]).unwrap();
+        assert!((path.length() - 20.0).abs() < 1e-9);
+        assert!(path.points().iter().all(|p| p.y.abs() < 1e-9));
+        assert!(m.reference_path(&[101, 100]).is_err());
+    }
+
+    #[test]
+    fn missing_way_names_the_lanelet() {
+        let bad = TRACK.replace("ref=\"13\" role", "ref=\"99\" role");
+        let err = LaneletMap::parse(&bad, Path::new("t.osm"), None)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("lanelet 101") && err.contains("99"), "{err}");
+    }
+
+    #[test]
+    fn enu_projection_is_metric() {
+        let o = GeoOrigin {
+            lat_deg: 49.0,
+            lon_deg: 8.4,
+        };
+        let p = project_enu(o, 49.0 + 1.0 / 60.0, 8.4);
+        // One arc minute of latitude at 49°N is about 1853 m.
+        assert!((p.y - 1853.0).abs() < 2.0 && p.x.abs() < 0.01, "{p:?}");
+    }
+}

@@ -1,0 +1,37 @@
+#!/usr/bin/env bash
+# Installs the Debian packages Tandem needs, only those missing (idempotent).
+# Uses sudo when not root.
+set -euo pipefail
+need=()
+have() { dpkg-query -W -f='${Status}' "$1" 2>/dev/null | grep -q "install ok installed"; }
+# build: a C toolchain for -sys crates; tests: python3 with venv for the
+# independent client, iproute2 for later link-emulation tests.
+for p in build-essential pkg-config python3 python3-venv python3-pip; do
+  have "$p" || need+=("$p")
+done
+# A Python from elsewhere (pyenv) that already has venv is fine too.
+if [ ${#need[@]} -gt 0 ] && command -v python3 >/dev/null && python3 -m venv --help >/dev/null 2>&1; then
+  filtered=()
+  for p in "${need[@]}"; do
+    case "$p" in python3|python3-venv|python3-pip) ;; *) filtered+=("$p") ;; esac
+  done
+  need=("${filtered[@]+"${filtered[@]}"}")
+fi
+if command -v gcc >/dev/null && command -v make >/dev/null && command -v pkg-config >/dev/null; then
+  filtered=()
+  for p in "${need[@]+"${need[@]}"}"; do
+    case "$p" in build-essential|pkg-config) ;; *) filtered+=("$p") ;; esac
+  done
+  need=("${filtered[@]+"${filtered[@]}"}")
+fi
+if [ ${#need[@]} -gt 0 ]; then
+  sudo=""
+  [ "$(id -u)" -eq 0 ] || sudo="sudo"
+  echo "installing Debian packages: ${need[*]}"
+  $sudo apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq "${need[@]}"
+fi
+if ! cargo nextest --version >/dev/null 2>&1; then
+  echo "installing cargo-nextest"
+  cargo install --locked cargo-nextest
+fi

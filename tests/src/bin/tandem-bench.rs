@@ -1,0 +1,154 @@
+//! Benchmarks that need the real processes (results go into BENCHMARKS.md):
+//! - `latency`: remote command latency, tower send → vehicle actuators.
+//! - `deadman`: time from the last command to SafeStop and to standstill
+//!   over repeated `kill -9` of the tower.
+use anyhow::{anyhow, Context};
+use clap::{Parser, Subcommand};
+use hdrhistogram::Histogram;
+use indicatif::{ProgressBar, ProgressStyle};
+use std::time::Duration;
+use tandem_common::msg::Mode;
+use tandem_tests::{log_dir, spawn_tower, spawn_vehicle, Client, Endpoints};
+
+#[derive(Parser)]
+#[command(name = "tandem-bench", about = "Tandem end-to-end benchmarks")]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Command latency over loopback (vehicle-side histogram of send → apply).
+    Latency {
+        /// Commands to send.
+        #[arg(long, default_value_t = 5000)]
+        commands: u64,
+    },
+    /// Deadman response over repeated tower kills.
+    Deadman {
+        /// Number of kills.
+        #[arg(long, default_value_t = 20)]
+        kills: u32,
+    },
+}
+
+fn bar(len: u64, msg: &str) -> ProgressBar {
+    let b = ProgressBar::new(len);
+    b.set_style(
+        ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} ({elapsed})")
+            .expect("valid template"),
+    );
+    b.set_message(msg.to_owned());
+    b
+}
+
+async fn latency(commands: u64) -> anyhow::Result<()> {
+    let ep = Endpoints::new();
+    let logs = log_dir("bench-latency");
+    let _veh = spawn_vehicle(&ep, "veh-b", &[], &logs)?;
+    let client = Client::connect(&ep).await?;
+    client
+        .wait_status("veh-b", Duration::from_secs(20), |_| true)
+        .await?;
+    let script = logs.join("gentle.txt");
+    // Drive slowly and straight so the route lasts the whole benchmark.
+    std::fs::write(&script, "0 0.0 0.3\n3 0.0 0.0\n")?;
+    let mut tower = spawn_tower(
+        &ep,
+        "rct-b",
+        &["--input", "script", "--script", script.to_str().unwrap()],
+        &logs,
+    )?;
+    let b = bar(commands, "commands applied");
+    let status = loop {
+        tokio::time::sleep(Duration::from_millis(200)).await;
+        let Some(s) = client.status("veh-b").await else {
+            continue;
+        };
+        let applied = s
+            .diagnostics
+            .as_ref()
+            .map(|d| d.commands_applied)
+            .unwrap_or(0);
+        b.set_position(applied.min(commands));
+        if applied >= commands {
+            break s;
+        }
+        if tower.try_wait().is_some() {
+            return Err(anyhow!("tower exited early: {}", tower.stderr()));
+        }
+    };
+    b.finish();
+    tower.kill9();
+    let d = status.diagnostics.context("diagnostics")?;
+    let l = d.command_latency.context("latency summary")?;
+    let rejected: u64 = d.rejected_commands.iter().map(|c| c.count).sum();
+    println!(
+        "command latency over {} commands (tower send → vehicle actuators, loopback): p50 {:.3} ms  p99 {:.3} ms  max {:.3} ms; rejected {rejected}",
+        l.count, l.p50_ms, l.p99_ms, l.max_ms
+    );
+    Ok(())
+}
+
+async fn deadman(kills: u32) -> anyhow::Result<()> {
+    let ep = Endpoints::new();
+    let logs = log_dir("bench-deadman");
+    let _veh = spawn_vehicle(&ep, "veh-b", &[], &logs)?;
+    let client = Client::connect(&ep).await?;
+    client
+        .wait_status("veh-b", Duration::from_secs(20), |_| true)
+        .await?;
+    let mut to_stop = Histogram::<u64>::new(3)?;
+    let mut to_still = Histogram::<u64>::new(3)?;
+    let b = bar(kills as u64, "tower kills");
+    for i in 0..kills {
+        let mut tower = spawn_tower(
+            &ep,
+            "rct-b",
+            &["--input", "virtual-operator"],
+            &logs.join(format!("run{i}")),
+        )?;
+        client
+            .wait_status("veh-b", Duration::from_secs(20), |s| {
+                s.state
+                    .as_ref()
+                    .is_some_and(|st| st.mode == Mode::Remote as i32 && st.speed_mps > 1.5)
+            })
+            .await?;
+        tower.kill9();
+        let s = client
+            .wait_status("veh-b", Duration::from_secs(10), |s| {
+                s.standstill_t_s > s.last_command_t_s && s.safe_stop_t_s > s.last_command_t_s
+            })
+            .await?;
+        to_stop.record(((s.safe_stop_t_s - s.last_command_t_s) * 1e6) as u64)?;
+        to_still.record(((s.standstill_t_s - s.last_command_t_s) * 1e6) as u64)?;
+        b.inc(1);
+    }
+    b.finish();
+    let ms = |h: &Histogram<u64>, q: f64| h.value_at_quantile(q) as f64 / 1000.0;
+    println!(
+        "last command → SafeStop over {kills} kills: min {:.1} ms  p50 {:.1} ms  max {:.1} ms",
+        to_stop.min() as f64 / 1000.0,
+        ms(&to_stop, 0.5),
+        to_stop.max() as f64 / 1000.0
+    );
+    println!(
+        "last command → standstill over {kills} kills: min {:.1} ms  p50 {:.1} ms  max {:.1} ms",
+        to_still.min() as f64 / 1000.0,
+        ms(&to_still, 0.5),
+        to_still.max() as f64 / 1000.0
+    );
+    Ok(())
+}
+
+fn main() -> anyhow::Result<()> {
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()?;
+    match Cli::parse().cmd {
+        Cmd::Latency { commands } => rt.block_on(latency(commands)),
+        Cmd::Deadman { kills } => rt.block_on(deadman(kills)),
+    }
+}

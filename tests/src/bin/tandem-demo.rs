@@ -1,0 +1,121 @@
+//! `make demo`: the vehicle and the tower on loopback through a scripted
+//! story: the vehicle starts autonomously, the tower takes control, the
+//! virtual operator drives, hands back to autonomy, and the vehicle finishes
+//! its route. Prints the tower's live status lines and a summary.
+use anyhow::{anyhow, Context};
+use std::io::Write;
+use std::time::{Duration, Instant};
+use tandem_tests::{log_dir, spawn_tower, spawn_vehicle, Endpoints};
+
+const ACQUIRE_AFTER_S: &str = "4";
+const RELEASE_AFTER_S: &str = "14";
+
+fn main() -> anyhow::Result<()> {
+    let ep = Endpoints::new();
+    let logs = log_dir("demo");
+    println!(
+        "Tandem demo: vehicle veh-1 on the simulated test track, tower rct-1 on loopback port {}",
+        ep.port
+    );
+    println!("story: autonomous start → tower takes control after {ACQUIRE_AFTER_S} s → virtual operator drives {RELEASE_AFTER_S} s → back to autonomy → goal");
+    println!("logs: {}\n", logs.display());
+    let mut veh = spawn_vehicle(&ep, "veh-1", &["--exit-at-goal"], &logs)?;
+    let mut tower = spawn_tower(
+        &ep,
+        "rct-1",
+        &[
+            "--vehicle",
+            "veh-1",
+            "--input",
+            "virtual-operator",
+            "--acquire-after-s",
+            ACQUIRE_AFTER_S,
+            "--release-after-s",
+            RELEASE_AFTER_S,
+            "--resume-autonomy",
+            "--exit-after-release",
+        ],
+        &logs,
+    )?;
+    let start = Instant::now();
+    let mut printed = 0;
+    let mut tower_done = None;
+    let veh_status = loop {
+        let out = tower.stdout();
+        for line in out.lines().skip(printed) {
+            if !line.starts_with("SUMMARY") {
+                println!("{line}");
+            }
+            printed += 1;
+        }
+        std::io::stdout().flush().ok();
+        if tower_done.is_none() {
+            tower_done = tower.try_wait();
+            if tower_done.is_some() {
+                println!("-- tower released control and left; the vehicle drives on autonomously");
+            }
+        }
+        if let Some(s) = veh.try_wait() {
+            break s;
+        }
+        if start.elapsed() > Duration::from_secs(180) {
+            return Err(anyhow!(
+                "the vehicle did not finish within 180 s; see {}",
+                logs.display()
+            ));
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    if !veh_status.success() {
+        return Err(anyhow!(
+            "vehicle exited with {veh_status}: {}",
+            veh.stderr()
+        ));
+    }
+    if tower.wait_exit(Duration::from_secs(5)).is_none() {
+        tower.terminate();
+        tower.wait_exit(Duration::from_secs(5));
+    }
+    let v = veh.summary().context("vehicle summary")?;
+    let t = tower.summary().context("tower summary")?;
+    println!("\n==== Tandem demo summary ====");
+    println!(
+        "distance driven      {:.1} m of a {:.1} m route (goal reached: {})",
+        v["distance_m"].as_f64().unwrap_or(0.0),
+        v["route_length_m"].as_f64().unwrap_or(0.0),
+        v["goal_reached"]
+    );
+    println!(
+        "duration             {:.1} s",
+        v["duration_s"].as_f64().unwrap_or(0.0)
+    );
+    println!("mode changes");
+    for m in v["mode_changes"].as_array().into_iter().flatten() {
+        println!("  {}", m.as_str().unwrap_or_default());
+    }
+    println!(
+        "commands             sent {} by the tower, applied {} by the vehicle, rejected {}",
+        t["commands_sent"], v["commands_applied"], v["commands_rejected"]
+    );
+    println!(
+        "command latency      p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms (tower send → actuators)",
+        v["command_latency_p50_ms"].as_f64().unwrap_or(0.0),
+        v["command_latency_p99_ms"].as_f64().unwrap_or(0.0),
+        v["command_latency_max_ms"].as_f64().unwrap_or(0.0)
+    );
+    println!(
+        "round-trip time      p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms over {} status probes",
+        t["rtt_p50_ms"].as_f64().unwrap_or(0.0),
+        t["rtt_p99_ms"].as_f64().unwrap_or(0.0),
+        t["rtt_max_ms"].as_f64().unwrap_or(0.0),
+        t["rtt_samples"]
+    );
+    println!(
+        "discovery            {:.0} ms after the tower started",
+        t["discovery_ms"].as_f64().unwrap_or(0.0)
+    );
+    if v["goal_reached"] != serde_json::Value::Bool(true) {
+        return Err(anyhow!("the vehicle stopped without reaching its goal"));
+    }
+    Ok(())
+}

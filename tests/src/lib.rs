@@ -1,0 +1,348 @@
+//! Harness for end-to-end tests, the demo and the benchmarks: starts the real
+//! `vehicle` and `tower` binaries as processes on loopback with unique ports,
+//! and talks to them through a Zenoh session of its own.
+use anyhow::{anyhow, Context};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+use tandem_common::codec;
+use tandem_common::msg::{Status, VehicleState};
+use tandem_common::{keys, session};
+
+/// Repository root (where `config/` lives).
+pub fn repo_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("tests/ has a parent")
+        .to_owned()
+}
+
+/// Path of a workspace binary: `$TANDEM_BIN_DIR/<name>`, else next to the
+/// running executable's profile directory (`target/<profile>/<name>`).
+pub fn bin_path(name: &str) -> anyhow::Result<PathBuf> {
+    let dir = match std::env::var_os("TANDEM_BIN_DIR") {
+        Some(d) => PathBuf::from(d),
+        None => {
+            let exe = std::env::current_exe()?;
+            let mut d = exe
+                .parent()
+                .context("executable has a directory")?
+                .to_owned();
+            if d.ends_with("deps") {
+                d.pop();
+            }
+            d
+        }
+    };
+    let p = dir.join(name);
+    if !p.exists() {
+        return Err(anyhow!(
+            "{} not found: build it first (cargo build --bins) or set TANDEM_BIN_DIR",
+            p.display()
+        ));
+    }
+    Ok(p)
+}
+
+/// A loopback port free for both TCP and UDP right now.
+pub fn free_port() -> u16 {
+    loop {
+        let tcp = std::net::TcpListener::bind("127.0.0.1:0").expect("bind a loopback port");
+        let port = tcp.local_addr().expect("local addr").port();
+        if std::net::UdpSocket::bind(("127.0.0.1", port)).is_ok() {
+            return port;
+        }
+    }
+}
+
+/// The vehicle's loopback endpoints for one test.
+#[derive(Debug, Clone, Copy)]
+pub struct Endpoints {
+    /// TCP and UDP port the vehicle listens on.
+    pub port: u16,
+}
+
+impl Endpoints {
+    /// Fresh unique port.
+    pub fn new() -> Self {
+        Self { port: free_port() }
+    }
+    /// `tcp/…` and `udp/…` locators of the vehicle.
+    pub fn vehicle(&self) -> Vec<String> {
+        vec![
+            format!("tcp/127.0.0.1:{}", self.port),
+            format!("udp/127.0.0.1:{}", self.port),
+        ]
+    }
+}
+
+impl Default for Endpoints {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// A child process killed when dropped, with its output in log files.
+pub struct Proc {
+    /// Name for messages.
+    pub name: String,
+    child: Child,
+    /// File receiving stdout.
+    pub stdout_path: PathBuf,
+    /// File receiving stderr.
+    pub stderr_path: PathBuf,
+    /// When it was started.
+    pub started: Instant,
+}
+
+impl Proc {
+    /// Starts `bin` with `args` in the repository root, output into `log_dir`.
+    pub fn spawn(name: &str, bin: &Path, args: &[String], log_dir: &Path) -> anyhow::Result<Self> {
+        std::fs::create_dir_all(log_dir)?;
+        let stdout_path = log_dir.join(format!("{name}.stdout"));
+        let stderr_path = log_dir.join(format!("{name}.stderr"));
+        let child = Command::new(bin)
+            .args(args)
+            .current_dir(repo_root())
+            .env(
+                "RUST_LOG",
+                std::env::var("TANDEM_CHILD_LOG").unwrap_or_else(|_| "info,zenoh=warn".into()),
+            )
+            .stdin(Stdio::null())
+            .stdout(std::fs::File::create(&stdout_path)?)
+            .stderr(std::fs::File::create(&stderr_path)?)
+            .spawn()
+            .with_context(|| format!("starting {}", bin.display()))?;
+        Ok(Self {
+            name: name.to_owned(),
+            child,
+            stdout_path,
+            stderr_path,
+            started: Instant::now(),
+        })
+    }
+
+    /// Process id.
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
+    /// `kill -9`.
+    pub fn kill9(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+
+    /// Sends SIGTERM (clean shutdown with a summary).
+    pub fn terminate(&mut self) {
+        let _ = Command::new("kill")
+            .arg("-TERM")
+            .arg(self.pid().to_string())
+            .status();
+    }
+
+    /// Exit status if it exited.
+    pub fn try_wait(&mut self) -> Option<ExitStatus> {
+        self.child.try_wait().ok().flatten()
+    }
+
+    /// Waits up to `timeout` for the process to exit.
+    pub fn wait_exit(&mut self, timeout: Duration) -> Option<ExitStatus> {
+        let deadline = Instant::now() + timeout;
+        while Instant::now() < deadline {
+            if let Some(s) = self.try_wait() {
+                return Some(s);
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        None
+    }
+
+    /// Everything written to stdout so far.
+    pub fn stdout(&self) -> String {
+        std::fs::read_to_string(&self.stdout_path).unwrap_or_default()
+    }
+
+    /// Everything written to stderr so far.
+    pub fn stderr(&self) -> String {
+        std::fs::read_to_string(&self.stderr_path).unwrap_or_default()
+    }
+
+    /// The `SUMMARY {json}` line printed at exit.
+    pub fn summary(&self) -> Option<serde_json::Value> {
+        self.stdout()
+            .lines()
+            .find_map(|l| l.trim_end().strip_prefix("SUMMARY "))
+            .and_then(|j| serde_json::from_str(j).ok())
+    }
+
+    /// Waits until `needle` appears in stderr; returns the time since start.
+    pub fn wait_for_log(&self, needle: &str, timeout: Duration) -> Option<Duration> {
+        let deadline = Instant::now() + timeout;
+        while Instant::now() < deadline {
+            if self.stderr().contains(needle) {
+                return Some(self.started.elapsed());
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        None
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        if self.try_wait().is_none() {
+            self.kill9();
+        }
+    }
+}
+
+/// Directory for one test's process logs.
+pub fn log_dir(test: &str) -> PathBuf {
+    std::env::temp_dir()
+        .join("tandem-e2e")
+        .join(format!("{test}-{}", std::process::id()))
+}
+
+/// Starts `vehicle run` on the simulated world, listening on `ep`.
+pub fn spawn_vehicle(
+    ep: &Endpoints,
+    vid: &str,
+    extra: &[&str],
+    logs: &Path,
+) -> anyhow::Result<Proc> {
+    let mut args: Vec<String> = vec![
+        "run".into(),
+        "--config".into(),
+        "config/vehicle.toml".into(),
+        "--zenoh-config".into(),
+        "config/zenoh/test.json5".into(),
+        "--id".into(),
+        vid.into(),
+    ];
+    for e in ep.vehicle() {
+        args.push("--listen".into());
+        args.push(e);
+    }
+    args.extend(extra.iter().map(|s| s.to_string()));
+    Proc::spawn(vid, &bin_path("vehicle")?, &args, logs)
+}
+
+/// Starts `tower run` connecting to the vehicle at `ep`.
+pub fn spawn_tower(ep: &Endpoints, tid: &str, extra: &[&str], logs: &Path) -> anyhow::Result<Proc> {
+    let mut args: Vec<String> = vec![
+        "run".into(),
+        "--config".into(),
+        "config/tower.toml".into(),
+        "--zenoh-config".into(),
+        "config/zenoh/test.json5".into(),
+        "--id".into(),
+        tid.into(),
+    ];
+    for e in ep.vehicle() {
+        args.push("--connect".into());
+        args.push(e);
+    }
+    args.extend(extra.iter().map(|s| s.to_string()));
+    Proc::spawn(tid, &bin_path("tower")?, &args, logs)
+}
+
+/// The harness's own Zenoh peer, connected to the vehicle.
+pub struct Client {
+    /// The session.
+    pub session: zenoh::Session,
+}
+
+impl Client {
+    /// Opens a session connected to the vehicle at `ep`.
+    pub async fn connect(ep: &Endpoints) -> anyhow::Result<Self> {
+        let cfg = session::zenoh_config(
+            &repo_root().join("config/zenoh/test.json5"),
+            &[],
+            &ep.vehicle(),
+        )?;
+        let session = zenoh::open(cfg).await.map_err(|e| anyhow!("{e}"))?;
+        Ok(Self { session })
+    }
+
+    /// One status snapshot, or None within 1 s.
+    pub async fn status(&self, vid: &str) -> Option<Status> {
+        let replies = self
+            .session
+            .get(keys::status(vid).key)
+            .timeout(Duration::from_secs(1))
+            .await
+            .ok()?;
+        let reply = replies.recv_async().await.ok()?;
+        let sample = reply.result().ok()?;
+        codec::decode(
+            &sample.payload().to_bytes(),
+            Some(&session::encoding_str(sample.encoding())),
+        )
+        .ok()
+    }
+
+    /// Polls the status until `pred` holds, up to `timeout`.
+    pub async fn wait_status(
+        &self,
+        vid: &str,
+        timeout: Duration,
+        pred: impl Fn(&Status) -> bool,
+    ) -> anyhow::Result<Status> {
+        let deadline = Instant::now() + timeout;
+        let mut last = None;
+        while Instant::now() < deadline {
+            if let Some(s) = self.status(vid).await {
+                if pred(&s) {
+                    return Ok(s);
+                }
+                last = Some(s);
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        Err(anyhow!(
+            "condition not met within {timeout:?}; last status: {last:?}"
+        ))
+    }
+
+    /// Subscribes to the vehicle's state; samples arrive with their receipt time.
+    pub async fn states(
+        &self,
+        vid: &str,
+    ) -> anyhow::Result<tokio::sync::mpsc::UnboundedReceiver<(VehicleState, Instant)>> {
+        let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
+        self.session
+            .declare_subscriber(keys::state(vid).key)
+            .callback(move |s| {
+                if let Ok(st) = codec::decode::<VehicleState>(
+                    &s.payload().to_bytes(),
+                    Some(&session::encoding_str(s.encoding())),
+                ) {
+                    let _ = tx.send((st, Instant::now()));
+                }
+            })
+            // Lives as long as the session.
+            .background()
+            .await
+            .map_err(|e| anyhow!("{e}"))?;
+        Ok(rx)
+    }
+}
+
+/// A rejection counter from a status snapshot.
+pub fn rejected(s: &Status, reason: &str) -> u64 {
+    s.diagnostics
+        .as_ref()
+        .and_then(|d| d.rejected_commands.iter().find(|c| c.name == reason))
+        .map(|c| c.count)
+        .unwrap_or(0)
+}
+
+/// A decode-error counter (`key:reason`) from a status snapshot.
+pub fn decode_errors(s: &Status, name: &str) -> u64 {
+    s.diagnostics
+        .as_ref()
+        .and_then(|d| d.decode_errors.iter().find(|c| c.name == name))
+        .map(|c| c.count)
+        .unwrap_or(0)
+}

@@ -1,0 +1,8 @@
+//! The Tandem Remote Control Tower station.
+//!
+//! - [`input`]: driving sources (keyboard, script, virtual operator).
+//! - [`station`]: runtime wiring (discovery, status, grant, commands).
+//! - [`config`]: `config/tower.toml`.
+pub mod config;
+pub mod input;
+pub mod station;

@@ -1,0 +1,176 @@
+//! `tower`: the Tandem Remote Control Tower station.
+use anyhow::Context;
+use clap::{Parser, Subcommand, ValueEnum};
+use std::path::PathBuf;
+use tandem_common::lanelet2::LaneletMap;
+use tandem_tower::config::TowerConfig;
+use tandem_tower::input::keyboard::{Keyboard, HELP};
+use tandem_tower::input::script::Script;
+use tandem_tower::input::virtual_operator::VirtualOperator;
+use tandem_tower::input::InputSource;
+use tandem_tower::station::{self, StationOptions};
+
+#[derive(Parser)]
+#[command(name = "tower", version, about = "Tandem Remote Control Tower station")]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum InputKind {
+    /// Only watch: discover vehicles and print their status.
+    None,
+    /// Drive from the terminal keyboard (raw mode).
+    Keyboard,
+    /// Replay a script of timed commands (--script).
+    Script,
+    /// A simulated human driver following the route.
+    VirtualOperator,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Run the station.
+    Run {
+        /// Tower configuration.
+        #[arg(long, default_value = "config/tower.toml")]
+        config: PathBuf,
+        /// Override a configuration field: `section.field=value` (repeatable).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        overrides: Vec<String>,
+        /// Tower id (overrides station.id).
+        #[arg(long)]
+        id: Option<String>,
+        /// Zenoh JSON5 configuration (overrides station.zenoh_config).
+        #[arg(long)]
+        zenoh_config: Option<PathBuf>,
+        /// Zenoh connect endpoint, e.g. `udp/127.0.0.1:7447` (repeatable; replaces the file's).
+        #[arg(long)]
+        connect: Vec<String>,
+        /// Zenoh listen endpoint (repeatable; replaces the file's).
+        #[arg(long)]
+        listen: Vec<String>,
+        /// Vehicle to drive (default: the first discovered).
+        #[arg(long)]
+        vehicle: Option<String>,
+        /// Driving source.
+        #[arg(long, value_enum, default_value = "none")]
+        input: InputKind,
+        /// Script file for `--input script`: lines of `t_s steering_rad accel_mps2`.
+        #[arg(long)]
+        script: Option<PathBuf>,
+        /// Request control this many seconds after discovery (default with
+        /// script or virtual operator: at once; keyboard: press g).
+        #[arg(long)]
+        acquire_after_s: Option<f64>,
+        /// Release control this many seconds after it was granted.
+        #[arg(long)]
+        release_after_s: Option<f64>,
+        /// On release, hand the vehicle back to autonomy instead of stopping it.
+        #[arg(long)]
+        resume_autonomy: bool,
+        /// Exit once control was released.
+        #[arg(long)]
+        exit_after_release: bool,
+        /// Exit after this many seconds.
+        #[arg(long)]
+        duration_s: Option<f64>,
+        /// TEST ONLY: send drive commands without holding the grant, to check
+        /// that the vehicle rejects them.
+        #[arg(long)]
+        send_without_grant: bool,
+        /// Also write the run summary as JSON to this file.
+        #[arg(long)]
+        summary_json: Option<PathBuf>,
+    },
+}
+
+fn main() -> anyhow::Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| "info,zenoh=warn".into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let Cmd::Run {
+        config,
+        mut overrides,
+        id,
+        zenoh_config,
+        connect,
+        listen,
+        vehicle,
+        input,
+        script,
+        acquire_after_s,
+        release_after_s,
+        resume_autonomy,
+        exit_after_release,
+        duration_s,
+        send_without_grant,
+        summary_json,
+    } = Cli::parse().cmd;
+    if let Some(id) = id {
+        overrides.push(format!("station.id=\"{id}\""));
+    }
+    let mut cfg = TowerConfig::load(&config, &overrides)?;
+    if let Some(z) = zenoh_config {
+        cfg.station.zenoh_config = z;
+    }
+    let mut line_end = "\n";
+    let source: Option<Box<dyn InputSource>> = match input {
+        InputKind::None => None,
+        InputKind::Keyboard => {
+            eprintln!("{HELP}");
+            line_end = "\r\n";
+            Some(Box::new(
+                Keyboard::start(cfg.keyboard)
+                    .context("keyboard input needs a terminal on stdin")?,
+            ))
+        }
+        InputKind::Script => {
+            let path = script.context("--input script needs --script <file>")?;
+            Some(Box::new(Script::load(&path)?))
+        }
+        InputKind::VirtualOperator => {
+            let vo = &cfg.virtual_operator;
+            let map = LaneletMap::load(&vo.map, None)?;
+            let route = if vo.route.is_empty() {
+                map.longest_route()
+            } else {
+                vo.route.clone()
+            };
+            let path = map.reference_path(&route)?;
+            Some(Box::new(VirtualOperator::new(vo.params, path)))
+        }
+    };
+    let unattended = matches!(input, InputKind::Script | InputKind::VirtualOperator);
+    let acquire_after_s = acquire_after_s.or(unattended.then_some(0.0));
+    let auto_reacquire = cfg.station.auto_reacquire && unattended;
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()?;
+    let summary = rt.block_on(station::run(StationOptions {
+        config: cfg,
+        connect,
+        listen,
+        vehicle,
+        input: source,
+        acquire_after_s,
+        release_after_s,
+        resume_autonomy,
+        exit_after_release,
+        duration_s,
+        send_without_grant,
+        auto_reacquire,
+        line_end,
+    }))?;
+    let json = serde_json::to_string(&summary)?;
+    print!("SUMMARY {json}{line_end}");
+    if let Some(p) = summary_json {
+        std::fs::write(&p, &json).with_context(|| format!("writing {}", p.display()))?;
+    }
+    Ok(())
+}

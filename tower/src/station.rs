@@ -1,0 +1,468 @@
+//! Runtime wiring of the tower station: discovery through liveliness, state
+//! of every vehicle, a status line per vehicle with the round-trip time of a
+//! status query, the control grant and drive commands at the command rate
+//! from the chosen input source.
+use crate::config::TowerConfig;
+use crate::input::{InputSource, OperatorRequest};
+use anyhow::anyhow;
+use std::collections::{BTreeMap, HashMap};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+use tandem_common::codec::{self, header};
+use tandem_common::msg::{
+    grant_request::Action, mode_name, DriveCommand, GrantReply, GrantRequest, Mode, Status,
+    VehicleState,
+};
+use tandem_common::stats::LatencyRecorder;
+use tandem_common::{keys, session, time::wall_ns};
+use tracing::{info, warn};
+use zenoh::sample::SampleKind;
+
+/// How the station is started.
+pub struct StationOptions {
+    /// Loaded configuration.
+    pub config: TowerConfig,
+    /// Zenoh connect endpoints replacing the JSON5 file's.
+    pub connect: Vec<String>,
+    /// Zenoh listen endpoints replacing the JSON5 file's.
+    pub listen: Vec<String>,
+    /// Vehicle to drive (default: the first discovered).
+    pub vehicle: Option<String>,
+    /// Driving source; None only watches.
+    pub input: Option<Box<dyn InputSource>>,
+    /// Request control this long after discovery (None: only on request).
+    pub acquire_after_s: Option<f64>,
+    /// Release control this long after it was granted.
+    pub release_after_s: Option<f64>,
+    /// On release, hand back to autonomy (otherwise the vehicle stops and holds).
+    pub resume_autonomy: bool,
+    /// Exit once control was released.
+    pub exit_after_release: bool,
+    /// Exit after this long.
+    pub duration_s: Option<f64>,
+    /// Test only: send drive commands without holding the grant (token 0),
+    /// to check that the vehicle rejects them.
+    pub send_without_grant: bool,
+    /// Ask again on our own when control was lost (unattended sources).
+    pub auto_reacquire: bool,
+    /// Line ending for the status lines (`\r\n` in raw terminal mode).
+    pub line_end: &'static str,
+}
+
+/// What the station did, printed at exit.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct StationSummary {
+    /// Tower id.
+    pub tower: String,
+    /// Vehicle driven.
+    pub vehicle: String,
+    /// Time from start to discovering the vehicle, ms.
+    pub discovery_ms: f64,
+    /// Drive commands sent.
+    pub commands_sent: u64,
+    /// Grants obtained.
+    pub grants: u64,
+    /// Refusals by reason.
+    pub refusals: BTreeMap<String, u64>,
+    /// Round-trip time of status queries, ms.
+    pub rtt_p50_ms: f64,
+    /// 99th percentile, ms.
+    pub rtt_p99_ms: f64,
+    /// Maximum, ms.
+    pub rtt_max_ms: f64,
+    /// Round-trip probes answered.
+    pub rtt_samples: u64,
+}
+
+#[derive(Default)]
+struct Seen {
+    states: HashMap<String, (VehicleState, Instant)>,
+    alive: BTreeMap<String, bool>,
+    decode_errors: u64,
+}
+
+enum Control {
+    Idle {
+        next_try: Instant,
+    },
+    Held {
+        token: u64,
+        seq: u64,
+        since: Instant,
+    },
+    Done,
+}
+
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// Sends one grant request and waits for the reply.
+async fn grant_request(
+    z: &zenoh::Session,
+    vid: &str,
+    tid: &str,
+    action: Action,
+    token: u64,
+    resume_autonomy: bool,
+    timeout: Duration,
+) -> anyhow::Result<GrantReply> {
+    let req = GrantRequest {
+        header: Some(header(tid, wall_ns())),
+        action: action as i32,
+        grant_token: token,
+        resume_autonomy,
+    };
+    let replies = z
+        .get(keys::control_grant(vid).key)
+        .payload(codec::encode(&req))
+        .encoding(session::encoding::<GrantRequest>())
+        .timeout(timeout)
+        .await
+        .map_err(|e| anyhow!("grant query: {e}"))?;
+    while let Ok(reply) = replies.recv_async().await {
+        match reply.result() {
+            Ok(sample) => {
+                let enc = session::encoding_str(sample.encoding());
+                return codec::decode::<GrantReply>(&sample.payload().to_bytes(), Some(&enc))
+                    .map_err(|e| anyhow!("grant reply: {e}"));
+            }
+            Err(e) => {
+                return Err(anyhow!(
+                    "grant query error reply: {}",
+                    e.payload().try_to_string().unwrap_or_default()
+                ))
+            }
+        }
+    }
+    Err(anyhow!("no grant reply within {} ms", timeout.as_millis()))
+}
+
+/// Queries the vehicle's status; returns it with the round-trip time.
+async fn probe_status(
+    z: &zenoh::Session,
+    vid: &str,
+    timeout: Duration,
+) -> Option<(Status, Duration)> {
+    let t0 = Instant::now();
+    let replies = z.get(keys::status(vid).key).timeout(timeout).await.ok()?;
+    let reply = replies.recv_async().await.ok()?;
+    let rtt = t0.elapsed();
+    let sample = reply.result().ok()?;
+    let enc = session::encoding_str(sample.encoding());
+    codec::decode::<Status>(&sample.payload().to_bytes(), Some(&enc))
+        .ok()
+        .map(|s| (s, rtt))
+}
+
+/// Runs the station until the duration, a quit request, release (with
+/// `exit_after_release`) or Ctrl-C.
+pub async fn run(mut opts: StationOptions) -> anyhow::Result<StationSummary> {
+    let cfg = opts.config.clone();
+    let tid = cfg.station.id.clone();
+    let start = Instant::now();
+    let zcfg = session::zenoh_config(&cfg.station.zenoh_config, &opts.listen, &opts.connect)?;
+    let z = zenoh::open(zcfg)
+        .await
+        .map_err(|e| anyhow!("opening the Zenoh session: {e}"))?;
+    let _alive = z
+        .liveliness()
+        .declare_token(keys::tower_alive(&tid))
+        .await
+        .map_err(|e| anyhow!("declaring liveliness: {e}"))?;
+
+    let seen = Arc::new(Mutex::new(Seen::default()));
+    let _live_sub = {
+        let seen = seen.clone();
+        z.liveliness()
+            .declare_subscriber(keys::all_vehicles_alive())
+            .history(true)
+            .callback(move |s| {
+                if let Some(vid) = keys::vehicle_id_from_alive(s.key_expr().as_str()) {
+                    let up = s.kind() == SampleKind::Put;
+                    lock(&seen).alive.insert(vid.to_owned(), up);
+                }
+            })
+            .await
+            .map_err(|e| anyhow!("declaring the liveliness subscriber: {e}"))?
+    };
+    let _state_sub = {
+        let seen = seen.clone();
+        z.declare_subscriber(keys::all_states())
+            .callback(move |s| {
+                let enc = session::encoding_str(s.encoding());
+                let mut g = lock(&seen);
+                match codec::decode::<VehicleState>(&s.payload().to_bytes(), Some(&enc)) {
+                    Ok(st) => {
+                        if let Some(vid) = keys::vehicle_id_from_key(s.key_expr().as_str()) {
+                            g.states.insert(vid.to_owned(), (st, Instant::now()));
+                        }
+                    }
+                    Err(_) => g.decode_errors += 1,
+                }
+            })
+            .await
+            .map_err(|e| anyhow!("declaring the state subscriber: {e}"))?
+    };
+
+    // Wait for the vehicle.
+    let mut summary = StationSummary {
+        tower: tid.clone(),
+        ..Default::default()
+    };
+    let vid = loop {
+        let found = {
+            let g = lock(&seen);
+            match &opts.vehicle {
+                Some(v) => g.alive.get(v).copied().unwrap_or(false).then(|| v.clone()),
+                None => g.alive.iter().find(|(_, up)| **up).map(|(v, _)| v.clone()),
+            }
+        };
+        if let Some(v) = found {
+            break v;
+        }
+        if opts
+            .duration_s
+            .is_some_and(|d| start.elapsed().as_secs_f64() >= d)
+        {
+            return Err(anyhow!(
+                "no vehicle discovered within {:?} s",
+                opts.duration_s.unwrap_or_default()
+            ));
+        }
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    };
+    summary.vehicle = vid.clone();
+    summary.discovery_ms = start.elapsed().as_secs_f64() * 1000.0;
+    info!(vehicle = %vid, after_ms = format!("{:.0}", summary.discovery_ms), "vehicle discovered");
+    let discovered = Instant::now();
+
+    let cmd_pub = session::declare_publisher(&z, &keys::control_cmd(&vid))
+        .await
+        .map_err(|e| anyhow!("declaring the command publisher: {e}"))?;
+
+    // Status lines and round-trip probes on their own task.
+    let rtt = Arc::new(Mutex::new(LatencyRecorder::default()));
+    let sent = Arc::new(std::sync::atomic::AtomicU64::new(0));
+    let status_task = {
+        let (z, seen, rtt, sent) = (z.clone(), seen.clone(), rtt.clone(), sent.clone());
+        let period = Duration::from_secs_f64(1.0 / cfg.station.status_hz);
+        let line_end = opts.line_end;
+        let tid = tid.clone();
+        tokio::spawn(async move {
+            let mut tick = tokio::time::interval(period);
+            loop {
+                tick.tick().await;
+                let vids: Vec<String> = lock(&seen)
+                    .alive
+                    .iter()
+                    .filter(|(_, up)| **up)
+                    .map(|(v, _)| v.clone())
+                    .collect();
+                for v in vids {
+                    let probe = probe_status(&z, &v, Duration::from_millis(500)).await;
+                    if let Some((_, d)) = &probe {
+                        lock(&rtt).record_s(d.as_secs_f64());
+                    }
+                    let line = {
+                        let g = lock(&seen);
+                        match g.states.get(&v) {
+                            Some((s, at)) => {
+                                let p = s.pose.unwrap_or_default();
+                                format!(
+                                    "[{tid}] {v}: {:<10} {:5.2} m/s  x {:7.2} y {:7.2}  rtt {}  grant {}  progress {:.0}/{:.0} m  sent {}  (state {} ms old)",
+                                    mode_name(s.mode),
+                                    s.speed_mps,
+                                    p.x_m,
+                                    p.y_m,
+                                    probe.as_ref().map(|(_, d)| format!("{:.2} ms", d.as_secs_f64() * 1e3)).unwrap_or_else(|| "timeout".into()),
+                                    if s.grant_holder.is_empty() { "-" } else { &s.grant_holder },
+                                    s.route_progress_m,
+                                    s.route_length_m,
+                                    sent.load(std::sync::atomic::Ordering::Relaxed),
+                                    at.elapsed().as_millis()
+                                )
+                            }
+                            None => format!("[{tid}] {v}: alive, no state yet"),
+                        }
+                    };
+                    print!("{line}{line_end}");
+                    if line_end == "\n" {
+                        continue;
+                    }
+                    use std::io::Write;
+                    let _ = std::io::stdout().flush();
+                }
+            }
+        })
+    };
+
+    let timeout = Duration::from_millis(cfg.station.grant_timeout_ms);
+    let retry = Duration::from_millis(cfg.station.grant_retry_ms);
+    let mut control = Control::Idle {
+        next_try: Instant::now(),
+    };
+    let mut want_control = false;
+    let mut unauth_seq = 0u64;
+    let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / cfg.station.command_hz));
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    loop {
+        tokio::select! {
+            _ = tick.tick() => {}
+            _ = tokio::signal::ctrl_c() => { info!("interrupted"); break; }
+        }
+        let elapsed = start.elapsed().as_secs_f64();
+        if opts.duration_s.is_some_and(|d| elapsed >= d) {
+            break;
+        }
+        let state = lock(&seen).states.get(&vid).cloned();
+        let mut quit = false;
+        let mut release = false;
+        if let Some(input) = opts.input.as_mut() {
+            for r in input.requests() {
+                match r {
+                    OperatorRequest::Acquire => want_control = true,
+                    OperatorRequest::ReleaseToAutonomy => release = true,
+                    OperatorRequest::Quit => quit = true,
+                }
+            }
+        }
+        if quit {
+            break;
+        }
+        if opts
+            .acquire_after_s
+            .is_some_and(|a| discovered.elapsed().as_secs_f64() >= a)
+            && matches!(control, Control::Idle { .. })
+        {
+            want_control = true;
+        }
+
+        if opts.send_without_grant {
+            if let Some(input) = opts.input.as_mut() {
+                unauth_seq += 1;
+                let i = input.sample(
+                    discovered.elapsed().as_secs_f64(),
+                    state.as_ref().map(|(s, _)| s),
+                );
+                let cmd = DriveCommand {
+                    header: Some(header(&tid, wall_ns())),
+                    grant_token: 0,
+                    seq: unauth_seq,
+                    steering_rad: i.steering_rad,
+                    accel_mps2: i.accel_mps2,
+                    gear: i.gear as i32,
+                };
+                session::put(&cmd_pub, &cmd).await.ok();
+                summary.commands_sent += 1;
+                sent.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            }
+            continue;
+        }
+
+        match &mut control {
+            Control::Idle { next_try } => {
+                if want_control && Instant::now() >= *next_try && opts.input.is_some() {
+                    match grant_request(&z, &vid, &tid, Action::Acquire, 0, false, timeout).await {
+                        Ok(r) if r.granted => {
+                            info!(vehicle = %vid, "control granted");
+                            summary.grants += 1;
+                            control = Control::Held {
+                                token: r.grant_token,
+                                seq: 0,
+                                since: Instant::now(),
+                            };
+                        }
+                        Ok(r) => {
+                            warn!(vehicle = %vid, reason = %r.reason, holder = %r.holder, "control refused");
+                            *summary.refusals.entry(r.reason.clone()).or_insert(0) += 1;
+                            *next_try = Instant::now() + retry;
+                        }
+                        Err(e) => {
+                            warn!(vehicle = %vid, error = %e, "grant request failed");
+                            *summary.refusals.entry("no_reply".into()).or_insert(0) += 1;
+                            *next_try = Instant::now() + retry;
+                        }
+                    }
+                }
+            }
+            Control::Held { token, seq, since } => {
+                let held_s = since.elapsed().as_secs_f64();
+                if release || opts.release_after_s.is_some_and(|r| held_s >= r) {
+                    match grant_request(
+                        &z,
+                        &vid,
+                        &tid,
+                        Action::Release,
+                        *token,
+                        opts.resume_autonomy,
+                        timeout,
+                    )
+                    .await
+                    {
+                        Ok(r) if r.reason.is_empty() => {
+                            info!(vehicle = %vid, mode = mode_name(r.mode), "control released")
+                        }
+                        Ok(r) => warn!(vehicle = %vid, reason = %r.reason, "release refused"),
+                        Err(e) => warn!(vehicle = %vid, error = %e, "release failed"),
+                    }
+                    want_control = false;
+                    control = if opts.exit_after_release {
+                        Control::Done
+                    } else {
+                        Control::Idle {
+                            next_try: Instant::now(),
+                        }
+                    };
+                    if opts.exit_after_release {
+                        break;
+                    }
+                    continue;
+                }
+                // Lost control (deadman after an outage, grant expired, taken over)?
+                if let Some((s, at)) = &state {
+                    let fresh = *at > *since + Duration::from_millis(300);
+                    let lost = s.mode != Mode::Remote as i32 || s.grant_holder != tid;
+                    if fresh && lost {
+                        warn!(vehicle = %vid, mode = mode_name(s.mode), holder = %s.grant_holder, "control lost");
+                        want_control = opts.auto_reacquire;
+                        control = Control::Idle {
+                            next_try: Instant::now(),
+                        };
+                        continue;
+                    }
+                }
+                let Some(input) = opts.input.as_mut() else {
+                    continue;
+                };
+                let i = input.sample(held_s, state.as_ref().map(|(s, _)| s));
+                *seq += 1;
+                let cmd = DriveCommand {
+                    header: Some(header(&tid, wall_ns())),
+                    grant_token: *token,
+                    seq: *seq,
+                    steering_rad: i.steering_rad,
+                    accel_mps2: i.accel_mps2,
+                    gear: i.gear as i32,
+                };
+                if let Err(e) = session::put(&cmd_pub, &cmd).await {
+                    warn!(error = %e, "command publication failed");
+                }
+                summary.commands_sent += 1;
+                sent.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                if input.finished(held_s) {
+                    opts.release_after_s = Some(0.0);
+                }
+            }
+            Control::Done => break,
+        }
+    }
+    status_task.abort();
+    let r = lock(&rtt).clone();
+    summary.rtt_p50_ms = r.quantile_ms(0.5);
+    summary.rtt_p99_ms = r.quantile_ms(0.99);
+    summary.rtt_max_ms = r.max_ms();
+    summary.rtt_samples = r.count();
+    z.close().await.ok();
+    Ok(summary)
+}

@@ -1,0 +1,315 @@
+//! Runtime wiring of the vehicle agent: Zenoh session, liveliness, the
+//! command subscriber and grant/status queryables (decoded in Zenoh's
+//! callbacks and handed to the [`VehicleCore`] at once), and the physics
+//! loop that steps the core and publishes state and diagnostics.
+use crate::config::VehicleConfig;
+use crate::core::VehicleCore;
+use crate::world::World;
+use anyhow::Context;
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::{Duration, Instant};
+use tandem_common::codec::{self, header};
+use tandem_common::msg::{mode_name, DriveCommand, GrantReply, GrantRequest};
+use tandem_common::{keys, session, time::wall_ns};
+use tracing::{debug, info, warn};
+use zenoh::Wait;
+
+/// How the agent is started.
+#[derive(Debug, Clone)]
+pub struct AgentOptions {
+    /// Loaded configuration.
+    pub config: VehicleConfig,
+    /// Zenoh listen endpoints replacing the JSON5 file's.
+    pub listen: Vec<String>,
+    /// Zenoh connect endpoints replacing the JSON5 file's.
+    pub connect: Vec<String>,
+    /// Stop once the goal is reached.
+    pub exit_at_goal: bool,
+    /// Stop after this long.
+    pub duration_s: Option<f64>,
+    /// Seed of the grant tokens (default: from the OS).
+    pub seed: Option<u64>,
+}
+
+/// What the run did, printed at exit.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct RunSummary {
+    /// Vehicle id.
+    pub vehicle: String,
+    /// Wall time the agent ran, s.
+    pub duration_s: f64,
+    /// Distance driven, m.
+    pub distance_m: f64,
+    /// Route progress at the end, m.
+    pub progress_m: f64,
+    /// Route length, m.
+    pub route_length_m: f64,
+    /// Whether the goal was reached.
+    pub goal_reached: bool,
+    /// Mode changes as `t_s from -> to (reason)`.
+    pub mode_changes: Vec<String>,
+    /// Remote commands applied.
+    pub commands_applied: u64,
+    /// Remote commands rejected, by reason (non-zero only).
+    pub commands_rejected: std::collections::BTreeMap<String, u64>,
+    /// Undecodable samples by key and reason.
+    pub decode_errors: std::collections::BTreeMap<String, u64>,
+    /// Command latency (tower send → actuator), ms.
+    pub command_latency_p50_ms: f64,
+    /// 99th percentile, ms.
+    pub command_latency_p99_ms: f64,
+    /// Maximum, ms.
+    pub command_latency_max_ms: f64,
+    /// Physics cycles that started more than half a period late.
+    pub deadline_misses: u64,
+}
+
+type Shared = Arc<Mutex<VehicleCore>>;
+
+fn lock(core: &Shared) -> MutexGuard<'_, VehicleCore> {
+    // A panic while holding the lock cannot leave the core half-updated in a
+    // way that matters more than stopping: keep using it.
+    core.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// Runs the agent until the goal (with `exit_at_goal`), the duration, or a
+/// termination signal.
+pub async fn run(opts: AgentOptions) -> anyhow::Result<RunSummary> {
+    let cfg = &opts.config;
+    let vid = cfg.agent.id.clone();
+    let world = World::load(&cfg.world).context("loading the simulated world")?;
+    info!(
+        map = %cfg.world.map.display(),
+        lanelets = world.map.lanelets.len(),
+        route = ?world.route,
+        length_m = format!("{:.1}", world.path.length()),
+        "simulated world loaded"
+    );
+    let seed = opts.seed.unwrap_or_else(rand::random);
+    let map_name = cfg
+        .world
+        .map
+        .file_name()
+        .map(|f| f.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let core: Shared = Arc::new(Mutex::new(VehicleCore::new(
+        &vid,
+        &map_name,
+        cfg.core,
+        world.path.clone(),
+        seed,
+    )));
+    let clock = Instant::now();
+
+    let zcfg = session::zenoh_config(&cfg.agent.zenoh_config, &opts.listen, &opts.connect)?;
+    let z = zenoh::open(zcfg)
+        .await
+        .map_err(|e| anyhow::anyhow!("opening the Zenoh session: {e}"))?;
+    let _alive = z
+        .liveliness()
+        .declare_token(keys::vehicle_alive(&vid))
+        .await
+        .map_err(|e| anyhow::anyhow!("declaring liveliness: {e}"))?;
+
+    let cmd_sub = {
+        let core = core.clone();
+        z.declare_subscriber(keys::control_cmd(&vid).key)
+            .callback(move |sample| {
+                let now_s = clock.elapsed().as_secs_f64();
+                let wall = wall_ns();
+                let enc = session::encoding_str(sample.encoding());
+                let bytes = sample.payload().to_bytes();
+                let mut c = lock(&core);
+                match codec::decode::<DriveCommand>(&bytes, Some(&enc)) {
+                    Ok(cmd) => {
+                        if let Err(r) = c.on_drive_command(now_s, wall, &cmd) {
+                            debug!(reason = r.as_str(), seq = cmd.seq, "drive command rejected");
+                        }
+                    }
+                    Err(e) => {
+                        debug!(error = %e, "undecodable drive command");
+                        c.count_decode_error("control/cmd", e.reason());
+                    }
+                }
+            })
+            .await
+            .map_err(|e| anyhow::anyhow!("declaring the command subscriber: {e}"))?
+    };
+
+    let grant_q = {
+        let core = core.clone();
+        let vid = vid.clone();
+        z.declare_queryable(keys::control_grant(&vid).key)
+            .callback(move |query| {
+                let now_s = clock.elapsed().as_secs_f64();
+                let decoded = match query.payload() {
+                    Some(p) => codec::decode::<GrantRequest>(&p.to_bytes(), query.encoding().map(session::encoding_str).as_deref()),
+                    None => Err(codec::DecodeError::Malformed("empty grant request".into())),
+                };
+                let mut reply = {
+                    let mut c = lock(&core);
+                    match decoded {
+                        Ok(req) => {
+                            let out = c.on_grant_request(now_s, &req);
+                            let tower = req.header.map(|h| h.source_id).unwrap_or_default();
+                            match &out.refusal {
+                                None => info!(tower, action = req.action, mode = mode_name(out.reply.mode), "grant request served"),
+                                Some(r) => info!(tower, action = req.action, reason = %r, "grant request refused"),
+                            }
+                            out.reply
+                        }
+                        Err(e) => {
+                            c.count_decode_error("control/grant", e.reason());
+                            c.count_grant_refusal("malformed");
+                            GrantReply {
+                                reason: format!("malformed request: {e}"),
+                                mode: c.mode() as i32,
+                                ..Default::default()
+                            }
+                        }
+                    }
+                };
+                reply.header = Some(header(&vid, wall_ns()));
+                if let Err(e) = query
+                    .reply(query.key_expr().clone(), codec::encode(&reply))
+                    .encoding(session::encoding::<GrantReply>())
+                    .wait()
+                {
+                    warn!(error = %e, "grant reply failed");
+                }
+            })
+            .await
+            .map_err(|e| anyhow::anyhow!("declaring the grant queryable: {e}"))?
+    };
+
+    let status_q = {
+        let core = core.clone();
+        z.declare_queryable(keys::status(&vid).key)
+            .callback(move |query| {
+                let status = lock(&core).status_msg(wall_ns());
+                if let Err(e) = query
+                    .reply(query.key_expr().clone(), codec::encode(&status))
+                    .encoding(session::encoding::<tandem_common::msg::Status>())
+                    .wait()
+                {
+                    warn!(error = %e, "status reply failed");
+                }
+            })
+            .await
+            .map_err(|e| anyhow::anyhow!("declaring the status queryable: {e}"))?
+    };
+
+    let state_pub = session::declare_publisher(&z, &keys::state(&vid))
+        .await
+        .map_err(|e| anyhow::anyhow!("declaring the state publisher: {e}"))?;
+    let diag_pub = session::declare_publisher(&z, &keys::diag(&vid))
+        .await
+        .map_err(|e| anyhow::anyhow!("declaring the diagnostics publisher: {e}"))?;
+    info!(vehicle = %vid, "vehicle agent running");
+
+    let period = Duration::from_secs_f64(1.0 / cfg.agent.physics_hz);
+    let state_every = (cfg.agent.physics_hz / cfg.agent.state_hz).round().max(1.0) as u64;
+    let diag_every = (cfg.agent.physics_hz / cfg.agent.diag_hz).round().max(1.0) as u64;
+    let mut tick = tokio::time::interval(period);
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut last = clock.elapsed().as_secs_f64();
+    let mut last_mode = lock(&core).mode();
+    let mut n: u64 = 0;
+    let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;
+    loop {
+        tokio::select! {
+            _ = tick.tick() => {}
+            _ = tokio::signal::ctrl_c() => { info!("interrupted"); break; }
+            _ = term.recv() => { info!("terminated"); break; }
+        }
+        n += 1;
+        let now = clock.elapsed().as_secs_f64();
+        // Physics follows the wall clock; a late cycle integrates the real gap.
+        let dt = (now - last).clamp(1e-4, 5.0 * period.as_secs_f64());
+        let (state, diag, goal, mode) = {
+            let mut c = lock(&core);
+            if now - last > 1.5 * period.as_secs_f64() && n > 1 {
+                c.count_deadline_miss();
+            }
+            c.step(now, dt);
+            let stamp = wall_ns();
+            let state = (n % state_every == 0).then(|| c.state_msg(stamp));
+            let diag = (n % diag_every == 0).then(|| c.diagnostics_msg(stamp));
+            (state, diag, c.goal_reached(), c.mode())
+        };
+        last = now;
+        if mode != last_mode {
+            info!(
+                from = mode_name(last_mode as i32),
+                to = mode_name(mode as i32),
+                "mode change"
+            );
+            last_mode = mode;
+        }
+        if let Some(s) = state {
+            if let Err(e) = session::put(&state_pub, &s).await {
+                warn!(error = %e, "state publication failed");
+            }
+        }
+        if let Some(d) = diag {
+            if let Err(e) = session::put(&diag_pub, &d).await {
+                warn!(error = %e, "diagnostics publication failed");
+            }
+        }
+        if opts.exit_at_goal && goal {
+            info!("goal reached");
+            break;
+        }
+        if opts.duration_s.is_some_and(|d| now >= d) {
+            break;
+        }
+    }
+    drop((cmd_sub, grant_q, status_q));
+    let summary = summarise(&lock(&core), &vid, clock.elapsed().as_secs_f64());
+    z.close().await.ok();
+    Ok(summary)
+}
+
+fn summarise(c: &VehicleCore, vid: &str, duration_s: f64) -> RunSummary {
+    let st = c.status_msg(0);
+    let d = st.diagnostics.clone().unwrap_or_default();
+    let s = st.state.clone().unwrap_or_default();
+    let lat = d.command_latency.unwrap_or_default();
+    RunSummary {
+        vehicle: vid.to_owned(),
+        duration_s,
+        distance_m: st.distance_m,
+        progress_m: s.route_progress_m,
+        route_length_m: s.route_length_m,
+        goal_reached: s.goal_reached,
+        mode_changes: st
+            .mode_changes
+            .iter()
+            .map(|m| {
+                format!(
+                    "{:.2}s {} -> {} ({})",
+                    m.t_s,
+                    mode_name(m.from),
+                    mode_name(m.to),
+                    m.reason
+                )
+            })
+            .collect(),
+        commands_applied: d.commands_applied,
+        commands_rejected: d
+            .rejected_commands
+            .iter()
+            .filter(|c| c.count > 0)
+            .map(|c| (c.name.clone(), c.count))
+            .collect(),
+        decode_errors: d
+            .decode_errors
+            .iter()
+            .map(|c| (c.name.clone(), c.count))
+            .collect(),
+        command_latency_p50_ms: lat.p50_ms,
+        command_latency_p99_ms: lat.p99_ms,
+        command_latency_max_ms: lat.max_ms,
+        deadline_misses: d.deadline_misses,
+    }
+}

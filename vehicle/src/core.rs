@@ -1,0 +1,455 @@
+//! The vehicle's decision core: simulated vehicle, path tracking, modes,
+//! control grant, command validation and deadman, stepped with explicit time.
+//!
+//! No I/O: the agent feeds it decoded messages and the clock and publishes
+//! what it returns. Remote commands are written to the actuator targets in
+//! the same call that validates them, so "applied" is the moment
+//! [`VehicleCore::on_drive_command`] returns `Ok`.
+use crate::control::{ActuatorCommand, PathTracker, TrackerParams};
+use crate::modes::ModeMachine;
+use crate::sim::{BicycleParams, KinematicBicycle};
+use crate::teleop::{
+    CommandLimits, CommandValidator, Deadman, DeadmanParams, GrantManager, Refusal, RejectReason,
+    Stage, ValidCommand,
+};
+use std::collections::BTreeMap;
+use tandem_common::codec::header;
+use tandem_common::geometry::{Polyline, Pose2};
+use tandem_common::msg::{
+    grant_request::Action, Counter, DeadmanStage, Diagnostics, DriveCommand, Gear, GrantReply,
+    GrantRequest, Mode, Pose2D, Status, VehicleState,
+};
+use tandem_common::stats::LatencyRecorder;
+
+/// Everything the core needs to know, from `config/vehicle.toml`.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct CoreParams {
+    /// Vehicle model.
+    pub vehicle: BicycleParams,
+    /// Autonomous path tracking.
+    pub autonomy: TrackerParams,
+    /// Remote-command limits.
+    pub limits: CommandLimits,
+    /// Deadman timing.
+    pub deadman: DeadmanParams,
+    /// Deceleration of the SafeStop manoeuvre, m/s².
+    pub safe_stop_decel_mps2: f64,
+    /// Grant expiry without a valid command, ms.
+    pub grant_expiry_ms: u32,
+    /// Speed below which the vehicle counts as stationary, m/s.
+    pub standstill_speed_mps: f64,
+}
+
+/// Result of a grant request, with the reply to send.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GrantOutcome {
+    /// Reply for the requesting tower.
+    pub reply: GrantReply,
+    /// Refusal, if refused.
+    pub refusal: Option<Refusal>,
+}
+
+/// The vehicle core.
+#[derive(Debug, Clone)]
+pub struct VehicleCore {
+    id: String,
+    map_name: String,
+    params: CoreParams,
+    path: Polyline,
+    car: KinematicBicycle,
+    tracker: PathTracker,
+    grants: GrantManager,
+    validator: CommandValidator,
+    deadman: Deadman,
+    modes: ModeMachine,
+    remote: Option<ValidCommand>,
+    actuators: ActuatorCommand,
+    rejected: BTreeMap<&'static str, u64>,
+    decode_errors: BTreeMap<String, u64>,
+    grant_refusals: BTreeMap<&'static str, u64>,
+    latency: LatencyRecorder,
+    applied: u64,
+    deadline_misses: u64,
+    t_s: f64,
+    progress_m: f64,
+    distance_m: f64,
+    goal_reached: bool,
+    last_seq: u64,
+    last_command_t_s: f64,
+    safe_stop_t_s: f64,
+    standstill_t_s: f64,
+}
+
+fn count<K: Ord>(map: &mut BTreeMap<K, u64>, k: K) {
+    *map.entry(k).or_insert(0) += 1;
+}
+
+fn counters<K: ToString>(map: &BTreeMap<K, u64>) -> Vec<Counter> {
+    map.iter()
+        .map(|(k, v)| Counter {
+            name: k.to_string(),
+            count: *v,
+        })
+        .collect()
+}
+
+impl VehicleCore {
+    /// New core at the start of `path`, autonomous. `grant_seed` seeds the
+    /// grant tokens.
+    pub fn new(
+        id: &str,
+        map_name: &str,
+        params: CoreParams,
+        path: Polyline,
+        grant_seed: u64,
+    ) -> Self {
+        let start = Pose2 {
+            p: path.point_at(0.0),
+            yaw: path.heading_at(0.0),
+        };
+        let rejected = RejectReason::ALL.iter().map(|r| (r.as_str(), 0)).collect();
+        Self {
+            id: id.to_owned(),
+            map_name: map_name.to_owned(),
+            params,
+            car: KinematicBicycle::new(params.vehicle, start),
+            tracker: PathTracker::new(params.autonomy),
+            grants: GrantManager::new(params.grant_expiry_ms as u64, grant_seed),
+            validator: CommandValidator::new(params.limits),
+            deadman: Deadman::new(params.deadman),
+            modes: ModeMachine::default(),
+            path,
+            remote: None,
+            actuators: ActuatorCommand::default(),
+            rejected,
+            decode_errors: BTreeMap::new(),
+            grant_refusals: BTreeMap::new(),
+            latency: LatencyRecorder::default(),
+            applied: 0,
+            deadline_misses: 0,
+            t_s: 0.0,
+            progress_m: 0.0,
+            distance_m: 0.0,
+            goal_reached: false,
+            last_seq: 0,
+            last_command_t_s: 0.0,
+            safe_stop_t_s: 0.0,
+            standstill_t_s: 0.0,
+        }
+    }
+
+    /// Current mode.
+    pub fn mode(&self) -> Mode {
+        self.modes.mode()
+    }
+
+    /// Simulated ground truth.
+    pub fn vehicle(&self) -> &KinematicBicycle {
+        &self.car
+    }
+
+    /// Current actuator targets.
+    pub fn actuators(&self) -> ActuatorCommand {
+        self.actuators
+    }
+
+    /// True once the route's end was reached in autonomous mode and the car stopped.
+    pub fn goal_reached(&self) -> bool {
+        self.goal_reached
+    }
+
+    /// Metres driven so far.
+    pub fn distance_m(&self) -> f64 {
+        self.distance_m
+    }
+
+    /// Vehicle time of the last step.
+    pub fn t_s(&self) -> f64 {
+        self.t_s
+    }
+
+    /// Counts a sample that could not be decoded, by key and reason.
+    pub fn count_decode_error(&mut self, key: &str, reason: &str) {
+        count(&mut self.decode_errors, format!("{key}:{reason}"));
+    }
+
+    /// Counts a control-loop cycle that started late.
+    pub fn count_deadline_miss(&mut self) {
+        self.deadline_misses += 1;
+    }
+
+    fn enter(&mut self, to: Mode, reason: &str) {
+        if self.modes.set(self.t_s, to, reason) {
+            match to {
+                Mode::SafeStop => {
+                    self.safe_stop_t_s = self.t_s;
+                    self.standstill_t_s = 0.0;
+                    self.deadman.disarm();
+                }
+                Mode::Autonomous => {
+                    self.tracker.reset();
+                    self.deadman.disarm();
+                }
+                _ => {}
+            }
+        }
+    }
+
+    /// A decoded drive command arrived at vehicle time `now_s` and wall time
+    /// `now_wall_ns`. Applied to the actuators at once when valid.
+    pub fn on_drive_command(
+        &mut self,
+        now_s: f64,
+        now_wall_ns: u64,
+        cmd: &DriveCommand,
+    ) -> Result<ValidCommand, RejectReason> {
+        let remote = self.mode() == Mode::Remote;
+        match self
+            .validator
+            .validate(self.grants.current(), remote, now_wall_ns, cmd)
+        {
+            Ok(v) => {
+                self.actuators = ActuatorCommand {
+                    steering_rad: v.steering_rad,
+                    accel_mps2: v.accel_mps2,
+                };
+                self.remote = Some(v);
+                self.deadman.feed(now_s);
+                self.grants.renew((now_s * 1000.0) as u64);
+                self.latency.record_s(v.age_s);
+                self.applied += 1;
+                self.last_seq = v.seq;
+                self.last_command_t_s = now_s;
+                Ok(v)
+            }
+            Err(r) => {
+                count(&mut self.rejected, r.as_str());
+                Err(r)
+            }
+        }
+    }
+
+    /// A grant request (already decoded) at vehicle time `now_s`.
+    pub fn on_grant_request(&mut self, now_s: f64, req: &GrantRequest) -> GrantOutcome {
+        let tower = req
+            .header
+            .as_ref()
+            .map(|h| h.source_id.clone())
+            .unwrap_or_default();
+        let now_ms = (now_s * 1000.0) as u64;
+        let result: Result<u64, Refusal> = match Action::try_from(req.action) {
+            _ if tower.is_empty() => Err(Refusal::Malformed),
+            _ if self.mode() == Mode::Manual => Err(Refusal::Manual),
+            Ok(Action::Acquire) => self.grants.acquire(now_ms, &tower).map(|g| {
+                self.validator.reset();
+                self.remote = None;
+                self.actuators = ActuatorCommand {
+                    steering_rad: self.car.state().steering_rad,
+                    accel_mps2: 0.0,
+                };
+                self.enter(Mode::Remote, "granted");
+                self.deadman.arm(now_s);
+                g.token
+            }),
+            Ok(Action::Release) => self.grants.release(&tower, req.grant_token).map(|_| {
+                if self.mode() == Mode::Remote || self.mode() == Mode::SafeStop {
+                    if req.resume_autonomy {
+                        self.enter(Mode::Autonomous, "released to autonomy");
+                    } else {
+                        self.enter(Mode::SafeStop, "released");
+                    }
+                }
+                0
+            }),
+            Ok(Action::ResumeAutonomy) => {
+                if self.mode() != Mode::SafeStop {
+                    Err(Refusal::NotStopped)
+                } else {
+                    match self.grants.current().cloned() {
+                        Some(g) if g.holder != tower => Err(Refusal::HeldByOther(g.holder)),
+                        Some(g) if g.token != req.grant_token => Err(Refusal::BadToken),
+                        _ => {
+                            self.grants.revoke();
+                            self.enter(Mode::Autonomous, "autonomy resumed");
+                            Ok(0)
+                        }
+                    }
+                }
+            }
+            _ => Err(Refusal::Malformed),
+        };
+        if let Err(r) = &result {
+            count(&mut self.grant_refusals, r.reason());
+        }
+        let holder = self
+            .grants
+            .current()
+            .map(|g| g.holder.clone())
+            .unwrap_or_default();
+        GrantOutcome {
+            reply: GrantReply {
+                header: None,
+                granted: result.as_ref().is_ok_and(|t| *t != 0),
+                grant_token: *result.as_ref().unwrap_or(&0),
+                expiry_ms: self.params.grant_expiry_ms,
+                holder,
+                reason: result
+                    .as_ref()
+                    .err()
+                    .map(|r| r.to_string())
+                    .unwrap_or_default(),
+                mode: self.mode() as i32,
+            },
+            refusal: result.err(),
+        }
+    }
+
+    /// Counts a grant request that could not be decoded.
+    pub fn count_grant_refusal(&mut self, reason: &'static str) {
+        count(&mut self.grant_refusals, reason);
+    }
+
+    /// Advances the world to `now_s` by `dt_s`: grant expiry, deadman, mode
+    /// behaviour, physics.
+    pub fn step(&mut self, now_s: f64, dt_s: f64) {
+        self.t_s = now_s;
+        if self.grants.expire((now_s * 1000.0) as u64).is_some() && self.mode() == Mode::Remote {
+            self.enter(Mode::SafeStop, "grant expired");
+        }
+        let state = *self.car.state();
+        match self.mode() {
+            Mode::Remote => match self.deadman.stage(now_s) {
+                Stage::Expired => {
+                    self.enter(Mode::SafeStop, "deadman");
+                    self.actuators = self.safe_stop_command();
+                }
+                Stage::Degraded => {
+                    let hold = self
+                        .remote
+                        .map(|r| r.steering_rad)
+                        .unwrap_or(state.steering_rad);
+                    self.actuators = ActuatorCommand {
+                        steering_rad: hold,
+                        accel_mps2: self.actuators.accel_mps2.min(0.0),
+                    };
+                }
+                Stage::Ok | Stage::Idle => {}
+            },
+            Mode::SafeStop => self.actuators = self.safe_stop_command(),
+            Mode::Autonomous | Mode::AssistanceRequested => {
+                let out = self
+                    .tracker
+                    .step(dt_s, &self.path, state.pose, state.speed_mps);
+                self.actuators = out.command;
+                if out.at_goal
+                    && state.speed_mps <= self.params.standstill_speed_mps
+                    && !self.goal_reached
+                {
+                    self.goal_reached = true;
+                }
+            }
+            Mode::Manual | Mode::Unspecified => {
+                self.actuators = self.safe_stop_command();
+            }
+        }
+        let before = self.car.state().pose.p;
+        self.car.step(dt_s, self.actuators);
+        let after = *self.car.state();
+        self.distance_m += after.pose.p.dist(before);
+        self.progress_m = self
+            .path
+            .project(after.pose.p, Some((self.progress_m, 10.0)))
+            .s;
+        if self.mode() == Mode::SafeStop
+            && self.standstill_t_s == 0.0
+            && after.speed_mps <= self.params.standstill_speed_mps
+        {
+            self.standstill_t_s = now_s;
+        }
+    }
+
+    fn safe_stop_command(&self) -> ActuatorCommand {
+        ActuatorCommand {
+            steering_rad: self.car.state().steering_rad,
+            accel_mps2: -self.params.safe_stop_decel_mps2,
+        }
+    }
+
+    fn deadman_stage(&self) -> DeadmanStage {
+        match (self.mode(), self.deadman.stage(self.t_s)) {
+            (Mode::SafeStop, _) if self.safe_stop_t_s > 0.0 => DeadmanStage::Expired,
+            (_, Stage::Idle) => DeadmanStage::Unspecified,
+            (_, Stage::Ok) => DeadmanStage::Ok,
+            (_, Stage::Degraded) => DeadmanStage::Degraded,
+            (_, Stage::Expired) => DeadmanStage::Expired,
+        }
+    }
+
+    /// The state message, stamped `stamp_ns`.
+    pub fn state_msg(&self, stamp_ns: u64) -> VehicleState {
+        let s = self.car.state();
+        VehicleState {
+            header: Some(header(&self.id, stamp_ns)),
+            t_s: self.t_s,
+            pose: Some(Pose2D {
+                x_m: s.pose.p.x,
+                y_m: s.pose.p.y,
+                yaw_rad: s.pose.yaw,
+            }),
+            speed_mps: s.speed_mps,
+            yaw_rate_radps: s.yaw_rate_radps,
+            accel_mps2: s.accel_mps2,
+            steering_rad: s.steering_rad,
+            gear: Gear::Drive as i32,
+            mode: self.mode() as i32,
+            grant_holder: self
+                .grants
+                .current()
+                .map(|g| g.holder.clone())
+                .unwrap_or_default(),
+            route_progress_m: self.progress_m,
+            route_length_m: self.path.length(),
+            deadman: self.deadman_stage() as i32,
+            last_cmd_seq: self.last_seq,
+            goal_reached: self.goal_reached,
+        }
+    }
+
+    /// The diagnostics message, stamped `stamp_ns`.
+    pub fn diagnostics_msg(&self, stamp_ns: u64) -> Diagnostics {
+        Diagnostics {
+            header: Some(header(&self.id, stamp_ns)),
+            uptime_s: self.t_s,
+            rejected_commands: counters(&self.rejected),
+            decode_errors: counters(&self.decode_errors),
+            commands_applied: self.applied,
+            deadline_misses: self.deadline_misses,
+            command_latency: Some(self.latency.summary()),
+            grant_refusals: counters(&self.grant_refusals),
+        }
+    }
+
+    /// The full status snapshot, stamped `stamp_ns`.
+    pub fn status_msg(&self, stamp_ns: u64) -> Status {
+        let l = &self.params.limits;
+        Status {
+            header: Some(header(&self.id, stamp_ns)),
+            state: Some(self.state_msg(stamp_ns)),
+            diagnostics: Some(self.diagnostics_msg(stamp_ns)),
+            mode_changes: self.modes.log().to_vec(),
+            distance_m: self.distance_m,
+            map: self.map_name.clone(),
+            max_steering_rad: l.max_steering_rad,
+            max_accel_mps2: l.max_accel_mps2,
+            max_decel_mps2: l.max_decel_mps2,
+            max_command_age_ms: l.max_command_age_ms,
+            degrade_after_ms: self.params.deadman.degrade_after_ms,
+            deadman_ms: self.params.deadman.deadman_ms,
+            last_command_t_s: self.last_command_t_s,
+            safe_stop_t_s: self.safe_stop_t_s,
+            standstill_t_s: self.standstill_t_s,
+            t_s: self.t_s,
+        }
+    }
+}
