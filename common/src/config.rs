@@ -51,17 +51,11 @@ pub fn load<T: DeserializeOwned>(path: &Path, overrides: &[String]) -> Result<T,
 }
 
 /// Like [`load`] on text already read; `path` is only used in errors.
-pub fn from_str<T: DeserializeOwned>(
-    text: &str,
-    path: &Path,
-    overrides: &[String],
-) -> Result<T, ConfigError> {
-    let mut table: toml::Table =
-        text.parse()
-            .map_err(|e: toml::de::Error| ConfigError::Syntax {
-                path: path.to_owned(),
-                message: e.to_string().trim().to_owned(),
-            })?;
+pub fn from_str<T: DeserializeOwned>(text: &str, path: &Path, overrides: &[String]) -> Result<T, ConfigError> {
+    let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| ConfigError::Syntax {
+        path: path.to_owned(),
+        message: e.to_string().trim().to_owned(),
+    })?;
     for o in overrides {
         apply_override(&mut table, o)?;
     }
@@ -73,9 +67,7 @@ pub fn from_str<T: DeserializeOwned>(
 }
 
 fn apply_override(table: &mut toml::Table, o: &str) -> Result<(), ConfigError> {
-    let (key, raw) = o
-        .split_once('=')
-        .ok_or_else(|| ConfigError::Override(o.to_owned()))?;
+    let (key, raw) = o.split_once('=').ok_or_else(|| ConfigError::Override(o.to_owned()))?;
     let parts: Vec<&str> = key.trim().split('.').collect();
     if parts.iter().any(|p| p.is_empty()) {
         return Err(ConfigError::Override(o.to_owned()));
@@ -97,9 +89,7 @@ fn apply_override(table: &mut toml::Table, o: &str) -> Result<(), ConfigError> {
 fn parse_value(raw: &str) -> toml::Value {
     let doc = format!("v = {raw}");
     match doc.parse::<toml::Table>() {
-        Ok(mut t) => t
-            .remove("v")
-            .unwrap_or_else(|| toml::Value::String(raw.to_owned())),
+        Ok(mut t) => t.remove("v").unwrap_or_else(|| toml::Value::String(raw.to_owned())),
         Err(_) => toml::Value::String(raw.to_owned()),
     }
 }
@@ -109,10 +99,7 @@ pub fn resolve_relative(config_file: &Path, p: &Path) -> PathBuf {
     if p.is_absolute() {
         p.to_owned()
     } else {
-        config_file
-            .parent()
-            .map(|d| d.join(p))
-            .unwrap_or_else(|| p.to_owned())
+        config_file.parent().map(|d| d.join(p)).unwrap_or_else(|| p.to_owned())
     }
 }
 
@@ -156,10 +143,7 @@ mod tests {
         )
         .unwrap_err();
         let s = err.to_string();
-        assert!(
-            s.contains("cfg/vehicle.toml") && s.contains("teleop.deadman_ms"),
-            "{s}"
-        );
+        assert!(s.contains("cfg/vehicle.toml") && s.contains("teleop.deadman_ms"), "{s}");
     }
 
     #[test]

@@ -15,11 +15,11 @@ impl Vec2 {
         Self { x, y }
     }
     /// Difference `self - o`.
-    pub fn sub(self, o: Vec2) -> Vec2 {
+    pub fn minus(self, o: Vec2) -> Vec2 {
         Vec2::new(self.x - o.x, self.y - o.y)
     }
     /// Sum `self + o`.
-    pub fn add(self, o: Vec2) -> Vec2 {
+    pub fn plus(self, o: Vec2) -> Vec2 {
         Vec2::new(self.x + o.x, self.y + o.y)
     }
     /// Scaled by `k`.
@@ -40,7 +40,7 @@ impl Vec2 {
     }
     /// Distance to `o`.
     pub fn dist(self, o: Vec2) -> f64 {
-        self.sub(o).norm()
+        self.minus(o).norm()
     }
 }
 
@@ -137,18 +137,14 @@ impl Polyline {
         let i = self.segment_at(s);
         let (a, b) = (self.points[i], self.points[i + 1]);
         let seg = self.s[i + 1] - self.s[i];
-        let t = if seg > 0.0 {
-            (s - self.s[i]) / seg
-        } else {
-            0.0
-        };
-        a.add(b.sub(a).scale(t))
+        let t = if seg > 0.0 { (s - self.s[i]) / seg } else { 0.0 };
+        a.plus(b.minus(a).scale(t))
     }
 
     /// Heading at arc length `s`.
     pub fn heading_at(&self, s: f64) -> f64 {
         let i = self.segment_at(s.clamp(0.0, self.length()));
-        let d = self.points[i + 1].sub(self.points[i]);
+        let d = self.points[i + 1].minus(self.points[i]);
         d.y.atan2(d.x)
     }
 
@@ -166,17 +162,17 @@ impl Polyline {
                 continue;
             }
             let (a, b) = (self.points[i], self.points[i + 1]);
-            let d = b.sub(a);
+            let d = b.minus(a);
             let len2 = d.dot(d);
             let t = if len2 > 0.0 {
-                (p.sub(a).dot(d) / len2).clamp(0.0, 1.0)
+                (p.minus(a).dot(d) / len2).clamp(0.0, 1.0)
             } else {
                 0.0
             };
-            let q = a.add(d.scale(t));
+            let q = a.plus(d.scale(t));
             let dist = p.dist(q);
             if best.as_ref().is_none_or(|(bd, _)| dist < *bd) {
-                let lateral = d.cross(p.sub(a)).signum() * dist;
+                let lateral = d.cross(p.minus(a)).signum() * dist;
                 best = Some((
                     dist,
                     Projection {
@@ -216,12 +212,7 @@ mod tests {
 
     #[test]
     fn polyline_length_point_and_projection() {
-        let pl = Polyline::new(vec![
-            Vec2::new(0.0, 0.0),
-            Vec2::new(10.0, 0.0),
-            Vec2::new(10.0, 10.0),
-        ])
-        .unwrap();
+        let pl = Polyline::new(vec![Vec2::new(0.0, 0.0), Vec2::new(10.0, 0.0), Vec2::new(10.0, 10.0)]).unwrap();
         assert!((pl.length() - 20.0).abs() < 1e-12);
         assert_eq!(pl.point_at(15.0), Vec2::new(10.0, 5.0));
         let pr = pl.project(Vec2::new(5.0, 1.0), None);

@@ -30,11 +30,8 @@ pub struct InvalidId(pub String);
 
 /// Checks that `id` is a single literal key chunk (no `/`, wildcards or `$`).
 pub fn validate_id(id: &str) -> Result<&str, InvalidId> {
-    let ok = !id.is_empty()
-        && id.len() <= 64
-        && id
-            .bytes()
-            .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
+    let ok =
+        !id.is_empty() && id.len() <= 64 && id.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
     if ok {
         Ok(id)
     } else {

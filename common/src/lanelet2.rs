@@ -76,17 +76,14 @@ pub struct Lanelet {
 impl Lanelet {
     /// Centreline as the mean of both bounds resampled by arc length.
     pub fn centerline(&self) -> Vec<Vec2> {
-        let (Ok(l), Ok(r)) = (
-            Polyline::new(self.left.clone()),
-            Polyline::new(self.right.clone()),
-        ) else {
+        let (Ok(l), Ok(r)) = (Polyline::new(self.left.clone()), Polyline::new(self.right.clone())) else {
             return Vec::new();
         };
         let n = ((l.length().max(r.length()) / 0.5).ceil() as usize + 1).max(2);
         l.resample(n)
             .into_iter()
             .zip(r.resample(n))
-            .map(|(a, b)| a.add(b).scale(0.5))
+            .map(|(a, b)| a.plus(b).scale(0.5))
             .collect()
     }
 }
@@ -158,9 +155,7 @@ impl LaneletMap {
                 .find(|c| c.attribute("k") == Some(k))
                 .and_then(|c| c.attribute("v").map(str::to_owned))
         };
-        let num = |n: roxmltree::Node, a: &str| -> Option<f64> {
-            n.attribute(a).and_then(|v| v.trim().parse().ok())
-        };
+        let num = |n: roxmltree::Node, a: &str| -> Option<f64> { n.attribute(a).and_then(|v| v.trim().parse().ok()) };
 
         let mut origin = origin;
         let mut used_geo = false;
@@ -173,11 +168,7 @@ impl LaneletMap {
             let local = match (tag(n, "local_x"), tag(n, "local_y")) {
                 (Some(x), Some(y)) => match (x.parse::<f64>(), y.parse::<f64>()) {
                     (Ok(x), Ok(y)) => Some(Vec2::new(x, y)),
-                    _ => {
-                        return Err(invalid(format!(
-                            "node {id}: local_x/local_y are not numbers"
-                        )))
-                    }
+                    _ => return Err(invalid(format!("node {id}: local_x/local_y are not numbers"))),
                 },
                 _ => None,
             };
@@ -185,9 +176,7 @@ impl LaneletMap {
                 Some(p) => p,
                 None => {
                     let (Some(lat), Some(lon)) = (num(n, "lat"), num(n, "lon")) else {
-                        return Err(invalid(format!(
-                            "node {id}: neither local_x/local_y nor lat/lon"
-                        )));
+                        return Err(invalid(format!("node {id}: neither local_x/local_y nor lat/lon")));
                     };
                     let o = *origin.get_or_insert(GeoOrigin {
                         lat_deg: lat,
@@ -236,19 +225,14 @@ impl LaneletMap {
             let member = |role: &str| -> Option<i64> {
                 r.children()
                     .filter(|c| c.has_tag_name("member"))
-                    .find(|c| {
-                        c.attribute("role") == Some(role) && c.attribute("type") == Some("way")
-                    })
+                    .find(|c| c.attribute("role") == Some(role) && c.attribute("type") == Some("way"))
                     .and_then(|c| c.attribute("ref").and_then(|v| v.parse().ok()))
             };
             let bound = |role: &str| -> Result<Vec<i64>, MapError> {
-                let wid = member(role)
-                    .ok_or_else(|| invalid(format!("lanelet {id}: no {role} bound")))?;
-                let refs = ways.get(&wid).ok_or_else(|| {
-                    invalid(format!(
-                        "lanelet {id}: {role} bound way {wid} not in the map"
-                    ))
-                })?;
+                let wid = member(role).ok_or_else(|| invalid(format!("lanelet {id}: no {role} bound")))?;
+                let refs = ways
+                    .get(&wid)
+                    .ok_or_else(|| invalid(format!("lanelet {id}: {role} bound way {wid} not in the map")))?;
                 if refs.len() < 2 {
                     return Err(invalid(format!(
                         "lanelet {id}: {role} bound way {wid} has fewer than 2 nodes"
@@ -261,9 +245,10 @@ impl LaneletMap {
             let pts = |ids: &[i64]| -> Result<Vec<Vec2>, MapError> {
                 ids.iter()
                     .map(|n| {
-                        nodes.get(n).copied().ok_or_else(|| {
-                            invalid(format!("lanelet {id}: node {n} not in the map"))
-                        })
+                        nodes
+                            .get(n)
+                            .copied()
+                            .ok_or_else(|| invalid(format!("lanelet {id}: node {n} not in the map")))
                     })
                     .collect()
             };
@@ -305,10 +290,7 @@ impl LaneletMap {
         let Some(a) = self.lanelets.get(&id) else {
             return Vec::new();
         };
-        let (al, ar) = (
-            *a.left_nodes.last().unwrap(),
-            *a.right_nodes.last().unwrap(),
-        );
+        let (al, ar) = (*a.left_nodes.last().unwrap(), *a.right_nodes.last().unwrap());
         self.lanelets
             .values()
             .filter(|b| b.id != id && b.left_nodes[0] == al && b.right_nodes[0] == ar)
@@ -323,26 +305,11 @@ impl LaneletMap {
         let len: HashMap<i64, f64> = self
             .lanelets
             .values()
-            .map(|l| {
-                (
-                    l.id,
-                    Polyline::new(l.centerline())
-                        .map(|p| p.length())
-                        .unwrap_or(0.0),
-                )
-            })
+            .map(|l| (l.id, Polyline::new(l.centerline()).map(|p| p.length()).unwrap_or(0.0)))
             .collect();
-        let succ: HashMap<i64, Vec<i64>> = self
-            .lanelets
-            .keys()
-            .map(|&id| (id, self.successors(id)))
-            .collect();
+        let succ: HashMap<i64, Vec<i64>> = self.lanelets.keys().map(|&id| (id, self.successors(id))).collect();
         let mut best: (f64, Vec<i64>) = (0.0, Vec::new());
-        for &start in self
-            .lanelets
-            .keys()
-            .filter(|id| self.lanelets[id].subtype == "road")
-        {
+        for &start in self.lanelets.keys().filter(|id| self.lanelets[id].subtype == "road") {
             // Depth-first over simple paths, bounded to keep large maps cheap.
             let mut stack = vec![(vec![start], len[&start])];
             let mut expanded = 0usize;
@@ -412,11 +379,7 @@ mod tests {
     fn loads_local_map_orients_bounds_and_routes() {
         let m = LaneletMap::parse(TRACK, Path::new("t.osm"), None).unwrap();
         assert_eq!(m.lanelets.len(), 2);
-        assert_eq!(
-            m.lanelets[&100].right_nodes,
-            vec![4, 5],
-            "right bound reversed"
-        );
+        assert_eq!(m.lanelets[&100].right_nodes, vec![4, 5], "right bound reversed");
         assert_eq!(m.successors(100), vec![101]);
         assert_eq!(m.longest_route(), vec![100, 101]);
         let path = m.reference_path(&[100, 101]).unwrap();
@@ -443,5 +406,33 @@ mod tests {
         let p = project_enu(o, 49.0 + 1.0 / 60.0, 8.4);
         // One arc minute of latitude at 49°N is about 1853 m.
         assert!((p.y - 1853.0).abs() < 2.0 && p.x.abs() < 0.01, "{p:?}");
+    }
+
+    #[test]
+    #[cfg_attr(not(shared_data), ignore = "needs ../shared/data/maps/lanelet2_mapping_example.osm")]
+    fn loads_the_lanelet2_mapping_example() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/maps/lanelet2_mapping_example.osm");
+        let m = LaneletMap::load(&path, None).unwrap();
+        assert_eq!(m.lanelets.len(), 371);
+        assert_eq!(m.area_count, 76);
+        assert_eq!(m.regulatory_element_count, 9);
+        let o = m.origin.expect("a lat/lon map has a projection origin");
+        assert!((o.lat_deg - 49.0).abs() < 0.01 && (o.lon_deg - 8.42).abs() < 0.01, "{o:?}");
+        // Projected to metres around the origin: the map spans a few hundred metres.
+        for l in m.lanelets.values() {
+            for p in l.left.iter().chain(&l.right) {
+                assert!(p.x.is_finite() && p.y.is_finite() && p.x.abs() < 3500.0 && p.y.abs() < 1100.0, "lanelet {}: {p:?}", l.id);
+            }
+            // Bounds oriented alike: matching ends closer than crossed ends.
+            let (l0, l1, r0, r1) = (l.left[0], *l.left.last().unwrap(), l.right[0], *l.right.last().unwrap());
+            assert!(l0.dist(r0) + l1.dist(r1) <= l0.dist(r1) + l1.dist(r0) + 1e-9, "lanelet {} bounds opposed", l.id);
+        }
+        let route = m.longest_route();
+        let path = m.reference_path(&route).unwrap();
+        assert!(route.len() > 10 && path.length() > 300.0, "{} lanelets, {} m", route.len(), path.length());
+        // Successive lanelets join: the reference path has no gaps.
+        for w in path.points().windows(2) {
+            assert!(w[0].dist(w[1]) < 5.0, "gap {} m", w[0].dist(w[1]));
+        }
     }
 }

@@ -29,11 +29,7 @@ pub enum SessionError {
 
 /// Loads a Zenoh JSON5 configuration and replaces the listen and connect
 /// endpoints when overrides are given (empty slices keep the file's values).
-pub fn zenoh_config(
-    path: &Path,
-    listen: &[String],
-    connect: &[String],
-) -> Result<zenoh::Config, SessionError> {
+pub fn zenoh_config(path: &Path, listen: &[String], connect: &[String]) -> Result<zenoh::Config, SessionError> {
     let mut config = zenoh::Config::from_file(path).map_err(|e| SessionError::Config {
         path: path.display().to_string(),
         message: e.to_string(),
@@ -80,14 +76,8 @@ pub async fn declare_publisher(
 }
 
 /// Encodes and publishes `msg` on `publisher`.
-pub async fn put<M: WireMessage>(
-    publisher: &zenoh::pubsub::Publisher<'_>,
-    msg: &M,
-) -> zenoh::Result<()> {
-    publisher
-        .put(codec::encode(msg))
-        .encoding(encoding::<M>())
-        .await
+pub async fn put<M: WireMessage>(publisher: &zenoh::pubsub::Publisher<'_>, msg: &M) -> zenoh::Result<()> {
+    publisher.put(codec::encode(msg)).encoding(encoding::<M>()).await
 }
 
 /// The encoding string of a sample or query payload, for [`codec::decode`].

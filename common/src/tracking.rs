@@ -48,13 +48,7 @@ impl PurePursuit {
 
     /// Steering towards the look-ahead point on `path` from `pose` at `speed_mps`.
     /// `offset_m` shifts the followed line laterally (positive left).
-    pub fn steer(
-        &mut self,
-        path: &Polyline,
-        pose: Pose2,
-        speed_mps: f64,
-        offset_m: f64,
-    ) -> PursuitOutput {
+    pub fn steer(&mut self, path: &Polyline, pose: Pose2, speed_mps: f64, offset_m: f64) -> PursuitOutput {
         let pr = path.project(pose.p, self.progress_hint.map(|s| (s, 10.0)));
         self.progress_hint = Some(pr.s);
         let ld = self.params.lookahead_min_m + self.params.lookahead_gain_s * speed_mps.max(0.0);
@@ -63,13 +57,13 @@ impl PurePursuit {
         if s_t > path.length() {
             // Past the end: extend along the final heading so the car stays straight.
             let h = path.heading_at(path.length());
-            target = target.add(Vec2::new(h.cos(), h.sin()).scale(s_t - path.length()));
+            target = target.plus(Vec2::new(h.cos(), h.sin()).scale(s_t - path.length()));
         }
         if offset_m != 0.0 {
             let h = path.heading_at(s_t.min(path.length()));
-            target = target.add(Vec2::new(-h.sin(), h.cos()).scale(offset_m));
+            target = target.plus(Vec2::new(-h.sin(), h.cos()).scale(offset_m));
         }
-        let d = target.sub(pose.p);
+        let d = target.minus(pose.p);
         let alpha = wrap_angle(d.y.atan2(d.x) - pose.yaw);
         let dist = d.norm().max(1e-3);
         let steer = (2.0 * self.params.wheelbase_m * alpha.sin() / dist).atan();

@@ -24,10 +24,7 @@ pub fn bin_path(name: &str) -> anyhow::Result<PathBuf> {
         Some(d) => PathBuf::from(d),
         None => {
             let exe = std::env::current_exe()?;
-            let mut d = exe
-                .parent()
-                .context("executable has a directory")?
-                .to_owned();
+            let mut d = exe.parent().context("executable has a directory")?.to_owned();
             if d.ends_with("deps") {
                 d.pop();
             }
@@ -135,10 +132,7 @@ impl Proc {
 
     /// Sends SIGTERM (clean shutdown with a summary).
     pub fn terminate(&mut self) {
-        let _ = Command::new("kill")
-            .arg("-TERM")
-            .arg(self.pid().to_string())
-            .status();
+        let _ = Command::new("kill").arg("-TERM").arg(self.pid().to_string()).status();
     }
 
     /// Exit status if it exited.
@@ -205,12 +199,7 @@ pub fn log_dir(test: &str) -> PathBuf {
 }
 
 /// Starts `vehicle run` on the simulated world, listening on `ep`.
-pub fn spawn_vehicle(
-    ep: &Endpoints,
-    vid: &str,
-    extra: &[&str],
-    logs: &Path,
-) -> anyhow::Result<Proc> {
+pub fn spawn_vehicle(ep: &Endpoints, vid: &str, extra: &[&str], logs: &Path) -> anyhow::Result<Proc> {
     let mut args: Vec<String> = vec![
         "run".into(),
         "--config".into(),
@@ -256,11 +245,7 @@ pub struct Client {
 impl Client {
     /// Opens a session connected to the vehicle at `ep`.
     pub async fn connect(ep: &Endpoints) -> anyhow::Result<Self> {
-        let cfg = session::zenoh_config(
-            &repo_root().join("config/zenoh/test.json5"),
-            &[],
-            &ep.vehicle(),
-        )?;
+        let cfg = session::zenoh_config(&repo_root().join("config/zenoh/test.json5"), &[], &ep.vehicle())?;
         let session = zenoh::open(cfg).await.map_err(|e| anyhow!("{e}"))?;
         Ok(Self { session })
     }
@@ -300,9 +285,7 @@ impl Client {
             }
             tokio::time::sleep(Duration::from_millis(20)).await;
         }
-        Err(anyhow!(
-            "condition not met within {timeout:?}; last status: {last:?}"
-        ))
+        Err(anyhow!("condition not met within {timeout:?}; last status: {last:?}"))
     }
 
     /// Subscribes to the vehicle's state; samples arrive with their receipt time.
@@ -314,10 +297,9 @@ impl Client {
         self.session
             .declare_subscriber(keys::state(vid).key)
             .callback(move |s| {
-                if let Ok(st) = codec::decode::<VehicleState>(
-                    &s.payload().to_bytes(),
-                    Some(&session::encoding_str(s.encoding())),
-                ) {
+                if let Ok(st) =
+                    codec::decode::<VehicleState>(&s.payload().to_bytes(), Some(&session::encoding_str(s.encoding())))
+                {
                     let _ = tx.send((st, Instant::now()));
                 }
             })

@@ -80,10 +80,7 @@ async fn malformed_payloads_are_rejected_and_counted() {
         .timeout(Duration::from_secs(2))
         .await
         .unwrap();
-    let _ = replies
-        .recv_async()
-        .await
-        .expect("a reply to an empty grant request");
+    let _ = replies.recv_async().await.expect("a reply to an empty grant request");
 
     let s = client
         .wait_status("veh-m", Duration::from_secs(5), |s| {

@@ -11,10 +11,7 @@ fn speed(s: &Status) -> f64 {
     s.state.as_ref().map(|s| s.speed_mps).unwrap_or(0.0)
 }
 fn holder(s: &Status) -> String {
-    s.state
-        .as_ref()
-        .map(|s| s.grant_holder.clone())
-        .unwrap_or_default()
+    s.state.as_ref().map(|s| s.grant_holder.clone()).unwrap_or_default()
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -30,9 +27,7 @@ async fn tower_discovers_vehicle_in_under_2_s() {
     let mut tower = spawn_tower(&ep, "rct-d", &["--duration-s", "3"], &logs).unwrap();
     let seen = tower.wait_for_log("vehicle discovered", Duration::from_secs(5));
     assert!(
-        tower
-            .wait_exit(Duration::from_secs(10))
-            .is_some_and(|s| s.success()),
+        tower.wait_exit(Duration::from_secs(10)).is_some_and(|s| s.success()),
         "{}",
         tower.stderr()
     );
@@ -64,11 +59,7 @@ async fn granted_tower_steers_the_vehicle() {
     let logs = log_dir("steer");
     let _veh = spawn_vehicle(&ep, "veh-s", &[], &logs).unwrap();
     let script = logs.join("steer.txt");
-    std::fs::write(
-        &script,
-        "# t_s steering_rad accel_mps2\n0 0.20 1.0\n1.5 0.20 0.0\n",
-    )
-    .unwrap();
+    std::fs::write(&script, "# t_s steering_rad accel_mps2\n0 0.20 1.0\n1.5 0.20 0.0\n").unwrap();
     let _tower = spawn_tower(
         &ep,
         "rct-s",
@@ -88,11 +79,7 @@ async fn granted_tower_steers_the_vehicle() {
     let s = client.status("veh-s").await.unwrap();
     let st = s.state.clone().unwrap();
     assert_eq!(st.mode, Mode::Remote as i32);
-    assert!(
-        (st.steering_rad - 0.20).abs() < 0.01,
-        "steering {}",
-        st.steering_rad
-    );
+    assert!((st.steering_rad - 0.20).abs() < 0.01, "steering {}", st.steering_rad);
     assert!(st.speed_mps > 0.5, "speed {}", st.speed_mps);
     let expected_yaw_rate = st.speed_mps * st.steering_rad.tan() / 2.70;
     assert!(
@@ -130,8 +117,7 @@ async fn killed_tower_means_safe_stop_then_a_restarted_tower_drives_again() {
     tower.kill9();
 
     let mut safe_stop_at = None;
-    while let Ok(Some((st, at))) = tokio::time::timeout(Duration::from_secs(3), states.recv()).await
-    {
+    while let Ok(Some((st, at))) = tokio::time::timeout(Duration::from_secs(3), states.recv()).await {
         if st.mode == Mode::SafeStop as i32 {
             safe_stop_at = Some(at);
             break;
@@ -170,18 +156,9 @@ async fn killed_tower_means_safe_stop_then_a_restarted_tower_drives_again() {
     assert_eq!(st.mode, Mode::SafeStop as i32, "holds SafeStop");
     assert_eq!(st.speed_mps, 0.0);
     let p1 = st.pose.unwrap();
-    assert!(
-        (p1.x_m - p0.x_m).hypot(p1.y_m - p0.y_m) < 1e-6,
-        "stationary"
-    );
+    assert!((p1.x_m - p0.x_m).hypot(p1.y_m - p0.y_m) < 1e-6, "stationary");
 
-    let _tower2 = spawn_tower(
-        &ep,
-        "rct-k",
-        &["--input", "virtual-operator"],
-        &logs.join("restart"),
-    )
-    .unwrap();
+    let _tower2 = spawn_tower(&ep, "rct-k", &["--input", "virtual-operator"], &logs.join("restart")).unwrap();
     client
         .wait_status("veh-k", Duration::from_secs(10), |s| {
             mode(s) == Mode::Remote as i32 && speed(s) > 0.5
@@ -261,8 +238,5 @@ async fn second_tower_without_the_grant_cannot_move_the_vehicle() {
     );
     assert_eq!(sb["commands_sent"].as_u64(), Some(0));
     let g = s.diagnostics.unwrap().grant_refusals;
-    assert!(
-        g.iter().any(|c| c.name == "held_by_other" && c.count >= 1),
-        "{g:?}"
-    );
+    assert!(g.iter().any(|c| c.name == "held_by_other" && c.count >= 1), "{g:?}");
 }

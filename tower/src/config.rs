@@ -63,8 +63,7 @@ impl TowerConfig {
             field: field.to_owned(),
             message,
         };
-        tandem_common::keys::validate_id(&c.station.id)
-            .map_err(|e| field("station.id", e.to_string()))?;
+        tandem_common::keys::validate_id(&c.station.id).map_err(|e| field("station.id", e.to_string()))?;
         for (name, hz) in [
             ("station.command_hz", c.station.command_hz),
             ("station.status_hz", c.station.status_hz),

@@ -2,7 +2,7 @@
 //!
 //! - [`input`]: driving sources (keyboard, script, virtual operator).
 //! - [`station`]: runtime wiring (discovery, status, grant, commands).
-//! - [`config`]: `config/tower.toml`.
+//! - [`config`]: reads `config/tower.toml`.
 pub mod config;
 pub mod input;
 pub mod station;

@@ -89,8 +89,7 @@ enum Cmd {
 fn main() -> anyhow::Result<()> {
     tracing_subscriber::fmt()
         .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| "info,zenoh=warn".into()),
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info,zenoh=warn".into()),
         )
         .with_writer(std::io::stderr)
         .init();
@@ -126,8 +125,7 @@ fn main() -> anyhow::Result<()> {
             eprintln!("{HELP}");
             line_end = "\r\n";
             Some(Box::new(
-                Keyboard::start(cfg.keyboard)
-                    .context("keyboard input needs a terminal on stdin")?,
+                Keyboard::start(cfg.keyboard).context("keyboard input needs a terminal on stdin")?,
             ))
         }
         InputKind::Script => {
@@ -149,9 +147,7 @@ fn main() -> anyhow::Result<()> {
     let unattended = matches!(input, InputKind::Script | InputKind::VirtualOperator);
     let acquire_after_s = acquire_after_s.or(unattended.then_some(0.0));
     let auto_reacquire = cfg.station.auto_reacquire && unattended;
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()?;
+    let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
     let summary = rt.block_on(station::run(StationOptions {
         config: cfg,
         connect,

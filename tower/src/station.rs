@@ -10,8 +10,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tandem_common::codec::{self, header};
 use tandem_common::msg::{
-    grant_request::Action, mode_name, DriveCommand, GrantReply, GrantRequest, Mode, Status,
-    VehicleState,
+    grant_request::Action, mode_name, DriveCommand, GrantReply, GrantRequest, Mode, Status, VehicleState,
 };
 use tandem_common::stats::LatencyRecorder;
 use tandem_common::{keys, session, time::wall_ns};
@@ -82,14 +81,8 @@ struct Seen {
 }
 
 enum Control {
-    Idle {
-        next_try: Instant,
-    },
-    Held {
-        token: u64,
-        seq: u64,
-        since: Instant,
-    },
+    Idle { next_try: Instant },
+    Held { token: u64, seq: u64, since: Instant },
     Done,
 }
 
@@ -120,30 +113,25 @@ async fn grant_request(
         .timeout(timeout)
         .await
         .map_err(|e| anyhow!("grant query: {e}"))?;
-    while let Ok(reply) = replies.recv_async().await {
-        match reply.result() {
-            Ok(sample) => {
-                let enc = session::encoding_str(sample.encoding());
-                return codec::decode::<GrantReply>(&sample.payload().to_bytes(), Some(&enc))
-                    .map_err(|e| anyhow!("grant reply: {e}"));
-            }
-            Err(e) => {
-                return Err(anyhow!(
-                    "grant query error reply: {}",
-                    e.payload().try_to_string().unwrap_or_default()
-                ))
-            }
+    let reply = replies
+        .recv_async()
+        .await
+        .map_err(|_| anyhow!("no grant reply within {} ms", timeout.as_millis()))?;
+    match reply.result() {
+        Ok(sample) => {
+            let enc = session::encoding_str(sample.encoding());
+            codec::decode::<GrantReply>(&sample.payload().to_bytes(), Some(&enc))
+                .map_err(|e| anyhow!("grant reply: {e}"))
         }
+        Err(e) => Err(anyhow!(
+            "grant query error reply: {}",
+            e.payload().try_to_string().unwrap_or_default()
+        )),
     }
-    Err(anyhow!("no grant reply within {} ms", timeout.as_millis()))
 }
 
 /// Queries the vehicle's status; returns it with the round-trip time.
-async fn probe_status(
-    z: &zenoh::Session,
-    vid: &str,
-    timeout: Duration,
-) -> Option<(Status, Duration)> {
+async fn probe_status(z: &zenoh::Session, vid: &str, timeout: Duration) -> Option<(Status, Duration)> {
     let t0 = Instant::now();
     let replies = z.get(keys::status(vid).key).timeout(timeout).await.ok()?;
     let reply = replies.recv_async().await.ok()?;
@@ -221,10 +209,7 @@ pub async fn run(mut opts: StationOptions) -> anyhow::Result<StationSummary> {
         if let Some(v) = found {
             break v;
         }
-        if opts
-            .duration_s
-            .is_some_and(|d| start.elapsed().as_secs_f64() >= d)
-        {
+        if opts.duration_s.is_some_and(|d| start.elapsed().as_secs_f64() >= d) {
             return Err(anyhow!(
                 "no vehicle discovered within {:?} s",
                 opts.duration_s.unwrap_or_default()
@@ -341,10 +326,7 @@ pub async fn run(mut opts: StationOptions) -> anyhow::Result<StationSummary> {
         if opts.send_without_grant {
             if let Some(input) = opts.input.as_mut() {
                 unauth_seq += 1;
-                let i = input.sample(
-                    discovered.elapsed().as_secs_f64(),
-                    state.as_ref().map(|(s, _)| s),
-                );
+                let i = input.sample(discovered.elapsed().as_secs_f64(), state.as_ref().map(|(s, _)| s));
                 let cmd = DriveCommand {
                     header: Some(header(&tid, wall_ns())),
                     grant_token: 0,
@@ -389,17 +371,7 @@ pub async fn run(mut opts: StationOptions) -> anyhow::Result<StationSummary> {
             Control::Held { token, seq, since } => {
                 let held_s = since.elapsed().as_secs_f64();
                 if release || opts.release_after_s.is_some_and(|r| held_s >= r) {
-                    match grant_request(
-                        &z,
-                        &vid,
-                        &tid,
-                        Action::Release,
-                        *token,
-                        opts.resume_autonomy,
-                        timeout,
-                    )
-                    .await
-                    {
+                    match grant_request(&z, &vid, &tid, Action::Release, *token, opts.resume_autonomy, timeout).await {
                         Ok(r) if r.reason.is_empty() => {
                             info!(vehicle = %vid, mode = mode_name(r.mode), "control released")
                         }

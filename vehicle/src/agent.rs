@@ -143,7 +143,10 @@ pub async fn run(opts: AgentOptions) -> anyhow::Result<RunSummary> {
             .callback(move |query| {
                 let now_s = clock.elapsed().as_secs_f64();
                 let decoded = match query.payload() {
-                    Some(p) => codec::decode::<GrantRequest>(&p.to_bytes(), query.encoding().map(session::encoding_str).as_deref()),
+                    Some(p) => codec::decode::<GrantRequest>(
+                        &p.to_bytes(),
+                        query.encoding().map(session::encoding_str).as_deref(),
+                    ),
                     None => Err(codec::DecodeError::Malformed("empty grant request".into())),
                 };
                 let mut reply = {
@@ -153,7 +156,12 @@ pub async fn run(opts: AgentOptions) -> anyhow::Result<RunSummary> {
                             let out = c.on_grant_request(now_s, &req);
                             let tower = req.header.map(|h| h.source_id).unwrap_or_default();
                             match &out.refusal {
-                                None => info!(tower, action = req.action, mode = mode_name(out.reply.mode), "grant request served"),
+                                None => info!(
+                                    tower,
+                                    action = req.action,
+                                    mode = mode_name(out.reply.mode),
+                                    "grant request served"
+                                ),
                                 Some(r) => info!(tower, action = req.action, reason = %r, "grant request refused"),
                             }
                             out.reply
@@ -233,8 +241,8 @@ pub async fn run(opts: AgentOptions) -> anyhow::Result<RunSummary> {
             }
             c.step(now, dt);
             let stamp = wall_ns();
-            let state = (n % state_every == 0).then(|| c.state_msg(stamp));
-            let diag = (n % diag_every == 0).then(|| c.diagnostics_msg(stamp));
+            let state = n.is_multiple_of(state_every).then(|| c.state_msg(stamp));
+            let diag = n.is_multiple_of(diag_every).then(|| c.diagnostics_msg(stamp));
             (state, diag, c.goal_reached(), c.mode())
         };
         last = now;
@@ -302,11 +310,7 @@ fn summarise(c: &VehicleCore, vid: &str, duration_s: f64) -> RunSummary {
             .filter(|c| c.count > 0)
             .map(|c| (c.name.clone(), c.count))
             .collect(),
-        decode_errors: d
-            .decode_errors
-            .iter()
-            .map(|c| (c.name.clone(), c.count))
-            .collect(),
+        decode_errors: d.decode_errors.iter().map(|c| (c.name.clone(), c.count)).collect(),
         command_latency_p50_ms: lat.p50_ms,
         command_latency_p99_ms: lat.p99_ms,
         command_latency_max_ms: lat.max_ms,

@@ -58,8 +58,7 @@ impl VehicleConfig {
             field: field.to_owned(),
             message,
         };
-        tandem_common::keys::validate_id(&c.agent.id)
-            .map_err(|e| field("agent.id", e.to_string()))?;
+        tandem_common::keys::validate_id(&c.agent.id).map_err(|e| field("agent.id", e.to_string()))?;
         for (name, hz) in [
             ("agent.physics_hz", c.agent.physics_hz),
             ("agent.state_hz", c.agent.state_hz),
@@ -76,9 +75,7 @@ impl VehicleConfig {
                 "must be below core.deadman.deadman_ms".into(),
             ));
         }
-        if c.core.safe_stop_decel_mps2 <= 0.0
-            || c.core.safe_stop_decel_mps2 > c.core.vehicle.max_decel_mps2
-        {
+        if c.core.safe_stop_decel_mps2 <= 0.0 || c.core.safe_stop_decel_mps2 > c.core.vehicle.max_decel_mps2 {
             return Err(field(
                 "core.safe_stop_decel_mps2",
                 "must be in (0, core.vehicle.max_decel_mps2]".into(),
@@ -114,12 +111,8 @@ mod tests {
     fn override_and_validation_name_the_field() {
         let c = VehicleConfig::load(&shipped(), &["core.deadman.deadman_ms=800".into()]).unwrap();
         assert_eq!(c.core.deadman.deadman_ms, 800);
-        let e =
-            VehicleConfig::load(&shipped(), &["core.deadman.deadman_ms=100".into()]).unwrap_err();
-        assert!(
-            e.to_string().contains("core.deadman.degrade_after_ms"),
-            "{e}"
-        );
+        let e = VehicleConfig::load(&shipped(), &["core.deadman.deadman_ms=100".into()]).unwrap_err();
+        assert!(e.to_string().contains("core.deadman.degrade_after_ms"), "{e}");
         let e = VehicleConfig::load(&shipped(), &["agent.id=a/b".into()]).unwrap_err();
         assert!(
             e.to_string().contains("agent.id") && e.to_string().contains("vehicle.toml"),

@@ -9,15 +9,14 @@ use crate::control::{ActuatorCommand, PathTracker, TrackerParams};
 use crate::modes::ModeMachine;
 use crate::sim::{BicycleParams, KinematicBicycle};
 use crate::teleop::{
-    CommandLimits, CommandValidator, Deadman, DeadmanParams, GrantManager, Refusal, RejectReason,
-    Stage, ValidCommand,
+    CommandLimits, CommandValidator, Deadman, DeadmanParams, GrantManager, Refusal, RejectReason, Stage, ValidCommand,
 };
 use std::collections::BTreeMap;
 use tandem_common::codec::header;
 use tandem_common::geometry::{Polyline, Pose2};
 use tandem_common::msg::{
-    grant_request::Action, Counter, DeadmanStage, Diagnostics, DriveCommand, Gear, GrantReply,
-    GrantRequest, Mode, Pose2D, Status, VehicleState,
+    grant_request::Action, Counter, DeadmanStage, Diagnostics, DriveCommand, Gear, GrantReply, GrantRequest, Mode,
+    Pose2D, Status, VehicleState,
 };
 use tandem_common::stats::LatencyRecorder;
 
@@ -97,13 +96,7 @@ fn counters<K: ToString>(map: &BTreeMap<K, u64>) -> Vec<Counter> {
 impl VehicleCore {
     /// New core at the start of `path`, autonomous. `grant_seed` seeds the
     /// grant tokens.
-    pub fn new(
-        id: &str,
-        map_name: &str,
-        params: CoreParams,
-        path: Polyline,
-        grant_seed: u64,
-    ) -> Self {
+    pub fn new(id: &str, map_name: &str, params: CoreParams, path: Polyline, grant_seed: u64) -> Self {
         let start = Pose2 {
             p: path.point_at(0.0),
             yaw: path.heading_at(0.0),
@@ -205,10 +198,7 @@ impl VehicleCore {
         cmd: &DriveCommand,
     ) -> Result<ValidCommand, RejectReason> {
         let remote = self.mode() == Mode::Remote;
-        match self
-            .validator
-            .validate(self.grants.current(), remote, now_wall_ns, cmd)
-        {
+        match self.validator.validate(self.grants.current(), remote, now_wall_ns, cmd) {
             Ok(v) => {
                 self.actuators = ActuatorCommand {
                     steering_rad: v.steering_rad,
@@ -232,11 +222,7 @@ impl VehicleCore {
 
     /// A grant request (already decoded) at vehicle time `now_s`.
     pub fn on_grant_request(&mut self, now_s: f64, req: &GrantRequest) -> GrantOutcome {
-        let tower = req
-            .header
-            .as_ref()
-            .map(|h| h.source_id.clone())
-            .unwrap_or_default();
+        let tower = req.header.as_ref().map(|h| h.source_id.clone()).unwrap_or_default();
         let now_ms = (now_s * 1000.0) as u64;
         let result: Result<u64, Refusal> = match Action::try_from(req.action) {
             _ if tower.is_empty() => Err(Refusal::Malformed),
@@ -282,11 +268,7 @@ impl VehicleCore {
         if let Err(r) = &result {
             count(&mut self.grant_refusals, r.reason());
         }
-        let holder = self
-            .grants
-            .current()
-            .map(|g| g.holder.clone())
-            .unwrap_or_default();
+        let holder = self.grants.current().map(|g| g.holder.clone()).unwrap_or_default();
         GrantOutcome {
             reply: GrantReply {
                 header: None,
@@ -294,11 +276,7 @@ impl VehicleCore {
                 grant_token: *result.as_ref().unwrap_or(&0),
                 expiry_ms: self.params.grant_expiry_ms,
                 holder,
-                reason: result
-                    .as_ref()
-                    .err()
-                    .map(|r| r.to_string())
-                    .unwrap_or_default(),
+                reason: result.as_ref().err().map(|r| r.to_string()).unwrap_or_default(),
                 mode: self.mode() as i32,
             },
             refusal: result.err(),
@@ -325,10 +303,7 @@ impl VehicleCore {
                     self.actuators = self.safe_stop_command();
                 }
                 Stage::Degraded => {
-                    let hold = self
-                        .remote
-                        .map(|r| r.steering_rad)
-                        .unwrap_or(state.steering_rad);
+                    let hold = self.remote.map(|r| r.steering_rad).unwrap_or(state.steering_rad);
                     self.actuators = ActuatorCommand {
                         steering_rad: hold,
                         accel_mps2: self.actuators.accel_mps2.min(0.0),
@@ -338,14 +313,9 @@ impl VehicleCore {
             },
             Mode::SafeStop => self.actuators = self.safe_stop_command(),
             Mode::Autonomous | Mode::AssistanceRequested => {
-                let out = self
-                    .tracker
-                    .step(dt_s, &self.path, state.pose, state.speed_mps);
+                let out = self.tracker.step(dt_s, &self.path, state.pose, state.speed_mps);
                 self.actuators = out.command;
-                if out.at_goal
-                    && state.speed_mps <= self.params.standstill_speed_mps
-                    && !self.goal_reached
-                {
+                if out.at_goal && state.speed_mps <= self.params.standstill_speed_mps && !self.goal_reached {
                     self.goal_reached = true;
                 }
             }
@@ -357,10 +327,7 @@ impl VehicleCore {
         self.car.step(dt_s, self.actuators);
         let after = *self.car.state();
         self.distance_m += after.pose.p.dist(before);
-        self.progress_m = self
-            .path
-            .project(after.pose.p, Some((self.progress_m, 10.0)))
-            .s;
+        self.progress_m = self.path.project(after.pose.p, Some((self.progress_m, 10.0))).s;
         if self.mode() == Mode::SafeStop
             && self.standstill_t_s == 0.0
             && after.speed_mps <= self.params.standstill_speed_mps
@@ -403,11 +370,7 @@ impl VehicleCore {
             steering_rad: s.steering_rad,
             gear: Gear::Drive as i32,
             mode: self.mode() as i32,
-            grant_holder: self
-                .grants
-                .current()
-                .map(|g| g.holder.clone())
-                .unwrap_or_default(),
+            grant_holder: self.grants.current().map(|g| g.holder.clone()).unwrap_or_default(),
             route_progress_m: self.progress_m,
             route_length_m: self.path.length(),
             deadman: self.deadman_stage() as i32,
@@ -451,5 +414,286 @@ impl VehicleCore {
             standstill_t_s: self.standstill_t_s,
             t_s: self.t_s,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::VehicleConfig;
+    use crate::world::World;
+    use std::path::Path;
+    use tandem_common::geometry::Vec2;
+
+    const WALL0: u64 = 1_700_000_000_000_000_000;
+    const DT: f64 = 0.01;
+
+    fn core() -> (VehicleCore, Polyline) {
+        let cfg = VehicleConfig::load(
+            &Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/vehicle.toml"),
+            &[],
+        )
+        .unwrap();
+        let world = World::load(&cfg.world).unwrap();
+        (
+            VehicleCore::new("veh", "track", cfg.core, world.path.clone(), 7),
+            world.path,
+        )
+    }
+
+    fn wall(t: f64) -> u64 {
+        WALL0 + (t * 1e9) as u64
+    }
+
+    fn request(tower: &str, action: Action, token: u64, resume: bool) -> GrantRequest {
+        GrantRequest {
+            header: Some(header(tower, 0)),
+            action: action as i32,
+            grant_token: token,
+            resume_autonomy: resume,
+        }
+    }
+
+    fn command(tower: &str, token: u64, seq: u64, t: f64, steer: f64, accel: f64) -> DriveCommand {
+        DriveCommand {
+            header: Some(header(tower, wall(t))),
+            grant_token: token,
+            seq,
+            steering_rad: steer,
+            accel_mps2: accel,
+            gear: Gear::Drive as i32,
+        }
+    }
+
+    /// Steps from `t` for `secs`, calling `each` before every step.
+    fn run(c: &mut VehicleCore, t: &mut f64, secs: f64, mut each: impl FnMut(&mut VehicleCore, f64, u64)) {
+        let n = (secs / DT).round() as u64;
+        for i in 0..n {
+            *t += DT;
+            each(c, *t, i);
+            c.step(*t, DT);
+        }
+    }
+
+    #[test]
+    fn autonomy_drives_the_test_track_to_the_goal() {
+        let (mut c, path) = core();
+        let (mut t, mut max_lat) = (0.0, 0.0f64);
+        while !c.goal_reached() && t < 120.0 {
+            t += DT;
+            c.step(t, DT);
+            let p = c.vehicle().state().pose.p;
+            max_lat = max_lat.max(path.project(p, None).lateral.abs());
+        }
+        assert!(c.goal_reached(), "goal not reached in {t} s");
+        let mut t2 = t;
+        run(&mut c, &mut t2, 0.1, |_, _, _| {});
+        assert!(max_lat < 0.3, "max lateral error {max_lat} m");
+        let nominal = path.length() / 5.0;
+        assert!(t > nominal && t < nominal * 1.4, "took {t} s for a nominal {nominal} s");
+        let end = path.point_at(path.length());
+        assert!(
+            c.vehicle().state().pose.p.dist(end) < 1.5,
+            "stopped {} m from the end",
+            c.vehicle().state().pose.p.dist(end)
+        );
+        assert_eq!(c.vehicle().state().speed_mps, 0.0);
+        assert_eq!(c.mode(), Mode::Autonomous);
+    }
+
+    #[test]
+    fn grant_switches_to_remote_and_commands_drive() {
+        let (mut c, _) = core();
+        let mut t = 0.0;
+        let g = c.on_grant_request(t, &request("rct", Action::Acquire, 0, false));
+        assert!(g.reply.granted && g.reply.grant_token != 0);
+        assert_eq!(c.mode(), Mode::Remote);
+        let token = g.reply.grant_token;
+        run(&mut c, &mut t, 2.0, |c, t, i| {
+            if i % 2 == 0 {
+                c.on_drive_command(t, wall(t), &command("rct", token, i + 1, t, 0.1, 1.0))
+                    .unwrap();
+            }
+        });
+        let s = c.vehicle().state();
+        assert!((s.steering_rad - 0.1).abs() < 1e-9 && s.speed_mps > 1.5, "{s:?}");
+        let refused = c.on_grant_request(t, &request("other", Action::Acquire, 0, false));
+        assert_eq!(refused.refusal, Some(Refusal::HeldByOther("rct".into())));
+        assert_eq!(
+            c.on_drive_command(t, wall(t), &command("other", token, 9999, t, -0.4, 2.0)),
+            Err(RejectReason::NotGrantHolder)
+        );
+        let d = c.diagnostics_msg(0);
+        assert_eq!(d.commands_applied, 100);
+        assert_eq!(
+            d.rejected_commands
+                .iter()
+                .find(|c| c.name == "not_grant_holder")
+                .unwrap()
+                .count,
+            1
+        );
+        assert_eq!(
+            d.grant_refusals
+                .iter()
+                .find(|c| c.name == "held_by_other")
+                .unwrap()
+                .count,
+            1
+        );
+    }
+
+    #[test]
+    fn deadman_degrades_then_safe_stops_and_holds() {
+        let (mut c, _) = core();
+        let mut t = 0.0;
+        let token = c
+            .on_grant_request(t, &request("rct", Action::Acquire, 0, false))
+            .reply
+            .grant_token;
+        let mut seq = 0;
+        run(&mut c, &mut t, 2.0, |c, t, i| {
+            if i % 2 == 0 {
+                seq += 1;
+                c.on_drive_command(t, wall(t), &command("rct", token, seq, t, 0.05, 1.0))
+                    .unwrap();
+            }
+        });
+        let last_cmd = t - DT;
+        let v0 = c.vehicle().state().speed_mps;
+        // 150 ms after the last command: degraded, coasting, steering held.
+        run(&mut c, &mut t, 0.16, |_, _, _| {});
+        assert_eq!(c.mode(), Mode::Remote);
+        assert_eq!(c.state_msg(0).deadman, DeadmanStage::Degraded as i32);
+        assert!(c.actuators().accel_mps2 <= 0.0 && (c.actuators().steering_rad - 0.05).abs() < 1e-12);
+        let v1 = c.vehicle().state().speed_mps;
+        assert!(v1 <= v0 + 0.16 * 1.0 + 1e-9, "accelerated only until the degrade time");
+        run(&mut c, &mut t, 0.1, |_, _, _| {});
+        assert_eq!(c.mode(), Mode::Remote);
+        assert!(c.vehicle().state().speed_mps <= v1 + 1e-9, "no acceleration while degraded");
+        // At 500 ms: SafeStop.
+        run(&mut c, &mut t, 0.25, |_, _, _| {});
+        assert_eq!(c.mode(), Mode::SafeStop);
+        let st = c.status_msg(0);
+        let gap = st.safe_stop_t_s - last_cmd;
+        assert!((0.4999..0.52).contains(&gap), "SafeStop {gap} s after the last command");
+        // Late commands are refused while the grant is still live.
+        assert_eq!(
+            c.on_drive_command(t, wall(t), &command("rct", token, 9_999, t, 0.0, 1.0)),
+            Err(RejectReason::NotRemoteMode)
+        );
+        // Brakes at 3 m/s² to standstill and holds.
+        let v = c.vehicle().state().speed_mps;
+        run(&mut c, &mut t, 0.5, |_, _, _| {});
+        let decel = (v - c.vehicle().state().speed_mps) / 0.5;
+        assert!((decel - 3.0).abs() < 0.1, "decel {decel}");
+        run(&mut c, &mut t, 3.0, |_, _, _| {});
+        assert_eq!(c.vehicle().state().speed_mps, 0.0);
+        assert!(c.status_msg(0).standstill_t_s > 0.0);
+        assert_eq!(
+            c.on_drive_command(t, wall(t), &command("rct", token, 10_000, t, 0.0, 1.0)),
+            Err(RejectReason::NoGrant),
+            "the grant lapsed 3 s after the last command"
+        );
+        let p = c.vehicle().state().pose.p;
+        run(&mut c, &mut t, 2.0, |_, _, _| {});
+        assert_eq!(c.vehicle().state().pose.p, p, "holds");
+        assert_eq!(c.mode(), Mode::SafeStop);
+        // A new grant (same tower, restarted) takes over again.
+        let g = c.on_grant_request(t, &request("rct", Action::Acquire, 0, false));
+        assert!(g.reply.granted && g.reply.grant_token != token);
+        assert_eq!(c.mode(), Mode::Remote);
+        assert_eq!(
+            c.on_drive_command(t, wall(t), &command("rct", token, 10_001, t, 0.0, 1.0)),
+            Err(RejectReason::BadToken)
+        );
+    }
+
+    #[test]
+    fn release_to_autonomy_or_to_safe_stop_and_resume() {
+        let (mut c, _) = core();
+        let mut t = 1.0;
+        let token = c
+            .on_grant_request(t, &request("rct", Action::Acquire, 0, false))
+            .reply
+            .grant_token;
+        assert!(
+            c.on_grant_request(t, &request("rct", Action::Release, token ^ 1, true))
+                .refusal
+                == Some(Refusal::BadToken)
+        );
+        assert!(c
+            .on_grant_request(t, &request("rct", Action::Release, token, true))
+            .refusal
+            .is_none());
+        assert_eq!(c.mode(), Mode::Autonomous);
+        run(&mut c, &mut t, 1.0, |_, _, _| {});
+        assert!(c.vehicle().state().speed_mps > 0.5, "autonomy drives on");
+
+        let token = c
+            .on_grant_request(t, &request("rct", Action::Acquire, 0, false))
+            .reply
+            .grant_token;
+        c.on_grant_request(t, &request("rct", Action::Release, token, false));
+        assert_eq!(c.mode(), Mode::SafeStop);
+        assert_eq!(
+            c.on_grant_request(t, &request("", Action::ResumeAutonomy, 0, false))
+                .refusal,
+            Some(Refusal::Malformed)
+        );
+        assert!(c
+            .on_grant_request(t, &request("rct", Action::ResumeAutonomy, 0, false))
+            .refusal
+            .is_none());
+        assert_eq!(c.mode(), Mode::Autonomous);
+        assert_eq!(
+            c.on_grant_request(t, &request("rct", Action::ResumeAutonomy, 0, false))
+                .refusal,
+            Some(Refusal::NotStopped)
+        );
+        let log: Vec<_> = c.status_msg(0).mode_changes.iter().map(|m| m.reason.clone()).collect();
+        assert_eq!(
+            log,
+            [
+                "granted",
+                "released to autonomy",
+                "granted",
+                "released",
+                "autonomy resumed"
+            ]
+        );
+    }
+
+    #[test]
+    fn grant_expires_without_commands() {
+        let (mut c, _) = core();
+        let mut t = 0.0;
+        c.on_grant_request(t, &request("rct", Action::Acquire, 0, false));
+        run(&mut c, &mut t, 3.1, |_, _, _| {});
+        assert_eq!(c.mode(), Mode::SafeStop, "deadman first");
+        assert!(c.state_msg(0).grant_holder.is_empty(), "then the grant lapsed");
+        assert!(
+            c.on_grant_request(t, &request("other", Action::Acquire, 0, false))
+                .reply
+                .granted
+        );
+    }
+
+    #[test]
+    fn same_seed_same_run() {
+        let go = || {
+            let (mut c, _) = core();
+            let mut t = 0.0;
+            let token = c
+                .on_grant_request(0.0, &request("rct", Action::Acquire, 0, false))
+                .reply
+                .grant_token;
+            run(&mut c, &mut t, 1.0, |c, t, i| {
+                let _ = c.on_drive_command(t, wall(t), &command("rct", token, i + 1, t, 0.2, 0.5));
+            });
+            (token, c.vehicle().state().pose.p)
+        };
+        assert_eq!(go(), go());
+        let _ = Vec2::default();
     }
 }

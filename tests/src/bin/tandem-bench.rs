@@ -35,10 +35,7 @@ enum Cmd {
 
 fn bar(len: u64, msg: &str) -> ProgressBar {
     let b = ProgressBar::new(len);
-    b.set_style(
-        ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} ({elapsed})")
-            .expect("valid template"),
-    );
+    b.set_style(ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} ({elapsed})").expect("valid template"));
     b.set_message(msg.to_owned());
     b
 }
@@ -48,9 +45,7 @@ async fn latency(commands: u64) -> anyhow::Result<()> {
     let logs = log_dir("bench-latency");
     let _veh = spawn_vehicle(&ep, "veh-b", &[], &logs)?;
     let client = Client::connect(&ep).await?;
-    client
-        .wait_status("veh-b", Duration::from_secs(20), |_| true)
-        .await?;
+    client.wait_status("veh-b", Duration::from_secs(20), |_| true).await?;
     let script = logs.join("gentle.txt");
     // Drive slowly and straight so the route lasts the whole benchmark.
     std::fs::write(&script, "0 0.0 0.3\n3 0.0 0.0\n")?;
@@ -66,11 +61,7 @@ async fn latency(commands: u64) -> anyhow::Result<()> {
         let Some(s) = client.status("veh-b").await else {
             continue;
         };
-        let applied = s
-            .diagnostics
-            .as_ref()
-            .map(|d| d.commands_applied)
-            .unwrap_or(0);
+        let applied = s.diagnostics.as_ref().map(|d| d.commands_applied).unwrap_or(0);
         b.set_position(applied.min(commands));
         if applied >= commands {
             break s;
@@ -96,9 +87,7 @@ async fn deadman(kills: u32) -> anyhow::Result<()> {
     let logs = log_dir("bench-deadman");
     let _veh = spawn_vehicle(&ep, "veh-b", &[], &logs)?;
     let client = Client::connect(&ep).await?;
-    client
-        .wait_status("veh-b", Duration::from_secs(20), |_| true)
-        .await?;
+    client.wait_status("veh-b", Duration::from_secs(20), |_| true).await?;
     let mut to_stop = Histogram::<u64>::new(3)?;
     let mut to_still = Histogram::<u64>::new(3)?;
     let b = bar(kills as u64, "tower kills");
@@ -144,9 +133,7 @@ async fn deadman(kills: u32) -> anyhow::Result<()> {
 }
 
 fn main() -> anyhow::Result<()> {
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()?;
+    let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
     match Cli::parse().cmd {
         Cmd::Latency { commands } => rt.block_on(latency(commands)),
         Cmd::Deadman { kills } => rt.block_on(deadman(kills)),

@@ -67,10 +67,7 @@ fn main() -> anyhow::Result<()> {
         std::thread::sleep(Duration::from_millis(100));
     };
     if !veh_status.success() {
-        return Err(anyhow!(
-            "vehicle exited with {veh_status}: {}",
-            veh.stderr()
-        ));
+        return Err(anyhow!("vehicle exited with {veh_status}: {}", veh.stderr()));
     }
     if tower.wait_exit(Duration::from_secs(5)).is_none() {
         tower.terminate();
@@ -85,10 +82,7 @@ fn main() -> anyhow::Result<()> {
         v["route_length_m"].as_f64().unwrap_or(0.0),
         v["goal_reached"]
     );
-    println!(
-        "duration             {:.1} s",
-        v["duration_s"].as_f64().unwrap_or(0.0)
-    );
+    println!("duration             {:.1} s", v["duration_s"].as_f64().unwrap_or(0.0));
     println!("mode changes");
     for m in v["mode_changes"].as_array().into_iter().flatten() {
         println!("  {}", m.as_str().unwrap_or_default());

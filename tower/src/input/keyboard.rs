@@ -66,21 +66,13 @@ impl Keyboard {
                 let i = &mut g.input;
                 match k.code {
                     KeyCode::Left => {
-                        i.steering_rad =
-                            (i.steering_rad + params.steer_step_rad).min(params.max_steering_rad)
+                        i.steering_rad = (i.steering_rad + params.steer_step_rad).min(params.max_steering_rad)
                     }
                     KeyCode::Right => {
-                        i.steering_rad =
-                            (i.steering_rad - params.steer_step_rad).max(-params.max_steering_rad)
+                        i.steering_rad = (i.steering_rad - params.steer_step_rad).max(-params.max_steering_rad)
                     }
-                    KeyCode::Up => {
-                        i.accel_mps2 =
-                            (i.accel_mps2 + params.accel_step_mps2).min(params.max_accel_mps2)
-                    }
-                    KeyCode::Down => {
-                        i.accel_mps2 =
-                            (i.accel_mps2 - params.accel_step_mps2).max(-params.max_decel_mps2)
-                    }
+                    KeyCode::Up => i.accel_mps2 = (i.accel_mps2 + params.accel_step_mps2).min(params.max_accel_mps2),
+                    KeyCode::Down => i.accel_mps2 = (i.accel_mps2 - params.accel_step_mps2).max(-params.max_decel_mps2),
                     KeyCode::Char(' ') => i.accel_mps2 = -params.max_decel_mps2,
                     KeyCode::Char('c') if k.modifiers.contains(event::KeyModifiers::CONTROL) => {
                         g.requests.push(OperatorRequest::Quit);
@@ -110,12 +102,6 @@ impl InputSource for Keyboard {
     }
 
     fn requests(&mut self) -> Vec<OperatorRequest> {
-        std::mem::take(
-            &mut self
-                .shared
-                .lock()
-                .unwrap_or_else(|p| p.into_inner())
-                .requests,
-        )
+        std::mem::take(&mut self.shared.lock().unwrap_or_else(|p| p.into_inner()).requests)
     }
 }

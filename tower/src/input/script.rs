@@ -60,18 +60,12 @@ impl Script {
                 message,
             };
             if let Some(rest) = line.strip_prefix("end") {
-                end_s = rest
-                    .trim()
-                    .parse()
-                    .map_err(|_| err("expected `end <t_s>`".into()))?;
+                end_s = rest.trim().parse().map_err(|_| err("expected `end <t_s>`".into()))?;
                 continue;
             }
             let vals: Vec<f64> = line
                 .split_whitespace()
-                .map(|v| {
-                    v.parse::<f64>()
-                        .map_err(|_| err(format!("{v:?} is not a number")))
-                })
+                .map(|v| v.parse::<f64>().map_err(|_| err(format!("{v:?} is not a number"))))
                 .collect::<Result<_, _>>()?;
             let [t, steer, accel] = vals[..] else {
                 return Err(err(format!(
@@ -130,8 +124,7 @@ mod tests {
 
     #[test]
     fn holds_each_step() {
-        let mut s =
-            Script::parse("# t steer accel\n0 0 1\n2.0 0.1 0 # turn\nend 5\n", "s").unwrap();
+        let mut s = Script::parse("# t steer accel\n0 0 1\n2.0 0.1 0 # turn\nend 5\n", "s").unwrap();
         assert_eq!(s.sample(1.0, None).accel_mps2, 1.0);
         assert_eq!(s.sample(2.5, None).steering_rad, 0.1);
         assert!(!s.finished(4.9) && s.finished(5.0));
@@ -139,9 +132,7 @@ mod tests {
 
     #[test]
     fn errors_name_file_and_line() {
-        let e = Script::parse("0 0 1\n1 x 0\n", "drive.txt")
-            .unwrap_err()
-            .to_string();
+        let e = Script::parse("0 0 1\n1 x 0\n", "drive.txt").unwrap_err().to_string();
         assert!(e.starts_with("drive.txt:2:"), "{e}");
         assert!(Script::parse("1 0 0\n0.5 0 0\n", "s").is_err());
         assert!(Script::parse("1 0\n", "s").is_err());

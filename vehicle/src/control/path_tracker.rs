@@ -64,13 +64,7 @@ impl PathTracker {
     }
 
     /// Actuator targets after `dt_s` from `pose` at `speed_mps`.
-    pub fn step(
-        &mut self,
-        dt_s: f64,
-        path: &Polyline,
-        pose: Pose2,
-        speed_mps: f64,
-    ) -> TrackerOutput {
+    pub fn step(&mut self, dt_s: f64, path: &Polyline, pose: Pose2, speed_mps: f64) -> TrackerOutput {
         let out = self.pursuit.steer(path, pose, speed_mps, 0.0);
         let remaining = (out.remaining_m - self.params.goal_tolerance_m).max(0.0);
         let stop_speed = (2.0 * self.params.stop_decel_mps2 * remaining).sqrt();

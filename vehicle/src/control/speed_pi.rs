@@ -22,10 +22,7 @@ pub struct SpeedPi {
 impl SpeedPi {
     /// New controller with a zero integrator.
     pub fn new(params: SpeedPiParams) -> Self {
-        Self {
-            params,
-            integral: 0.0,
-        }
+        Self { params, integral: 0.0 }
     }
 
     /// Acceleration towards `target_mps` from `speed_mps` after `dt_s`.

@@ -98,7 +98,7 @@ impl KinematicBicycle {
         s.pose.p = s
             .pose
             .p
-            .add(Vec2::new(yaw_mid.cos(), yaw_mid.sin()).scale(v_mid * dt_s));
+            .plus(Vec2::new(yaw_mid.cos(), yaw_mid.sin()).scale(v_mid * dt_s));
         s.pose.yaw = wrap_angle(s.pose.yaw + yaw_rate * dt_s);
         s.yaw_rate_radps = yaw_rate;
         s.speed_mps = v1;

@@ -37,10 +37,7 @@ pub struct Deadman {
 impl Deadman {
     /// New, unarmed deadman.
     pub fn new(params: DeadmanParams) -> Self {
-        Self {
-            params,
-            last_s: None,
-        }
+        Self { params, last_s: None }
     }
 
     /// Parameters.

@@ -121,11 +121,7 @@ impl GrantManager {
 
     /// Drops the grant if it expired; returns it when it did.
     pub fn expire(&mut self, now_ms: u64) -> Option<Grant> {
-        if self
-            .current
-            .as_ref()
-            .is_some_and(|g| now_ms >= g.expires_at_ms)
-        {
+        if self.current.as_ref().is_some_and(|g| now_ms >= g.expires_at_ms) {
             self.current.take()
         } else {
             None
@@ -147,10 +143,7 @@ mod tests {
         let mut m = GrantManager::new(2000, 1);
         let g = m.acquire(0, "rct-a").unwrap();
         assert_ne!(g.token, 0);
-        assert_eq!(
-            m.acquire(10, "rct-b"),
-            Err(Refusal::HeldByOther("rct-a".into()))
-        );
+        assert_eq!(m.acquire(10, "rct-b"), Err(Refusal::HeldByOther("rct-a".into())));
     }
 
     #[test]

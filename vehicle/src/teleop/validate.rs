@@ -107,10 +107,7 @@ pub struct CommandValidator {
 impl CommandValidator {
     /// New validator.
     pub fn new(limits: CommandLimits) -> Self {
-        Self {
-            limits,
-            last_seq: None,
-        }
+        Self { limits, last_seq: None }
     }
 
     /// Limits in force.
@@ -227,10 +224,7 @@ mod tests {
     #[test]
     fn every_rejection_reason() {
         let mut v = CommandValidator::new(limits());
-        assert_eq!(
-            v.validate(None, true, NOW, &cmd(1)),
-            Err(RejectReason::NoGrant)
-        );
+        assert_eq!(v.validate(None, true, NOW, &cmd(1)), Err(RejectReason::NoGrant));
 
         let mut c = cmd(1);
         c.header.as_mut().unwrap().source_id = "intruder".into();
