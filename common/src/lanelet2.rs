@@ -417,19 +417,35 @@ mod tests {
         assert_eq!(m.area_count, 76);
         assert_eq!(m.regulatory_element_count, 9);
         let o = m.origin.expect("a lat/lon map has a projection origin");
-        assert!((o.lat_deg - 49.0).abs() < 0.01 && (o.lon_deg - 8.42).abs() < 0.01, "{o:?}");
+        assert!(
+            (o.lat_deg - 49.0).abs() < 0.01 && (o.lon_deg - 8.42).abs() < 0.01,
+            "{o:?}"
+        );
         // Projected to metres around the origin: the map spans a few hundred metres.
         for l in m.lanelets.values() {
             for p in l.left.iter().chain(&l.right) {
-                assert!(p.x.is_finite() && p.y.is_finite() && p.x.abs() < 3500.0 && p.y.abs() < 1100.0, "lanelet {}: {p:?}", l.id);
+                assert!(
+                    p.x.is_finite() && p.y.is_finite() && p.x.abs() < 3500.0 && p.y.abs() < 1100.0,
+                    "lanelet {}: {p:?}",
+                    l.id
+                );
             }
             // Bounds oriented alike: matching ends closer than crossed ends.
             let (l0, l1, r0, r1) = (l.left[0], *l.left.last().unwrap(), l.right[0], *l.right.last().unwrap());
-            assert!(l0.dist(r0) + l1.dist(r1) <= l0.dist(r1) + l1.dist(r0) + 1e-9, "lanelet {} bounds opposed", l.id);
+            assert!(
+                l0.dist(r0) + l1.dist(r1) <= l0.dist(r1) + l1.dist(r0) + 1e-9,
+                "lanelet {} bounds opposed",
+                l.id
+            );
         }
         let route = m.longest_route();
         let path = m.reference_path(&route).unwrap();
-        assert!(route.len() > 10 && path.length() > 300.0, "{} lanelets, {} m", route.len(), path.length());
+        assert!(
+            route.len() > 10 && path.length() > 300.0,
+            "{} lanelets, {} m",
+            route.len(),
+            path.length()
+        );
         // Successive lanelets join: the reference path has no gaps.
         for w in path.points().windows(2) {
             assert!(w[0].dist(w[1]) < 5.0, "gap {} m", w[0].dist(w[1]));

@@ -192,7 +192,7 @@ async fn second_tower_without_the_grant_cannot_move_the_vehicle() {
             "--script",
             script.to_str().unwrap(),
             "--duration-s",
-            "4",
+            "6",
         ],
         &logs,
     )

@@ -570,7 +570,10 @@ mod tests {
         assert!(v1 <= v0 + 0.16 * 1.0 + 1e-9, "accelerated only until the degrade time");
         run(&mut c, &mut t, 0.1, |_, _, _| {});
         assert_eq!(c.mode(), Mode::Remote);
-        assert!(c.vehicle().state().speed_mps <= v1 + 1e-9, "no acceleration while degraded");
+        assert!(
+            c.vehicle().state().speed_mps <= v1 + 1e-9,
+            "no acceleration while degraded"
+        );
         // At 500 ms: SafeStop.
         run(&mut c, &mut t, 0.25, |_, _, _| {});
         assert_eq!(c.mode(), Mode::SafeStop);

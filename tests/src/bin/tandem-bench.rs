@@ -40,7 +40,40 @@ fn bar(len: u64, msg: &str) -> ProgressBar {
     b
 }
 
+/// Measures how late a 10 ms sleep wakes up on this machine while the
+/// benchmark runs: the scheduling floor under every latency figure.
+fn start_stall_probe(stop: std::sync::Arc<std::sync::atomic::AtomicBool>) -> std::thread::JoinHandle<Histogram<u64>> {
+    std::thread::spawn(move || {
+        let mut h = Histogram::<u64>::new_with_bounds(1, 10_000_000, 3).expect("valid bounds");
+        while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+            let t = std::time::Instant::now();
+            std::thread::sleep(Duration::from_millis(10));
+            let over_us = t.elapsed().as_micros().saturating_sub(10_000) as u64;
+            h.saturating_record(over_us.max(1));
+        }
+        h
+    })
+}
+
+fn report_stalls(h: &Histogram<u64>) {
+    let late = h
+        .iter_recorded()
+        .filter(|v| v.value_iterated_to() > 5_000)
+        .map(|v| v.count_at_value())
+        .sum::<u64>();
+    println!(
+        "host scheduling during the run: a 10 ms sleep overslept p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms; {:.2} % of {} sleeps late by > 5 ms",
+        h.value_at_quantile(0.5) as f64 / 1000.0,
+        h.value_at_quantile(0.99) as f64 / 1000.0,
+        h.max() as f64 / 1000.0,
+        100.0 * late as f64 / h.len().max(1) as f64,
+        h.len()
+    );
+}
+
 async fn latency(commands: u64) -> anyhow::Result<()> {
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let probe = start_stall_probe(stop.clone());
     let ep = Endpoints::new();
     let logs = log_dir("bench-latency");
     let _veh = spawn_vehicle(&ep, "veh-b", &[], &logs)?;
@@ -79,10 +112,18 @@ async fn latency(commands: u64) -> anyhow::Result<()> {
         "command latency over {} commands (tower send → vehicle actuators, loopback): p50 {:.3} ms  p99 {:.3} ms  max {:.3} ms; rejected {rejected}",
         l.count, l.p50_ms, l.p99_ms, l.max_ms
     );
+    println!(
+        "vehicle physics-loop deadline misses during the run: {}",
+        d.deadline_misses
+    );
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    report_stalls(&probe.join().map_err(|_| anyhow!("stall probe panicked"))?);
     Ok(())
 }
 
 async fn deadman(kills: u32) -> anyhow::Result<()> {
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let probe = start_stall_probe(stop.clone());
     let ep = Endpoints::new();
     let logs = log_dir("bench-deadman");
     let _veh = spawn_vehicle(&ep, "veh-b", &[], &logs)?;
@@ -129,6 +170,8 @@ async fn deadman(kills: u32) -> anyhow::Result<()> {
         ms(&to_still, 0.5),
         to_still.max() as f64 / 1000.0
     );
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    report_stalls(&probe.join().map_err(|_| anyhow!("stall probe panicked"))?);
     Ok(())
 }
 
