@@ -84,6 +84,8 @@ pub struct Proc {
     /// Name for messages.
     pub name: String,
     child: Child,
+    /// The child's stdin when started with [`Proc::spawn_in_terminal`].
+    pub stdin: Option<std::process::ChildStdin>,
     /// File receiving stdout.
     pub stdout_path: PathBuf,
     /// File receiving stderr.
@@ -95,6 +97,35 @@ pub struct Proc {
 impl Proc {
     /// Starts `bin` with `args` in the repository root, output into `log_dir`.
     pub fn spawn(name: &str, bin: &Path, args: &[String], log_dir: &Path) -> anyhow::Result<Self> {
+        Self::start(name, bin, args, log_dir, Stdio::null())
+    }
+
+    /// Starts `bin` inside a pseudo-terminal (util-linux `script`), so that
+    /// raw-mode keyboard input can be typed into [`Proc::stdin`]. Everything
+    /// the program prints (stdout and stderr) lands in `stdout_path`.
+    pub fn spawn_in_terminal(name: &str, bin: &Path, args: &[String], log_dir: &Path) -> anyhow::Result<Self> {
+        let cmd = std::iter::once(bin.display().to_string())
+            .chain(args.iter().cloned())
+            .map(|a| format!("'{}'", a.replace('\'', "'\\''")))
+            .collect::<Vec<_>>()
+            .join(" ");
+        let script = PathBuf::from("/usr/bin/script");
+        let args = ["-qfec".to_string(), cmd, "/dev/null".to_string()];
+        let mut p = Self::start(name, &script, &args, log_dir, Stdio::piped())?;
+        p.stdin = p.child.stdin.take();
+        Ok(p)
+    }
+
+    /// Types `keys` into the terminal.
+    pub fn type_keys(&mut self, keys: &str) -> anyhow::Result<()> {
+        use std::io::Write;
+        let stdin = self.stdin.as_mut().context("process has no terminal input")?;
+        stdin.write_all(keys.as_bytes())?;
+        stdin.flush()?;
+        Ok(())
+    }
+
+    fn start(name: &str, bin: &Path, args: &[String], log_dir: &Path, stdin: Stdio) -> anyhow::Result<Self> {
         std::fs::create_dir_all(log_dir)?;
         let stdout_path = log_dir.join(format!("{name}.stdout"));
         let stderr_path = log_dir.join(format!("{name}.stderr"));
@@ -105,7 +136,7 @@ impl Proc {
                 "RUST_LOG",
                 std::env::var("TANDEM_CHILD_LOG").unwrap_or_else(|_| "info,zenoh=warn".into()),
             )
-            .stdin(Stdio::null())
+            .stdin(stdin)
             .stdout(std::fs::File::create(&stdout_path)?)
             .stderr(std::fs::File::create(&stderr_path)?)
             .spawn()
@@ -113,6 +144,7 @@ impl Proc {
         Ok(Self {
             name: name.to_owned(),
             child,
+            stdin: None,
             stdout_path,
             stderr_path,
             started: Instant::now(),
@@ -170,6 +202,18 @@ impl Proc {
             .and_then(|j| serde_json::from_str(j).ok())
     }
 
+    /// Waits until `needle` appears in stdout; returns the time since start.
+    pub fn wait_for_stdout(&self, needle: &str, timeout: Duration) -> Option<Duration> {
+        let deadline = Instant::now() + timeout;
+        while Instant::now() < deadline {
+            if self.stdout().contains(needle) {
+                return Some(self.started.elapsed());
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        None
+    }
+
     /// Waits until `needle` appears in stderr; returns the time since start.
     pub fn wait_for_log(&self, needle: &str, timeout: Duration) -> Option<Duration> {
         let deadline = Instant::now() + timeout;
@@ -219,6 +263,15 @@ pub fn spawn_vehicle(ep: &Endpoints, vid: &str, extra: &[&str], logs: &Path) -> 
 
 /// Starts `tower run` connecting to the vehicle at `ep`.
 pub fn spawn_tower(ep: &Endpoints, tid: &str, extra: &[&str], logs: &Path) -> anyhow::Result<Proc> {
+    Proc::spawn(tid, &bin_path("tower")?, &tower_args(ep, tid, extra), logs)
+}
+
+/// Starts `tower run` in a pseudo-terminal, for keyboard driving.
+pub fn spawn_tower_in_terminal(ep: &Endpoints, tid: &str, extra: &[&str], logs: &Path) -> anyhow::Result<Proc> {
+    Proc::spawn_in_terminal(tid, &bin_path("tower")?, &tower_args(ep, tid, extra), logs)
+}
+
+fn tower_args(ep: &Endpoints, tid: &str, extra: &[&str]) -> Vec<String> {
     let mut args: Vec<String> = vec![
         "run".into(),
         "--config".into(),
@@ -233,7 +286,7 @@ pub fn spawn_tower(ep: &Endpoints, tid: &str, extra: &[&str], logs: &Path) -> an
         args.push(e);
     }
     args.extend(extra.iter().map(|s| s.to_string()));
-    Proc::spawn(tid, &bin_path("tower")?, &args, logs)
+    args
 }
 
 /// The harness's own Zenoh peer, connected to the vehicle.

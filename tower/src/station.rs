@@ -371,7 +371,9 @@ pub async fn run(mut opts: StationOptions) -> anyhow::Result<StationSummary> {
             Control::Held { token, seq, since } => {
                 let held_s = since.elapsed().as_secs_f64();
                 if release || opts.release_after_s.is_some_and(|r| held_s >= r) {
-                    match grant_request(&z, &vid, &tid, Action::Release, *token, opts.resume_autonomy, timeout).await {
+                    // The keyboard's release key always hands back to autonomy.
+                    let resume = release || opts.resume_autonomy;
+                    match grant_request(&z, &vid, &tid, Action::Release, *token, resume, timeout).await {
                         Ok(r) if r.reason.is_empty() => {
                             info!(vehicle = %vid, mode = mode_name(r.mode), "control released")
                         }

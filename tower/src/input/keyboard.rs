@@ -62,6 +62,7 @@ impl Keyboard {
                 if k.kind == KeyEventKind::Release {
                     continue;
                 }
+                tracing::debug!(key = ?k.code, modifiers = ?k.modifiers, "key");
                 let mut g = s.lock().unwrap_or_else(|p| p.into_inner());
                 let i = &mut g.input;
                 match k.code {
@@ -81,7 +82,8 @@ impl Keyboard {
                     KeyCode::Char('c') => i.steering_rad = 0.0,
                     KeyCode::Char('g') => g.requests.push(OperatorRequest::Acquire),
                     KeyCode::Char('r') => g.requests.push(OperatorRequest::ReleaseToAutonomy),
-                    KeyCode::Char('q') | KeyCode::Esc => {
+                    // Not Esc: a split arrow-key sequence would read as Esc and quit mid-drive.
+                    KeyCode::Char('q') => {
                         g.requests.push(OperatorRequest::Quit);
                         break;
                     }
