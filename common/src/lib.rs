@@ -9,6 +9,7 @@
 //! - [`geometry`], [`lanelet2`], [`tracking`]: pure geometry, the Lanelet2 map
 //!   loader and the pure-pursuit path follower used by vehicle and tower.
 //! - [`stats`]: latency summaries.
+pub mod cli;
 pub mod codec;
 pub mod config;
 pub mod geometry;

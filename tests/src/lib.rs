@@ -364,6 +364,17 @@ impl Client {
     }
 }
 
+/// Starts a vehicle on fresh ports and a harness client connected to it,
+/// and waits until the vehicle answers its status queryable.
+pub async fn vehicle_with_client(test: &str, vid: &str) -> anyhow::Result<(Endpoints, PathBuf, Proc, Client)> {
+    let ep = Endpoints::new();
+    let logs = log_dir(test);
+    let veh = spawn_vehicle(&ep, vid, &[], &logs)?;
+    let client = Client::connect(&ep).await?;
+    client.wait_status(vid, Duration::from_secs(20), |_| true).await?;
+    Ok((ep, logs, veh, client))
+}
+
 /// A rejection counter from a status snapshot.
 pub fn rejected(s: &Status, reason: &str) -> u64 {
     s.diagnostics

@@ -9,14 +9,7 @@ const LEFT: &str = "\x1b[D";
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn keyboard_takes_control_drives_brakes_and_hands_back() {
-    let ep = Endpoints::new();
-    let logs = log_dir("keyboard");
-    let _veh = spawn_vehicle(&ep, "veh-kb", &[], &logs).unwrap();
-    let client = Client::connect(&ep).await.unwrap();
-    client
-        .wait_status("veh-kb", Duration::from_secs(20), |_| true)
-        .await
-        .unwrap();
+    let (ep, logs, _veh, client) = vehicle_with_client("keyboard", "veh-kb").await.unwrap();
     let mut tower = spawn_tower_in_terminal(&ep, "rct-kb", &["--input", "keyboard"], &logs).unwrap();
     assert!(
         tower.wait_for_stdout("keys:", Duration::from_secs(10)).is_some(),

@@ -16,14 +16,7 @@ fn holder(s: &Status) -> String {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn tower_discovers_vehicle_in_under_2_s() {
-    let ep = Endpoints::new();
-    let logs = log_dir("discovery");
-    let _veh = spawn_vehicle(&ep, "veh-d", &[], &logs).unwrap();
-    let client = Client::connect(&ep).await.unwrap();
-    client
-        .wait_status("veh-d", Duration::from_secs(20), |_| true)
-        .await
-        .unwrap();
+    let (ep, logs, _veh, _client) = vehicle_with_client("discovery", "veh-d").await.unwrap();
     let mut tower = spawn_tower(&ep, "rct-d", &["--duration-s", "3"], &logs).unwrap();
     let seen = tower.wait_for_log("vehicle discovered", Duration::from_secs(5));
     assert!(

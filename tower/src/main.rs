@@ -2,6 +2,7 @@
 use anyhow::Context;
 use clap::{Parser, Subcommand, ValueEnum};
 use std::path::PathBuf;
+use tandem_common::cli::{init_logging, ConfigArgs};
 use tandem_common::lanelet2::LaneletMap;
 use tandem_tower::config::TowerConfig;
 use tandem_tower::input::keyboard::{Keyboard, HELP};
@@ -33,24 +34,8 @@ enum InputKind {
 enum Cmd {
     /// Run the station.
     Run {
-        /// Tower configuration.
-        #[arg(long, default_value = "config/tower.toml")]
-        config: PathBuf,
-        /// Override a configuration field: `section.field=value` (repeatable).
-        #[arg(long = "set", value_name = "KEY=VALUE")]
-        overrides: Vec<String>,
-        /// Tower id (overrides station.id).
-        #[arg(long)]
-        id: Option<String>,
-        /// Zenoh JSON5 configuration (overrides station.zenoh_config).
-        #[arg(long)]
-        zenoh_config: Option<PathBuf>,
-        /// Zenoh connect endpoint, e.g. `udp/127.0.0.1:7447` (repeatable; replaces the file's).
-        #[arg(long)]
-        connect: Vec<String>,
-        /// Zenoh listen endpoint (repeatable; replaces the file's).
-        #[arg(long)]
-        listen: Vec<String>,
+        #[command(flatten)]
+        common: ConfigArgs,
         /// Vehicle to drive (default: the first discovered).
         #[arg(long)]
         vehicle: Option<String>,
@@ -80,26 +65,13 @@ enum Cmd {
         /// that the vehicle rejects them.
         #[arg(long)]
         send_without_grant: bool,
-        /// Also write the run summary as JSON to this file.
-        #[arg(long)]
-        summary_json: Option<PathBuf>,
     },
 }
 
 fn main() -> anyhow::Result<()> {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info,zenoh=warn".into()),
-        )
-        .with_writer(std::io::stderr)
-        .init();
+    init_logging();
     let Cmd::Run {
-        config,
-        mut overrides,
-        id,
-        zenoh_config,
-        connect,
-        listen,
+        common,
         vehicle,
         input,
         script,
@@ -109,14 +81,11 @@ fn main() -> anyhow::Result<()> {
         exit_after_release,
         duration_s,
         send_without_grant,
-        summary_json,
     } = Cli::parse().cmd;
-    if let Some(id) = id {
-        overrides.push(format!("station.id=\"{id}\""));
-    }
-    let mut cfg = TowerConfig::load(&config, &overrides)?;
-    if let Some(z) = zenoh_config {
-        cfg.station.zenoh_config = z;
+    let path = common.config_path("config/tower.toml");
+    let mut cfg = TowerConfig::load(&path, &common.overrides_with_id("station.id"))?;
+    if let Some(z) = &common.zenoh_config {
+        cfg.station.zenoh_config = z.clone();
     }
     let mut line_end = "\n";
     let source: Option<Box<dyn InputSource>> = match input {
@@ -150,8 +119,8 @@ fn main() -> anyhow::Result<()> {
     let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
     let summary = rt.block_on(station::run(StationOptions {
         config: cfg,
-        connect,
-        listen,
+        connect: common.connect.clone(),
+        listen: common.listen.clone(),
         vehicle,
         input: source,
         acquire_after_s,
@@ -165,8 +134,8 @@ fn main() -> anyhow::Result<()> {
     }))?;
     let json = serde_json::to_string(&summary)?;
     print!("SUMMARY {json}{line_end}");
-    if let Some(p) = summary_json {
-        std::fs::write(&p, &json).with_context(|| format!("writing {}", p.display()))?;
+    if let Some(p) = &common.summary_json {
+        std::fs::write(p, &json).with_context(|| format!("writing {}", p.display()))?;
     }
     Ok(())
 }
