@@ -2,17 +2,25 @@
 //! generates the Rust types with prost.
 use std::path::PathBuf;
 
-/// Reference data tests need; absent data turns those tests into ignored
+/// Reference data the tests use (`../shared/data` next to the project, or
+/// `$TANDEM_SHARED_DATA`). Absent data turns those tests into ignored
 /// (skipped) ones with the reason, instead of passing silently.
-const SHARED_MAP: &str = "../../shared/data/maps/lanelet2_mapping_example.osm";
+fn shared_data() {
+    println!("cargo::rustc-check-cfg=cfg(shared_data)");
+    println!("cargo:rerun-if-env-changed=TANDEM_SHARED_DATA");
+    let dir = std::env::var_os("TANDEM_SHARED_DATA")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from("../../shared/data"));
+    let map = dir.join("maps/lanelet2_mapping_example.osm");
+    println!("cargo:rerun-if-changed={}", map.display());
+    if let Ok(abs) = map.canonicalize() {
+        println!("cargo:rustc-cfg=shared_data");
+        println!("cargo:rustc-env=TANDEM_SHARED_MAP={}", abs.display());
+    }
+}
 
 fn main() {
-    println!("cargo::rustc-check-cfg=cfg(shared_data)");
-    println!("cargo:rerun-if-changed={SHARED_MAP}");
-    if std::path::Path::new(SHARED_MAP).exists() {
-        println!("cargo:rustc-cfg=shared_data");
-    }
-
+    shared_data();
     let proto_dir = PathBuf::from("proto");
     let files = ["proto/tandem/v1/tandem.proto"];
     for f in &files {

@@ -5,8 +5,8 @@ set -euo pipefail
 need=()
 have() { dpkg-query -W -f='${Status}' "$1" 2>/dev/null | grep -q "install ok installed"; }
 # build: a C toolchain for -sys crates; tests: python3 with venv for the
-# independent client, iproute2 for later link-emulation tests.
-for p in build-essential pkg-config python3 python3-venv python3-pip; do
+# independent client; fonts-dejavu-core for the labels of plots.
+for p in build-essential pkg-config python3 python3-venv python3-pip fonts-dejavu-core; do
   have "$p" || need+=("$p")
 done
 # A Python from elsewhere (pyenv) that already has venv is fine too.

@@ -409,10 +409,16 @@ mod tests {
     }
 
     #[test]
-    #[cfg_attr(not(shared_data), ignore = "needs ../shared/data/maps/lanelet2_mapping_example.osm")]
+    #[cfg_attr(
+        not(shared_data),
+        ignore = "needs ../shared/data/maps/lanelet2_mapping_example.osm (or $TANDEM_SHARED_DATA)"
+    )]
     fn loads_the_lanelet2_mapping_example() {
-        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/maps/lanelet2_mapping_example.osm");
-        let m = LaneletMap::load(&path, None).unwrap();
+        #[cfg(shared_data)]
+        let path = Path::new(env!("TANDEM_SHARED_MAP"));
+        #[cfg(not(shared_data))]
+        let path = Path::new("absent");
+        let m = LaneletMap::load(path, None).unwrap();
         assert_eq!(m.lanelets.len(), 371);
         assert_eq!(m.area_count, 76);
         assert_eq!(m.regulatory_element_count, 9);

@@ -1,6 +1,8 @@
 //! Harness for end-to-end tests, the demo and the benchmarks: starts the real
 //! `vehicle` and `tower` binaries as processes on loopback with unique ports,
 //! and talks to them through a Zenoh session of its own.
+pub mod plot;
+
 use anyhow::{anyhow, Context};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};

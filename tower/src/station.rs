@@ -150,6 +150,11 @@ pub async fn run(mut opts: StationOptions) -> anyhow::Result<StationSummary> {
     let tid = cfg.station.id.clone();
     let start = Instant::now();
     let zcfg = session::zenoh_config(&cfg.station.zenoh_config, &opts.listen, &opts.connect)?;
+    info!(
+        config = %cfg.station.zenoh_config.display(),
+        connect = ?opts.connect,
+        "opening the Zenoh session (waits for the reliable link to the vehicle)"
+    );
     let z = zenoh::open(zcfg)
         .await
         .map_err(|e| anyhow!("opening the Zenoh session: {e}"))?;

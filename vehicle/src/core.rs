@@ -478,13 +478,15 @@ mod tests {
     #[test]
     fn autonomy_drives_the_test_track_to_the_goal() {
         let (mut c, path) = core();
-        let (mut t, mut max_lat) = (0.0, 0.0f64);
+        let (mut t, mut max_lat, mut max_v) = (0.0, 0.0f64, 0.0f64);
         while !c.goal_reached() && t < 120.0 {
             t += DT;
             c.step(t, DT);
             let p = c.vehicle().state().pose.p;
             max_lat = max_lat.max(path.project(p, None).lateral.abs());
+            max_v = max_v.max(c.vehicle().state().speed_mps);
         }
+        assert!(max_v < 5.0 * 1.05, "speed overshoot to {max_v} m/s");
         assert!(c.goal_reached(), "goal not reached in {t} s");
         let mut t2 = t;
         run(&mut c, &mut t2, 0.1, |_, _, _| {});

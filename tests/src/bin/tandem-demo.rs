@@ -5,12 +5,23 @@
 use anyhow::{anyhow, Context};
 use std::io::Write;
 use std::time::{Duration, Instant};
-use tandem_tests::{log_dir, spawn_tower, spawn_vehicle, Endpoints};
+use tandem_common::geometry::Vec2;
+use tandem_common::lanelet2::LaneletMap;
+use tandem_common::msg::mode_name;
+use tandem_tests::plot::{plot_run, Sample};
+use tandem_tests::{log_dir, repo_root, spawn_tower, spawn_vehicle, Client, Endpoints};
 
 const ACQUIRE_AFTER_S: &str = "4";
 const RELEASE_AFTER_S: &str = "14";
 
 fn main() -> anyhow::Result<()> {
+    tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()?
+        .block_on(demo())
+}
+
+async fn demo() -> anyhow::Result<()> {
     let ep = Endpoints::new();
     let logs = log_dir("demo");
     println!(
@@ -37,6 +48,10 @@ fn main() -> anyhow::Result<()> {
         ],
         &logs,
     )?;
+    let client = Client::connect(&ep).await?;
+    let mut states = client.states("veh-1").await?;
+    let mut samples: Vec<Sample> = Vec::new();
+    let mut last_line = Instant::now();
     let start = Instant::now();
     let mut printed = 0;
     let mut tower_done = None;
@@ -55,6 +70,27 @@ fn main() -> anyhow::Result<()> {
                 println!("-- tower released control and left; the vehicle drives on autonomously");
             }
         }
+        while let Ok((st, _)) = states.try_recv() {
+            let p = st.pose.unwrap_or_default();
+            samples.push(Sample {
+                t_s: st.t_s,
+                p: Vec2::new(p.x_m, p.y_m),
+                speed_mps: st.speed_mps,
+                mode: st.mode,
+            });
+        }
+        if tower_done.is_some() && last_line.elapsed() >= Duration::from_secs(1) {
+            if let Some(s) = samples.last() {
+                println!(
+                    "[demo] veh-1: {:<10} {:5.2} m/s  x {:7.2} y {:7.2}",
+                    mode_name(s.mode),
+                    s.speed_mps,
+                    s.p.x,
+                    s.p.y
+                );
+            }
+            last_line = Instant::now();
+        }
         if let Some(s) = veh.try_wait() {
             break s;
         }
@@ -64,7 +100,7 @@ fn main() -> anyhow::Result<()> {
                 logs.display()
             ));
         }
-        std::thread::sleep(Duration::from_millis(100));
+        tokio::time::sleep(Duration::from_millis(100)).await;
     };
     if !veh_status.success() {
         return Err(anyhow!("vehicle exited with {veh_status}: {}", veh.stderr()));
@@ -107,6 +143,25 @@ fn main() -> anyhow::Result<()> {
     println!(
         "discovery            {:.0} ms after the tower started",
         t["discovery_ms"].as_f64().unwrap_or(0.0)
+    );
+    let map = LaneletMap::load(&repo_root().join("config/maps/tandem_test_track.osm"), None)?;
+    let bounds: Vec<Vec<Vec2>> = map
+        .lanelets
+        .values()
+        .flat_map(|l| [l.left.clone(), l.right.clone()])
+        .collect();
+    std::fs::create_dir_all(repo_root().join("reports"))?;
+    let png = repo_root().join("reports/demo.png");
+    plot_run(
+        &png,
+        "Tandem demo: veh-1 driven by autonomy and by rct-1's virtual operator",
+        &bounds,
+        &samples,
+    )?;
+    println!(
+        "plot                 {} ({} state samples)",
+        png.display(),
+        samples.len()
     );
     if v["goal_reached"] != serde_json::Value::Bool(true) {
         return Err(anyhow!("the vehicle stopped without reaching its goal"));
