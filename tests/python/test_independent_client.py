@@ -149,3 +149,15 @@ def test_grant_protocol_and_every_forgery_with_a_live_grant(vehicle):
     time.sleep(1.0)
     st = status(vehicle)
     assert st.state.mode == pb.MODE_SAFE_STOP
+
+
+def test_diagnostics_are_published_at_1_hz(vehicle):
+    got = []
+    sub = vehicle.declare_subscriber(f"tandem/v/{VID}/diag", lambda s: got.append(s.payload.to_bytes()))
+    time.sleep(2.6)
+    sub.undeclare()
+    assert 2 <= len(got) <= 4, f"expected 2-3 diagnostics samples in 2.6 s, got {len(got)}"
+    d = pb.Diagnostics.FromString(got[-1])
+    names = {c.name for c in d.rejected_commands}
+    assert {"no_grant", "not_grant_holder", "bad_token", "stale_sequence", "too_old", "out_of_range"} <= names
+    assert d.uptime_s > 0 and d.command_latency is not None
