@@ -71,6 +71,8 @@ pub struct StationSummary {
     pub rtt_max_ms: f64,
     /// Round-trip probes answered.
     pub rtt_samples: u64,
+    /// State samples that could not be decoded (rejected, not shown).
+    pub state_decode_errors: u64,
 }
 
 #[derive(Default)]
@@ -442,6 +444,7 @@ pub async fn run(mut opts: StationOptions) -> anyhow::Result<StationSummary> {
     summary.rtt_p99_ms = r.quantile_ms(0.99);
     summary.rtt_max_ms = r.max_ms();
     summary.rtt_samples = r.count();
+    summary.state_decode_errors = lock(&seen).decode_errors;
     z.close().await.ok();
     Ok(summary)
 }
