@@ -9,8 +9,9 @@ have() { dpkg-query -W -f='${Status}' "$1" 2>/dev/null | grep -q "install ok ins
 for p in build-essential pkg-config python3 python3-venv python3-pip fonts-dejavu-core; do
   have "$p" || need+=("$p")
 done
-# A Python from elsewhere (pyenv) that already has venv is fine too.
-if [ ${#need[@]} -gt 0 ] && command -v python3 >/dev/null && python3 -m venv --help >/dev/null 2>&1; then
+# A Python from elsewhere (pyenv) that can create virtualenvs (ensurepip) is fine
+# too; Debian's python3 without python3-venv has the venv module but no ensurepip.
+if [ ${#need[@]} -gt 0 ] && command -v python3 >/dev/null && python3 -c "import ensurepip, venv" >/dev/null 2>&1; then
   filtered=()
   for p in "${need[@]}"; do
     case "$p" in python3|python3-venv|python3-pip) ;; *) filtered+=("$p") ;; esac
