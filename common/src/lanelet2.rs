@@ -335,6 +335,24 @@ impl LaneletMap {
         best.1
     }
 
+    /// The route to drive and its reference path: `route` when given, else
+    /// the [longest chain](Self::longest_route) of road lanelets.
+    pub fn route_or_longest(&self, route: &[i64]) -> Result<(Vec<i64>, Polyline), MapError> {
+        let route = if route.is_empty() {
+            self.longest_route()
+        } else {
+            route.to_vec()
+        };
+        if route.is_empty() {
+            return Err(MapError::Route(format!(
+                "{}: no road lanelet to drive on",
+                self.path.display()
+            )));
+        }
+        let path = self.reference_path(&route)?;
+        Ok((route, path))
+    }
+
     /// The reference path along `route` (lanelet ids in driving order), the
     /// concatenated centrelines.
     pub fn reference_path(&self, route: &[i64]) -> Result<Polyline, MapError> {

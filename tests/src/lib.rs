@@ -206,21 +206,18 @@ impl Proc {
 
     /// Waits until `needle` appears in stdout; returns the time since start.
     pub fn wait_for_stdout(&self, needle: &str, timeout: Duration) -> Option<Duration> {
-        let deadline = Instant::now() + timeout;
-        while Instant::now() < deadline {
-            if self.stdout().contains(needle) {
-                return Some(self.started.elapsed());
-            }
-            std::thread::sleep(Duration::from_millis(5));
-        }
-        None
+        self.wait_for(&self.stdout_path, needle, timeout)
     }
 
     /// Waits until `needle` appears in stderr; returns the time since start.
     pub fn wait_for_log(&self, needle: &str, timeout: Duration) -> Option<Duration> {
+        self.wait_for(&self.stderr_path, needle, timeout)
+    }
+
+    fn wait_for(&self, file: &Path, needle: &str, timeout: Duration) -> Option<Duration> {
         let deadline = Instant::now() + timeout;
         while Instant::now() < deadline {
-            if self.stderr().contains(needle) {
+            if std::fs::read_to_string(file).is_ok_and(|t| t.contains(needle)) {
                 return Some(self.started.elapsed());
             }
             std::thread::sleep(Duration::from_millis(5));

@@ -103,13 +103,7 @@ fn main() -> anyhow::Result<()> {
         }
         InputKind::VirtualOperator => {
             let vo = &cfg.virtual_operator;
-            let map = LaneletMap::load(&vo.map, None)?;
-            let route = if vo.route.is_empty() {
-                map.longest_route()
-            } else {
-                vo.route.clone()
-            };
-            let path = map.reference_path(&route)?;
+            let (_, path) = LaneletMap::load(&vo.map, None)?.route_or_longest(&vo.route)?;
             Some(Box::new(VirtualOperator::new(vo.params, path)))
         }
     };

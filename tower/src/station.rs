@@ -3,7 +3,7 @@
 //! status query, the control grant and drive commands at the command rate
 //! from the chosen input source.
 use crate::config::TowerConfig;
-use crate::input::{InputSource, OperatorRequest};
+use crate::input::{DriverInput, InputSource, OperatorRequest};
 use anyhow::anyhow;
 use std::collections::{BTreeMap, HashMap};
 use std::sync::{Arc, Mutex};
@@ -130,6 +130,29 @@ async fn grant_request(
             e.payload().try_to_string().unwrap_or_default()
         )),
     }
+}
+
+/// Stamps and publishes one drive command, counting it in `sent`.
+async fn send_command(
+    publisher: &zenoh::pubsub::Publisher<'_>,
+    tid: &str,
+    token: u64,
+    seq: u64,
+    input: DriverInput,
+    sent: &std::sync::atomic::AtomicU64,
+) {
+    let cmd = DriveCommand {
+        header: Some(header(tid, wall_ns())),
+        grant_token: token,
+        seq,
+        steering_rad: input.steering_rad,
+        accel_mps2: input.accel_mps2,
+        gear: input.gear as i32,
+    };
+    if let Err(e) = session::put(publisher, &cmd).await {
+        warn!(error = %e, "command publication failed");
+    }
+    sent.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
 }
 
 /// Queries the vehicle's status; returns it with the round-trip time.
@@ -334,17 +357,7 @@ pub async fn run(mut opts: StationOptions) -> anyhow::Result<StationSummary> {
             if let Some(input) = opts.input.as_mut() {
                 unauth_seq += 1;
                 let i = input.sample(discovered.elapsed().as_secs_f64(), state.as_ref().map(|(s, _)| s));
-                let cmd = DriveCommand {
-                    header: Some(header(&tid, wall_ns())),
-                    grant_token: 0,
-                    seq: unauth_seq,
-                    steering_rad: i.steering_rad,
-                    accel_mps2: i.accel_mps2,
-                    gear: i.gear as i32,
-                };
-                session::put(&cmd_pub, &cmd).await.ok();
-                summary.commands_sent += 1;
-                sent.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                send_command(&cmd_pub, &tid, 0, unauth_seq, i, &sent).await;
             }
             continue;
         }
@@ -418,19 +431,7 @@ pub async fn run(mut opts: StationOptions) -> anyhow::Result<StationSummary> {
                 };
                 let i = input.sample(held_s, state.as_ref().map(|(s, _)| s));
                 *seq += 1;
-                let cmd = DriveCommand {
-                    header: Some(header(&tid, wall_ns())),
-                    grant_token: *token,
-                    seq: *seq,
-                    steering_rad: i.steering_rad,
-                    accel_mps2: i.accel_mps2,
-                    gear: i.gear as i32,
-                };
-                if let Err(e) = session::put(&cmd_pub, &cmd).await {
-                    warn!(error = %e, "command publication failed");
-                }
-                summary.commands_sent += 1;
-                sent.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                send_command(&cmd_pub, &tid, *token, *seq, i, &sent).await;
                 if input.finished(held_s) {
                     opts.release_after_s = Some(0.0);
                 }
@@ -444,6 +445,7 @@ pub async fn run(mut opts: StationOptions) -> anyhow::Result<StationSummary> {
     summary.rtt_p99_ms = r.quantile_ms(0.99);
     summary.rtt_max_ms = r.max_ms();
     summary.rtt_samples = r.count();
+    summary.commands_sent = sent.load(std::sync::atomic::Ordering::Relaxed);
     summary.state_decode_errors = lock(&seen).decode_errors;
     z.close().await.ok();
     Ok(summary)

@@ -68,8 +68,7 @@ fn main() -> anyhow::Result<()> {
         }
         Cmd::CheckMap { map } => {
             let m = tandem_common::lanelet2::LaneletMap::load(&map, None)?;
-            let route = m.longest_route();
-            let path = m.reference_path(&route)?;
+            let (route, path) = m.route_or_longest(&[])?;
             println!(
                 "{}: {} lanelets, {} areas, {} regulatory elements; longest route {:?} ({:.1} m)",
                 map.display(),

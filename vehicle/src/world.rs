@@ -24,18 +24,7 @@ impl World {
             _ => None,
         };
         let map = LaneletMap::load(&cfg.map, origin)?;
-        let route = if cfg.route.is_empty() {
-            map.longest_route()
-        } else {
-            cfg.route.clone()
-        };
-        if route.is_empty() {
-            return Err(MapError::Route(format!(
-                "{}: no road lanelet to drive on",
-                cfg.map.display()
-            )));
-        }
-        let path = map.reference_path(&route)?;
+        let (route, path) = map.route_or_longest(&cfg.route)?;
         Ok(Self { map, route, path })
     }
 }
