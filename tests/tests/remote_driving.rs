@@ -119,6 +119,7 @@ async fn killed_tower_means_safe_stop_then_a_restarted_tower_drives_again() {
     let seen = safe_stop_at
         .expect("no SafeStop within 3 s of the kill")
         .duration_since(killed);
+    eprintln!("kill → SafeStop seen after {:.1} ms", seen.as_secs_f64() * 1000.0);
     // The last command left at most one command period before the kill;
     // state is published every 20 ms. So kill → SafeStop seen ≤ deadman + 100 ms.
     assert!(
