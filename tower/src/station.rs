@@ -85,7 +85,6 @@ struct Seen {
 enum Control {
     Idle { next_try: Instant },
     Held { token: u64, seq: u64, since: Instant },
-    Done,
 }
 
 fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
@@ -401,16 +400,12 @@ pub async fn run(mut opts: StationOptions) -> anyhow::Result<StationSummary> {
                         Err(e) => warn!(vehicle = %vid, error = %e, "release failed"),
                     }
                     want_control = false;
-                    control = if opts.exit_after_release {
-                        Control::Done
-                    } else {
-                        Control::Idle {
-                            next_try: Instant::now(),
-                        }
-                    };
                     if opts.exit_after_release {
                         break;
                     }
+                    control = Control::Idle {
+                        next_try: Instant::now(),
+                    };
                     continue;
                 }
                 // Lost control (deadman after an outage, grant expired, taken over)?
@@ -436,7 +431,6 @@ pub async fn run(mut opts: StationOptions) -> anyhow::Result<StationSummary> {
                     opts.release_after_s = Some(0.0);
                 }
             }
-            Control::Done => break,
         }
     }
     status_task.abort();

@@ -423,7 +423,6 @@ mod tests {
     use crate::config::VehicleConfig;
     use crate::world::World;
     use std::path::Path;
-    use tandem_common::geometry::Vec2;
 
     const WALL0: u64 = 1_700_000_000_000_000_000;
     const DT: f64 = 0.01;
@@ -452,6 +451,13 @@ mod tests {
             grant_token: token,
             resume_autonomy: resume,
         }
+    }
+
+    /// Acquires the grant for `tower` at `t` and returns its token.
+    fn acquire(c: &mut VehicleCore, t: f64, tower: &str) -> u64 {
+        c.on_grant_request(t, &request(tower, Action::Acquire, 0, false))
+            .reply
+            .grant_token
     }
 
     fn command(tower: &str, token: u64, seq: u64, t: f64, steer: f64, accel: f64) -> DriveCommand {
@@ -549,10 +555,7 @@ mod tests {
     fn deadman_degrades_then_safe_stops_and_holds() {
         let (mut c, _) = core();
         let mut t = 0.0;
-        let token = c
-            .on_grant_request(t, &request("rct", Action::Acquire, 0, false))
-            .reply
-            .grant_token;
+        let token = acquire(&mut c, t, "rct");
         let mut seq = 0;
         run(&mut c, &mut t, 2.0, |c, t, i| {
             if i % 2 == 0 {
@@ -618,10 +621,7 @@ mod tests {
     fn release_to_autonomy_or_to_safe_stop_and_resume() {
         let (mut c, _) = core();
         let mut t = 1.0;
-        let token = c
-            .on_grant_request(t, &request("rct", Action::Acquire, 0, false))
-            .reply
-            .grant_token;
+        let token = acquire(&mut c, t, "rct");
         assert!(
             c.on_grant_request(t, &request("rct", Action::Release, token ^ 1, true))
                 .refusal
@@ -635,10 +635,7 @@ mod tests {
         run(&mut c, &mut t, 1.0, |_, _, _| {});
         assert!(c.vehicle().state().speed_mps > 0.5, "autonomy drives on");
 
-        let token = c
-            .on_grant_request(t, &request("rct", Action::Acquire, 0, false))
-            .reply
-            .grant_token;
+        let token = acquire(&mut c, t, "rct");
         c.on_grant_request(t, &request("rct", Action::Release, token, false));
         assert_eq!(c.mode(), Mode::SafeStop);
         assert_eq!(
@@ -689,16 +686,12 @@ mod tests {
         let go = || {
             let (mut c, _) = core();
             let mut t = 0.0;
-            let token = c
-                .on_grant_request(0.0, &request("rct", Action::Acquire, 0, false))
-                .reply
-                .grant_token;
+            let token = acquire(&mut c, 0.0, "rct");
             run(&mut c, &mut t, 1.0, |c, t, i| {
                 let _ = c.on_drive_command(t, wall(t), &command("rct", token, i + 1, t, 0.2, 0.5));
             });
             (token, c.vehicle().state().pose.p)
         };
         assert_eq!(go(), go());
-        let _ = Vec2::default();
     }
 }
