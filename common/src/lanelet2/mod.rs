@@ -9,6 +9,8 @@
 //!
 //! Limits: areas and regulatory elements are counted, not yet interpreted;
 //! the centreline is the mean of the two bounds resampled by arc length.
+pub mod centerline;
+
 use crate::geometry::{Polyline, Vec2};
 use std::collections::{BTreeMap, HashMap, HashSet};
 use std::path::{Path, PathBuf};
@@ -74,17 +76,9 @@ pub struct Lanelet {
 }
 
 impl Lanelet {
-    /// Centreline as the mean of both bounds resampled by arc length.
+    /// Centreline, computed like Lanelet2 computes it (see [`centerline`]).
     pub fn centerline(&self) -> Vec<Vec2> {
-        let (Ok(l), Ok(r)) = (Polyline::new(self.left.clone()), Polyline::new(self.right.clone())) else {
-            return Vec::new();
-        };
-        let n = ((l.length().max(r.length()) / 0.5).ceil() as usize + 1).max(2);
-        l.resample(n)
-            .into_iter()
-            .zip(r.resample(n))
-            .map(|(a, b)| a.plus(b).scale(0.5))
-            .collect()
+        centerline::compute(&self.left, &self.right)
     }
 }
 
