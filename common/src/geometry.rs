@@ -141,6 +141,25 @@ impl Polyline {
         a.plus(b.minus(a).scale(t))
     }
 
+    /// The polyline from its start to arc length `s_end` (the whole line if
+    /// `s_end` is beyond its end; at least its first segment).
+    pub fn truncated(&self, s_end: f64) -> Polyline {
+        if s_end >= self.length() {
+            return self.clone();
+        }
+        let i = self.segment_at(s_end.max(1e-6));
+        let mut pts = self.points[..=i].to_vec();
+        pts.push(self.point_at(s_end.max(1e-6)));
+        Polyline::new(pts).unwrap_or_else(|_| self.clone())
+    }
+
+    /// The point at arc length `s` offset `lateral` metres to the left of the
+    /// direction of travel (a Frenet coordinate pair to x/y).
+    pub fn frenet_to_xy(&self, s: f64, lateral: f64) -> Vec2 {
+        let h = self.heading_at(s);
+        self.point_at(s).plus(Vec2::new(-h.sin(), h.cos()).scale(lateral))
+    }
+
     /// Heading at arc length `s`.
     pub fn heading_at(&self, s: f64) -> f64 {
         let i = self.segment_at(s.clamp(0.0, self.length()));

@@ -4,7 +4,7 @@
 //! loop that steps the core and publishes state and diagnostics.
 use crate::config::VehicleConfig;
 use crate::core::VehicleCore;
-use crate::world::World;
+use crate::world::{World, WorldOptions};
 use anyhow::Context;
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
@@ -29,6 +29,8 @@ pub struct AgentOptions {
     pub duration_s: Option<f64>,
     /// Seed of the grant tokens (default: from the OS).
     pub seed: Option<u64>,
+    /// Scenario choice and simulation seed.
+    pub world: WorldOptions,
 }
 
 /// What the run did, printed at exit.
@@ -36,6 +38,14 @@ pub struct AgentOptions {
 pub struct RunSummary {
     /// Vehicle id.
     pub vehicle: String,
+    /// Scenario run.
+    pub scenario: String,
+    /// Simulation seed.
+    pub sim_seed: u64,
+    /// Contacts between the ego and any object.
+    pub collisions: Vec<crate::sim::collision::CollisionEvent>,
+    /// Minimum distance from the ego footprint to each object class, m.
+    pub min_distance_m: std::collections::BTreeMap<String, f64>,
     /// Wall time the agent ran, s.
     pub duration_s: f64,
     /// Distance driven, m.
@@ -77,26 +87,32 @@ fn lock(core: &Shared) -> MutexGuard<'_, VehicleCore> {
 pub async fn run(opts: AgentOptions) -> anyhow::Result<RunSummary> {
     let cfg = &opts.config;
     let vid = cfg.agent.id.clone();
-    let world = World::load(&cfg.world).context("loading the simulated world")?;
+    let world = World::load(&cfg.world, cfg.sim, &opts.world).context("loading the simulated world")?;
     info!(
-        map = %cfg.world.map.display(),
+        scenario = %world.scenario.name,
+        map = %world.scenario.map.display(),
         lanelets = world.map.lanelets.len(),
-        route = ?world.route,
-        length_m = format!("{:.1}", world.path.length()),
+        route = ?world.sim.route(),
+        length_m = format!("{:.1}", world.sim.path_to_goal().length()),
+        objects = world.sim.objects().len(),
+        sim_seed = world.seed,
         "simulated world loaded"
     );
     let seed = opts.seed.unwrap_or_else(rand::random);
-    let map_name = cfg
-        .world
+    let map_name = world
+        .scenario
         .map
         .file_name()
         .map(|f| f.to_string_lossy().into_owned())
         .unwrap_or_default();
+    let mut core_params = cfg.core;
+    core_params.autonomy.speed_mps = world.scenario.reference_speed_mps;
+    let (scenario_name, sim_seed) = (world.scenario.name.clone(), world.seed);
     let core: Shared = Arc::new(Mutex::new(VehicleCore::new(
         &vid,
         &map_name,
-        cfg.core,
-        world.path.clone(),
+        core_params,
+        world.sim,
         seed,
     )));
     let clock = Instant::now();
@@ -239,7 +255,16 @@ pub async fn run(opts: AgentOptions) -> anyhow::Result<RunSummary> {
             if now - last > 1.5 * period.as_secs_f64() && n > 1 {
                 c.count_deadline_miss();
             }
-            c.step(now, dt);
+            let obs = c.step(now, dt);
+            for e in &obs.collisions {
+                warn!(
+                    t_s = format!("{:.2}", e.t_s),
+                    object = e.object_id,
+                    class = e.class.as_str(),
+                    relative_speed_mps = format!("{:.2}", e.relative_speed_mps),
+                    "collision"
+                );
+            }
             let stamp = wall_ns();
             let state = n.is_multiple_of(state_every).then(|| c.state_msg(stamp));
             let diag = n.is_multiple_of(diag_every).then(|| c.diagnostics_msg(stamp));
@@ -273,7 +298,9 @@ pub async fn run(opts: AgentOptions) -> anyhow::Result<RunSummary> {
         }
     }
     drop((cmd_sub, grant_q, status_q));
-    let summary = summarise(&lock(&core), &vid, clock.elapsed().as_secs_f64());
+    let mut summary = summarise(&lock(&core), &vid, clock.elapsed().as_secs_f64());
+    summary.scenario = scenario_name;
+    summary.sim_seed = sim_seed;
     z.close().await.ok();
     Ok(summary)
 }
@@ -283,8 +310,18 @@ fn summarise(c: &VehicleCore, vid: &str, duration_s: f64) -> RunSummary {
     let d = st.diagnostics.clone().unwrap_or_default();
     let s = st.state.clone().unwrap_or_default();
     let lat = d.command_latency.unwrap_or_default();
+    let monitor = c.sim().monitor();
+    let mut min_distance_m = std::collections::BTreeMap::new();
+    for (class, d) in monitor.min_distances().values() {
+        let e = min_distance_m.entry(class.as_str().to_owned()).or_insert(f64::INFINITY);
+        *e = d.min(*e);
+    }
     RunSummary {
         vehicle: vid.to_owned(),
+        scenario: String::new(),
+        sim_seed: 0,
+        collisions: monitor.events().to_vec(),
+        min_distance_m,
         duration_s,
         distance_m: st.distance_m,
         progress_m: s.route_progress_m,

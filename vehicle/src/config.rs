@@ -1,6 +1,7 @@
 //! `config/vehicle.toml`: the agent's identity, rates, world and core
 //! parameters. Paths inside are relative to the file.
 use crate::core::CoreParams;
+use crate::sim::SimParams;
 use std::path::{Path, PathBuf};
 use tandem_common::config::{self, ConfigError};
 
@@ -10,8 +11,10 @@ use tandem_common::config::{self, ConfigError};
 pub struct VehicleConfig {
     /// Runtime wiring.
     pub agent: AgentConfig,
-    /// The simulated world.
+    /// Which world to simulate.
     pub world: WorldConfig,
+    /// Simulator parameters: ego vehicle, actors, sensors.
+    pub sim: SimParams,
     /// Vehicle core parameters.
     pub core: CoreParams,
 }
@@ -36,11 +39,9 @@ pub struct AgentConfig {
 #[derive(Debug, Clone, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct WorldConfig {
-    /// Lanelet2 OSM map, relative to this file.
-    pub map: PathBuf,
-    /// Lanelet ids of the route in driving order; empty: the longest chain.
-    #[serde(default)]
-    pub route: Vec<i64>,
+    /// Default scenario file, relative to this file; other scenarios are
+    /// looked up by name next to it.
+    pub scenario: PathBuf,
     /// Projection origin latitude for lat/lon maps, degrees (default: first node).
     pub origin_lat_deg: Option<f64>,
     /// Projection origin longitude for lat/lon maps, degrees.
@@ -52,7 +53,7 @@ impl VehicleConfig {
     pub fn load(path: &Path, overrides: &[String]) -> Result<Self, ConfigError> {
         let mut c: VehicleConfig = config::load(path, overrides)?;
         c.agent.zenoh_config = config::resolve_relative(path, &c.agent.zenoh_config);
-        c.world.map = config::resolve_relative(path, &c.world.map);
+        c.world.scenario = config::resolve_relative(path, &c.world.scenario);
         let field = |field: &str, message: String| ConfigError::Field {
             path: path.to_owned(),
             field: field.to_owned(),
@@ -75,11 +76,39 @@ impl VehicleConfig {
                 "must be below core.deadman.deadman_ms".into(),
             ));
         }
-        if c.core.safe_stop_decel_mps2 <= 0.0 || c.core.safe_stop_decel_mps2 > c.core.vehicle.max_decel_mps2 {
+        if c.core.safe_stop_decel_mps2 <= 0.0 || c.core.safe_stop_decel_mps2 > c.sim.ego.actuators.max_decel_mps2 {
             return Err(field(
                 "core.safe_stop_decel_mps2",
-                "must be in (0, core.vehicle.max_decel_mps2]".into(),
+                "must be in (0, sim.ego.actuators.max_decel_mps2]".into(),
             ));
+        }
+        let st = &c.sim.ego.single_track;
+        if !(st.cg_to_front_m > 0.0 && st.cg_to_front_m < c.sim.ego.wheelbase_m) {
+            return Err(field(
+                "sim.ego.single_track.cg_to_front_m",
+                "must lie between the axles (0, sim.ego.wheelbase_m)".into(),
+            ));
+        }
+        if !(st.blend_low_mps < st.blend_high_mps) {
+            return Err(field(
+                "sim.ego.single_track.blend_low_mps",
+                "must be below sim.ego.single_track.blend_high_mps".into(),
+            ));
+        }
+        let sensors = &c.sim.sensors;
+        for (name, hz) in [
+            ("sim.sensors.lidar.rate_hz", sensors.lidar.rate_hz),
+            ("sim.sensors.gnss.rate_hz", sensors.gnss.rate_hz),
+            ("sim.sensors.imu.rate_hz", sensors.imu.rate_hz),
+            ("sim.sensors.odometry.rate_hz", sensors.odometry.rate_hz),
+            ("sim.sensors.detector.rate_hz", sensors.detector.rate_hz),
+        ] {
+            if !(hz > 0.0 && hz <= 10_000.0) {
+                return Err(field(name, format!("{hz} is not in (0, 10000] Hz")));
+            }
+        }
+        if sensors.lidar.beams == 0 || sensors.lidar.columns == 0 {
+            return Err(field("sim.sensors.lidar.beams", "beams and columns must be at least 1".into()));
         }
         if c.world.origin_lat_deg.is_some() != c.world.origin_lon_deg.is_some() {
             return Err(field(
@@ -104,7 +133,7 @@ mod tests {
         let c = VehicleConfig::load(&shipped(), &[]).unwrap();
         assert_eq!(c.core.deadman.deadman_ms, 500);
         assert_eq!(c.core.deadman.degrade_after_ms, 150);
-        assert!(c.world.map.exists());
+        assert!(c.world.scenario.exists());
     }
 
     #[test]

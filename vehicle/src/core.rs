@@ -7,13 +7,13 @@
 //! [`VehicleCore::on_drive_command`] returns `Ok`.
 use crate::control::{ActuatorCommand, PathTracker, TrackerParams};
 use crate::modes::ModeMachine;
-use crate::sim::{BicycleParams, KinematicBicycle};
+use crate::sim::{Observations, SimWorld};
 use crate::teleop::{
     CommandLimits, CommandValidator, Deadman, DeadmanParams, GrantManager, Refusal, RejectReason, Stage, ValidCommand,
 };
 use std::collections::BTreeMap;
 use tandem_common::codec::header;
-use tandem_common::geometry::{Polyline, Pose2};
+use tandem_common::geometry::Polyline;
 use tandem_common::msg::{
     grant_request::Action, Counter, DeadmanStage, Diagnostics, DriveCommand, Gear, GrantReply, GrantRequest, Mode,
     Pose2D, Status, VehicleState,
@@ -24,8 +24,6 @@ use tandem_common::stats::LatencyRecorder;
 #[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct CoreParams {
-    /// Vehicle model.
-    pub vehicle: BicycleParams,
     /// Autonomous path tracking.
     pub autonomy: TrackerParams,
     /// Remote-command limits.
@@ -56,7 +54,7 @@ pub struct VehicleCore {
     map_name: String,
     params: CoreParams,
     path: Polyline,
-    car: KinematicBicycle,
+    sim: SimWorld,
     tracker: PathTracker,
     grants: GrantManager,
     validator: CommandValidator,
@@ -94,19 +92,16 @@ fn counters<K: ToString>(map: &BTreeMap<K, u64>) -> Vec<Counter> {
 }
 
 impl VehicleCore {
-    /// New core at the start of `path`, autonomous. `grant_seed` seeds the
-    /// grant tokens.
-    pub fn new(id: &str, map_name: &str, params: CoreParams, path: Polyline, grant_seed: u64) -> Self {
-        let start = Pose2 {
-            p: path.point_at(0.0),
-            yaw: path.heading_at(0.0),
-        };
+    /// New core driving `sim` autonomously along its route to the goal.
+    /// `grant_seed` seeds the grant tokens.
+    pub fn new(id: &str, map_name: &str, params: CoreParams, sim: SimWorld, grant_seed: u64) -> Self {
+        let path = sim.path_to_goal();
         let rejected = RejectReason::ALL.iter().map(|r| (r.as_str(), 0)).collect();
         Self {
             id: id.to_owned(),
             map_name: map_name.to_owned(),
             params,
-            car: KinematicBicycle::new(params.vehicle, start),
+            sim,
             tracker: PathTracker::new(params.autonomy),
             grants: GrantManager::new(params.grant_expiry_ms as u64, grant_seed),
             validator: CommandValidator::new(params.limits),
@@ -138,8 +133,8 @@ impl VehicleCore {
     }
 
     /// Simulated ground truth.
-    pub fn vehicle(&self) -> &KinematicBicycle {
-        &self.car
+    pub fn sim(&self) -> &SimWorld {
+        &self.sim
     }
 
     /// Current actuator targets.
@@ -231,7 +226,7 @@ impl VehicleCore {
                 self.validator.reset();
                 self.remote = None;
                 self.actuators = ActuatorCommand {
-                    steering_rad: self.car.state().steering_rad,
+                    steering_rad: self.sim.ego().steering_rad,
                     accel_mps2: 0.0,
                 };
                 self.enter(Mode::Remote, "granted");
@@ -289,13 +284,13 @@ impl VehicleCore {
     }
 
     /// Advances the world to `now_s` by `dt_s`: grant expiry, deadman, mode
-    /// behaviour, physics.
-    pub fn step(&mut self, now_s: f64, dt_s: f64) {
+    /// behaviour, physics; returns what the simulated sensors saw.
+    pub fn step(&mut self, now_s: f64, dt_s: f64) -> Observations {
         self.t_s = now_s;
         if self.grants.expire((now_s * 1000.0) as u64).is_some() && self.mode() == Mode::Remote {
             self.enter(Mode::SafeStop, "grant expired");
         }
-        let state = *self.car.state();
+        let state = *self.sim.ego();
         match self.mode() {
             Mode::Remote => match self.deadman.stage(now_s) {
                 Stage::Expired => {
@@ -323,9 +318,9 @@ impl VehicleCore {
                 self.actuators = self.safe_stop_command();
             }
         }
-        let before = self.car.state().pose.p;
-        self.car.step(dt_s, self.actuators);
-        let after = *self.car.state();
+        let before = self.sim.ego().pose.p;
+        let obs = self.sim.step(dt_s, self.actuators);
+        let after = *self.sim.ego();
         self.distance_m += after.pose.p.dist(before);
         self.progress_m = self.path.project(after.pose.p, Some((self.progress_m, 10.0))).s;
         if self.mode() == Mode::SafeStop
@@ -334,11 +329,12 @@ impl VehicleCore {
         {
             self.standstill_t_s = now_s;
         }
+        obs
     }
 
     fn safe_stop_command(&self) -> ActuatorCommand {
         ActuatorCommand {
-            steering_rad: self.car.state().steering_rad,
+            steering_rad: self.sim.ego().steering_rad,
             accel_mps2: -self.params.safe_stop_decel_mps2,
         }
     }
@@ -355,7 +351,7 @@ impl VehicleCore {
 
     /// The state message, stamped `stamp_ns`.
     pub fn state_msg(&self, stamp_ns: u64) -> VehicleState {
-        let s = self.car.state();
+        let s = self.sim.ego();
         VehicleState {
             header: Some(header(&self.id, stamp_ns)),
             t_s: self.t_s,
@@ -427,17 +423,19 @@ mod tests {
     const WALL0: u64 = 1_700_000_000_000_000_000;
     const DT: f64 = 0.01;
 
-    fn core() -> (VehicleCore, Polyline) {
-        let cfg = VehicleConfig::load(
+    fn cfg() -> VehicleConfig {
+        VehicleConfig::load(
             &Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/vehicle.toml"),
             &[],
         )
-        .unwrap();
-        let world = World::load(&cfg.world).unwrap();
-        (
-            VehicleCore::new("veh", "track", cfg.core, world.path.clone(), 7),
-            world.path,
-        )
+        .unwrap()
+    }
+
+    fn core() -> (VehicleCore, Polyline) {
+        let cfg = cfg();
+        let world = World::load(&cfg.world, cfg.sim, &Default::default()).unwrap();
+        let path = world.sim.path_to_goal();
+        (VehicleCore::new("veh", "track", cfg.core, world.sim, 7), path)
     }
 
     fn wall(t: f64) -> u64 {
@@ -488,9 +486,9 @@ mod tests {
         while !c.goal_reached() && t < 120.0 {
             t += DT;
             c.step(t, DT);
-            let p = c.vehicle().state().pose.p;
+            let p = c.sim().ego().pose.p;
             max_lat = max_lat.max(path.project(p, None).lateral.abs());
-            max_v = max_v.max(c.vehicle().state().speed_mps);
+            max_v = max_v.max(c.sim().ego().speed_mps);
         }
         assert!(max_v < 5.0 * 1.05, "speed overshoot to {max_v} m/s");
         assert!(c.goal_reached(), "goal not reached in {t} s");
@@ -501,11 +499,11 @@ mod tests {
         assert!(t > nominal && t < nominal * 1.4, "took {t} s for a nominal {nominal} s");
         let end = path.point_at(path.length());
         assert!(
-            c.vehicle().state().pose.p.dist(end) < 1.5,
+            c.sim().ego().pose.p.dist(end) < 1.5,
             "stopped {} m from the end",
-            c.vehicle().state().pose.p.dist(end)
+            c.sim().ego().pose.p.dist(end)
         );
-        assert_eq!(c.vehicle().state().speed_mps, 0.0);
+        assert_eq!(c.sim().ego().speed_mps, 0.0);
         assert_eq!(c.mode(), Mode::Autonomous);
     }
 
@@ -523,7 +521,7 @@ mod tests {
                     .unwrap();
             }
         });
-        let s = c.vehicle().state();
+        let s = c.sim().ego();
         assert!((s.steering_rad - 0.1).abs() < 1e-9 && s.speed_mps > 1.5, "{s:?}");
         let refused = c.on_grant_request(t, &request("other", Action::Acquire, 0, false));
         assert_eq!(refused.refusal, Some(Refusal::HeldByOther("rct".into())));
@@ -565,18 +563,21 @@ mod tests {
             }
         });
         let last_cmd = t - DT;
-        let v0 = c.vehicle().state().speed_mps;
+        let v0 = c.sim().ego().speed_mps;
         // 150 ms after the last command: degraded, coasting, steering held.
         run(&mut c, &mut t, 0.16, |_, _, _| {});
         assert_eq!(c.mode(), Mode::Remote);
         assert_eq!(c.state_msg(0).deadman, DeadmanStage::Degraded as i32);
         assert!(c.actuators().accel_mps2 <= 0.0 && (c.actuators().steering_rad - 0.05).abs() < 1e-12);
-        let v1 = c.vehicle().state().speed_mps;
+        let v1 = c.sim().ego().speed_mps;
         assert!(v1 <= v0 + 0.16 * 1.0 + 1e-9, "accelerated only until the degrade time");
         run(&mut c, &mut t, 0.1, |_, _, _| {});
         assert_eq!(c.mode(), Mode::Remote);
+        // No acceleration commanded; what the powertrain lag still delivers
+        // decays from below 1 m/s² with its time constant.
+        let tau = cfg().sim.ego.actuators.powertrain_time_constant_s;
         assert!(
-            c.vehicle().state().speed_mps <= v1 + 1e-9,
+            c.sim().ego().speed_mps <= v1 + 1.0 * tau * (-0.16 / tau).exp() + 1e-9,
             "no acceleration while degraded"
         );
         // At 500 ms: SafeStop.
@@ -590,22 +591,24 @@ mod tests {
             c.on_drive_command(t, wall(t), &command("rct", token, 9_999, t, 0.0, 1.0)),
             Err(RejectReason::NotRemoteMode)
         );
-        // Brakes at 3 m/s² to standstill and holds.
-        let v = c.vehicle().state().speed_mps;
-        run(&mut c, &mut t, 0.5, |_, _, _| {});
-        let decel = (v - c.vehicle().state().speed_mps) / 0.5;
+        // Brakes at 3 m/s² (once the brake lag has settled) to standstill and holds.
+        run(&mut c, &mut t, 0.3, |_, _, _| {});
+        let v = c.sim().ego().speed_mps;
+        run(&mut c, &mut t, 0.3, |_, _, _| {});
+        assert!(c.sim().ego().speed_mps > 0.0, "still braking, not yet stopped");
+        let decel = (v - c.sim().ego().speed_mps) / 0.3;
         assert!((decel - 3.0).abs() < 0.1, "decel {decel}");
         run(&mut c, &mut t, 3.0, |_, _, _| {});
-        assert_eq!(c.vehicle().state().speed_mps, 0.0);
+        assert_eq!(c.sim().ego().speed_mps, 0.0);
         assert!(c.status_msg(0).standstill_t_s > 0.0);
         assert_eq!(
             c.on_drive_command(t, wall(t), &command("rct", token, 10_000, t, 0.0, 1.0)),
             Err(RejectReason::NoGrant),
             "the grant lapsed 3 s after the last command"
         );
-        let p = c.vehicle().state().pose.p;
+        let p = c.sim().ego().pose.p;
         run(&mut c, &mut t, 2.0, |_, _, _| {});
-        assert_eq!(c.vehicle().state().pose.p, p, "holds");
+        assert_eq!(c.sim().ego().pose.p, p, "holds");
         assert_eq!(c.mode(), Mode::SafeStop);
         // A new grant (same tower, restarted) takes over again.
         let g = c.on_grant_request(t, &request("rct", Action::Acquire, 0, false));
@@ -633,7 +636,7 @@ mod tests {
             .is_none());
         assert_eq!(c.mode(), Mode::Autonomous);
         run(&mut c, &mut t, 1.0, |_, _, _| {});
-        assert!(c.vehicle().state().speed_mps > 0.5, "autonomy drives on");
+        assert!(c.sim().ego().speed_mps > 0.5, "autonomy drives on");
 
         let token = acquire(&mut c, t, "rct");
         c.on_grant_request(t, &request("rct", Action::Release, token, false));
@@ -690,7 +693,7 @@ mod tests {
             run(&mut c, &mut t, 1.0, |c, t, i| {
                 let _ = c.on_drive_command(t, wall(t), &command("rct", token, i + 1, t, 0.2, 0.5));
             });
-            (token, c.vehicle().state().pose.p)
+            (token, c.sim().ego().pose.p)
         };
         assert_eq!(go(), go());
     }

@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use tandem_common::cli::{init_logging, ConfigArgs};
 use tandem_vehicle::agent::{self, AgentOptions};
 use tandem_vehicle::config::VehicleConfig;
+use tandem_vehicle::world::WorldOptions;
 
 #[derive(Parser)]
 #[command(name = "vehicle", version, about = "Tandem vehicle agent")]
@@ -28,11 +29,25 @@ enum Cmd {
         /// Seed of the grant tokens (default: random).
         #[arg(long)]
         seed: Option<u64>,
+        /// Scenario: a name in config/scenarios/ (crossing, blocked-lane,
+        /// urban-crowd, track) or a path to a scenario file.
+        #[arg(long)]
+        scenario: Option<String>,
+        /// Number of pedestrians of the scenario's first group.
+        #[arg(long)]
+        pedestrians: Option<usize>,
+        /// Simulation seed (default: the scenario's).
+        #[arg(long)]
+        sim_seed: Option<u64>,
     },
     /// Load a Lanelet2 map and print its lanelets and default route.
     CheckMap {
         /// OSM file.
         map: PathBuf,
+        /// Print one JSON object instead: counts, projection origin and each
+        /// lanelet's centreline length in metres.
+        #[arg(long)]
+        json: bool,
     },
 }
 
@@ -44,6 +59,9 @@ fn main() -> anyhow::Result<()> {
             exit_at_goal,
             duration_s,
             seed,
+            scenario,
+            pedestrians,
+            sim_seed,
         } => {
             let path = common.config_path("config/vehicle.toml");
             let mut cfg = VehicleConfig::load(&path, &common.overrides_with_id("agent.id"))?;
@@ -58,6 +76,12 @@ fn main() -> anyhow::Result<()> {
                 exit_at_goal,
                 duration_s,
                 seed,
+                world: WorldOptions {
+                    scenario,
+                    pedestrians,
+                    seed: sim_seed,
+                    overrides: Vec::new(),
+                },
             }))?;
             let json = serde_json::to_string(&summary)?;
             println!("SUMMARY {json}");
@@ -66,8 +90,27 @@ fn main() -> anyhow::Result<()> {
             }
             Ok(())
         }
-        Cmd::CheckMap { map } => {
+        Cmd::CheckMap { map, json } => {
             let m = tandem_common::lanelet2::LaneletMap::load(&map, None)?;
+            if json {
+                let lengths: serde_json::Map<String, serde_json::Value> = m
+                    .lanelets
+                    .values()
+                    .map(|l| {
+                        let len: f64 = l.centerline().windows(2).map(|w| w[0].dist(w[1])).sum();
+                        (l.id.to_string(), serde_json::Value::from(len))
+                    })
+                    .collect();
+                let out = serde_json::json!({
+                    "lanelets": m.lanelets.len(),
+                    "areas": m.area_count,
+                    "regulatory_elements": m.regulatory_element_count,
+                    "origin": m.origin.map(|o| serde_json::json!({"lat_deg": o.lat_deg, "lon_deg": o.lon_deg})),
+                    "centerline_lengths_m": lengths,
+                });
+                println!("{out}");
+                return Ok(());
+            }
             let (route, path) = m.route_or_longest(&[])?;
             println!(
                 "{}: {} lanelets, {} areas, {} regulatory elements; longest route {:?} ({:.1} m)",

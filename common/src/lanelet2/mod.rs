@@ -5,11 +5,20 @@
 //! Coordinates: nodes with `local_x`/`local_y` tags (metres) are used as they
 //! are; otherwise `lat`/`lon` (WGS84) are projected to a local east-north
 //! frame tangent at the origin (the `origin` argument, else the first node),
-//! exactly through ECEF, like GeographicLib's `LocalCartesian`.
+//! exactly through ECEF, at the height of the node's `ele` tag (else zero):
+//! GeographicLib's `LocalCartesian` in its order of operations, so the same
+//! coordinates as Lanelet2's `LocalCartesianProjector`, bit for bit. Lanelet
+//! bounds are oriented as Lanelet2's loader orients them
+//! ([`centerline::align`]), whichever way the ways are drawn.
 //!
-//! Limits: areas and regulatory elements are counted, not yet interpreted;
-//! the centreline is the mean of the two bounds resampled by arc length.
+//! Areas keep their outer rings and subtype, regulatory elements their
+//! members; [`road`] builds road boundaries and the drivable area.
+//! Limits: inner rings of areas are ignored; regulatory elements are not
+//! interpreted (no traffic rules in the simulator yet).
 pub mod centerline;
+pub mod road;
+
+pub use road::{point_in_polygon, RoadBoundaries};
 
 use crate::geometry::{Polyline, Vec2};
 use std::collections::{BTreeMap, HashMap, HashSet};
@@ -47,6 +56,30 @@ pub enum MapError {
     Route(String),
 }
 
+/// Joins way node lists into rings: ways that share end nodes are chained
+/// (reversed where needed), the OSM multipolygon convention.
+fn join_rings(mut ways: Vec<Vec<i64>>) -> Vec<Vec<i64>> {
+    let mut rings = Vec::new();
+    while let Some(mut ring) = (!ways.is_empty()).then(|| ways.remove(0)) {
+        while ring.len() > 1 && ring.first() != ring.last() {
+            let end = *ring.last().unwrap();
+            let Some(i) = ways.iter().position(|w| w.first() == Some(&end) || w.last() == Some(&end)) else {
+                break;
+            };
+            let mut w = ways.remove(i);
+            if w.first() != Some(&end) {
+                w.reverse();
+            }
+            ring.extend_from_slice(&w[1..]);
+        }
+        if ring.len() > 1 && ring.first() == ring.last() {
+            ring.pop();
+        }
+        rings.push(ring);
+    }
+    rings
+}
+
 /// Geodetic origin of the local frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GeoOrigin {
@@ -73,6 +106,31 @@ pub struct Lanelet {
     pub subtype: String,
     /// `one_way` tag (defaults to yes for roads).
     pub one_way: bool,
+    /// Regulatory elements this lanelet refers to (relation ids).
+    pub regulatory_elements: Vec<i64>,
+}
+
+/// An area (`type=multipolygon`): parking, building, vegetation, ...
+#[derive(Debug, Clone)]
+pub struct Area {
+    /// Relation id.
+    pub id: i64,
+    /// `subtype` tag.
+    pub subtype: String,
+    /// Outer ring(s), one polygon per `outer` way chain.
+    pub outer: Vec<Vec<Vec2>>,
+}
+
+/// A regulatory element (`type=regulatory_element`): traffic sign, light,
+/// right of way, speed limit, ...
+#[derive(Debug, Clone)]
+pub struct RegulatoryElement {
+    /// Relation id.
+    pub id: i64,
+    /// `subtype` tag.
+    pub subtype: String,
+    /// Members as (role, element type, id), in file order.
+    pub members: Vec<(String, String, i64)>,
 }
 
 impl Lanelet {
@@ -89,6 +147,12 @@ pub struct LaneletMap {
     pub path: PathBuf,
     /// Lanelets by id.
     pub lanelets: BTreeMap<i64, Lanelet>,
+    /// Node positions in the local frame.
+    pub nodes: BTreeMap<i64, Vec2>,
+    /// Areas by id.
+    pub areas: BTreeMap<i64, Area>,
+    /// Regulatory elements by id.
+    pub regulatory_elements: BTreeMap<i64, RegulatoryElement>,
     /// Number of `type=multipolygon` area relations.
     pub area_count: usize,
     /// Number of `type=regulatory_element` relations.
@@ -99,27 +163,59 @@ pub struct LaneletMap {
 
 const WGS84_A: f64 = 6_378_137.0;
 const WGS84_F: f64 = 1.0 / 298.257_223_563;
+const WGS84_E2: f64 = WGS84_F * (2.0 - WGS84_F);
+const WGS84_E2M: f64 = (1.0 - WGS84_F) * (1.0 - WGS84_F);
 
-fn ecef(lat_deg: f64, lon_deg: f64) -> [f64; 3] {
-    let e2 = WGS84_F * (2.0 - WGS84_F);
-    let (lat, lon) = (lat_deg.to_radians(), lon_deg.to_radians());
-    let n = WGS84_A / (1.0 - e2 * lat.sin().powi(2)).sqrt();
-    [
-        n * lat.cos() * lon.cos(),
-        n * lat.cos() * lon.sin(),
-        n * (1.0 - e2) * lat.sin(),
-    ]
+/// Sine and cosine of `x` degrees, reduced exactly to ±45° before the
+/// conversion to radians, as GeographicLib's `Math::sincosd` does.
+fn sincosd(x: f64) -> (f64, f64) {
+    // remquo(x, 90): exact remainder, quotient rounded to nearest, ties to even.
+    let mut q = (x / 90.0).round_ties_even();
+    let mut r = x - q * 90.0;
+    if r > 45.0 || (r == 45.0 && q % 2.0 != 0.0) {
+        r -= 90.0;
+        q += 1.0;
+    } else if r < -45.0 || (r == -45.0 && q % 2.0 != 0.0) {
+        r += 90.0;
+        q -= 1.0;
+    }
+    let r = r * (std::f64::consts::PI / 180.0);
+    let (s, c) = (r.sin(), r.cos());
+    let (sin, cos) = match (q as i64) & 3 {
+        0 => (s, c),
+        1 => (c, -s),
+        2 => (-s, -c),
+        _ => (-c, s),
+    };
+    (if sin == 0.0 { sin.copysign(x) } else { sin }, cos + 0.0)
+}
+
+/// Geocentric (ECEF) coordinates and the (sin, cos) of latitude and longitude,
+/// in GeographicLib's `Geocentric::Forward` order of operations.
+fn ecef(lat_deg: f64, lon_deg: f64, h: f64) -> ([f64; 3], [f64; 4]) {
+    let (sphi, cphi) = sincosd(lat_deg);
+    let (slam, clam) = sincosd(lon_deg);
+    let n = WGS84_A / (1.0 - WGS84_E2 * (sphi * sphi)).sqrt();
+    let z = (WGS84_E2M * n + h) * sphi;
+    let x = (n + h) * cphi;
+    ([x * clam, x * slam, z], [sphi, cphi, slam, clam])
 }
 
 /// Projects WGS84 latitude/longitude to east/north metres about `origin`
 /// (height zero), through ECEF.
 pub fn project_enu(origin: GeoOrigin, lat_deg: f64, lon_deg: f64) -> Vec2 {
-    let o = ecef(origin.lat_deg, origin.lon_deg);
-    let p = ecef(lat_deg, lon_deg);
+    project_enu_at(origin, lat_deg, lon_deg, 0.0)
+}
+
+/// [`project_enu`] for a point `height_m` above the ellipsoid (the origin at
+/// height zero). Bit for bit what GeographicLib's `LocalCartesian::Forward`
+/// gives (the projection of Lanelet2's `LocalCartesianProjector`).
+pub fn project_enu_at(origin: GeoOrigin, lat_deg: f64, lon_deg: f64, height_m: f64) -> Vec2 {
+    let (o, [sphi, cphi, slam, clam]) = ecef(origin.lat_deg, origin.lon_deg, 0.0);
+    let (p, _) = ecef(lat_deg, lon_deg, height_m);
     let d = [p[0] - o[0], p[1] - o[1], p[2] - o[2]];
-    let (lat, lon) = (origin.lat_deg.to_radians(), origin.lon_deg.to_radians());
-    let east = -lon.sin() * d[0] + lon.cos() * d[1];
-    let north = -lat.sin() * lon.cos() * d[0] - lat.sin() * lon.sin() * d[1] + lat.cos() * d[2];
+    let east = -slam * d[0] + clam * d[1];
+    let north = -clam * sphi * d[0] + -slam * sphi * d[1] + cphi * d[2];
     Vec2::new(east, north)
 }
 
@@ -153,7 +249,7 @@ impl LaneletMap {
 
         let mut origin = origin;
         let mut used_geo = false;
-        let mut nodes: HashMap<i64, Vec2> = HashMap::new();
+        let mut nodes: BTreeMap<i64, Vec2> = BTreeMap::new();
         for n in doc.descendants().filter(|n| n.has_tag_name("node")) {
             let id: i64 = n
                 .attribute("id")
@@ -177,7 +273,8 @@ impl LaneletMap {
                         lon_deg: lon,
                     });
                     used_geo = true;
-                    project_enu(o, lat, lon)
+                    let ele = tag(n, "ele").and_then(|v| v.trim().parse().ok()).unwrap_or(0.0);
+                    project_enu_at(o, lat, lon, ele)
                 }
             };
             nodes.insert(id, p);
@@ -199,6 +296,8 @@ impl LaneletMap {
 
         let mut lanelets = BTreeMap::new();
         let (mut area_count, mut regulatory_element_count) = (0, 0);
+        let mut areas = BTreeMap::new();
+        let mut regulatory_elements = BTreeMap::new();
         for r in doc.descendants().filter(|n| n.has_tag_name("relation")) {
             let id: i64 = r
                 .attribute("id")
@@ -208,10 +307,36 @@ impl LaneletMap {
                 Some("lanelet") => {}
                 Some("multipolygon") => {
                     area_count += 1;
+                    let outer_ways: Vec<Vec<i64>> = r
+                        .children()
+                        .filter(|c| c.has_tag_name("member") && c.attribute("role") == Some("outer"))
+                        .filter_map(|c| c.attribute("ref").and_then(|v| v.parse::<i64>().ok()))
+                        .filter_map(|w| ways.get(&w).cloned())
+                        .collect();
+                    let outer = join_rings(outer_ways)
+                        .into_iter()
+                        .map(|ring| ring.iter().filter_map(|n| nodes.get(n).copied()).collect::<Vec<_>>())
+                        .filter(|ring| ring.len() >= 3)
+                        .collect();
+                    let subtype = tag(r, "subtype").unwrap_or_default();
+                    areas.insert(id, Area { id, subtype, outer });
                     continue;
                 }
                 Some("regulatory_element") => {
                     regulatory_element_count += 1;
+                    let members = r
+                        .children()
+                        .filter(|c| c.has_tag_name("member"))
+                        .filter_map(|c| {
+                            Some((
+                                c.attribute("role")?.to_owned(),
+                                c.attribute("type")?.to_owned(),
+                                c.attribute("ref")?.parse().ok()?,
+                            ))
+                        })
+                        .collect();
+                    let subtype = tag(r, "subtype").unwrap_or_default();
+                    regulatory_elements.insert(id, RegulatoryElement { id, subtype, members });
                     continue;
                 }
                 _ => continue,
@@ -234,7 +359,7 @@ impl LaneletMap {
                 }
                 Ok(refs.clone())
             };
-            let left_nodes = bound("left")?;
+            let mut left_nodes = bound("left")?;
             let mut right_nodes = bound("right")?;
             let pts = |ids: &[i64]| -> Result<Vec<Vec2>, MapError> {
                 ids.iter()
@@ -246,17 +371,26 @@ impl LaneletMap {
                     })
                     .collect()
             };
-            let left = pts(&left_nodes)?;
+            let mut left = pts(&left_nodes)?;
             let mut right = pts(&right_nodes)?;
-            // Bounds drawn against each other: orient the right bound like the left.
-            let (l0, l1) = (left[0], left[left.len() - 1]);
-            let (r0, r1) = (right[0], right[right.len() - 1]);
-            if l0.dist(r1) + l1.dist(r0) < l0.dist(r0) + l1.dist(r1) {
+            // Orient both bounds in the driving direction (left bound on the
+            // left), whichever way the ways are drawn, as Lanelet2 does.
+            let (reverse_left, reverse_right) = centerline::align(&left, &right);
+            if reverse_left {
+                left.reverse();
+                left_nodes.reverse();
+            }
+            if reverse_right {
                 right.reverse();
                 right_nodes.reverse();
             }
             let subtype = tag(r, "subtype").unwrap_or_else(|| "road".into());
             let one_way = tag(r, "one_way").map(|v| v != "no").unwrap_or(true);
+            let regs = r
+                .children()
+                .filter(|c| c.has_tag_name("member") && c.attribute("role") == Some("regulatory_element"))
+                .filter_map(|c| c.attribute("ref").and_then(|v| v.parse().ok()))
+                .collect();
             lanelets.insert(
                 id,
                 Lanelet {
@@ -267,12 +401,16 @@ impl LaneletMap {
                     right,
                     subtype,
                     one_way,
+                    regulatory_elements: regs,
                 },
             );
         }
         Ok(Self {
             path: path.to_owned(),
             lanelets,
+            nodes,
+            areas,
+            regulatory_elements,
             area_count,
             regulatory_element_count,
             origin: if used_geo { origin } else { None },
@@ -434,6 +572,11 @@ mod tests {
         assert_eq!(m.lanelets.len(), 371);
         assert_eq!(m.area_count, 76);
         assert_eq!(m.regulatory_element_count, 9);
+        assert_eq!(m.areas.len(), 76);
+        assert!(m.areas.values().all(|a| !a.outer.is_empty()), "every area has an outer ring");
+        let referenced: usize = m.lanelets.values().map(|l| l.regulatory_elements.len()).sum();
+        assert!(referenced > 0, "lanelets refer to regulatory elements");
+        assert!(m.regulatory_elements.values().all(|r| !r.members.is_empty()));
         let o = m.origin.expect("a lat/lon map has a projection origin");
         assert!(
             (o.lat_deg - 49.0).abs() < 0.01 && (o.lon_deg - 8.42).abs() < 0.01,
@@ -464,9 +607,12 @@ mod tests {
             route.len(),
             path.length()
         );
-        // Successive lanelets join: the reference path has no gaps.
-        for w in path.points().windows(2) {
-            assert!(w[0].dist(w[1]) < 5.0, "gap {} m", w[0].dist(w[1]));
+        // Successive lanelets join: each centreline starts where the one
+        // before ends (its vertices may lie metres apart on straight bounds).
+        for w in route.windows(2) {
+            let (a, b) = (m.lanelets[&w[0]].centerline(), m.lanelets[&w[1]].centerline());
+            let gap = a.last().unwrap().dist(b[0]);
+            assert!(gap < 1e-6, "lanelets {} -> {}: gap {gap} m", w[0], w[1]);
         }
     }
 }

@@ -1,7 +1,20 @@
-//! The embedded simulated vehicle: the default backend of the agent when no
-//! hardware is configured.
+//! The embedded simulated world: the default backend of the vehicle agent
+//! when no hardware is configured, and the ground of every headless
+//! experiment.
 //!
-//! Stepped with explicit time; no I/O, no clock.
-pub mod bicycle;
+//! - [`world`]: [`SimWorld`], stepped with explicit time; no I/O, no clock.
+//! - [`scenario`]: scenario files (`config/scenarios/*.toml`).
+//! - [`ego`]: the ego vehicle (actuators, kinematic or single-track dynamics).
+//! - [`actors`]: pedestrians (social force) and cyclists.
+//! - [`collision`]: exact footprint collision checking and minimum distances.
+//! - [`sensors`]: LiDAR, GNSS, IMU, wheel odometry, simulated object detector.
+pub mod actors;
+pub mod collision;
+pub mod ego;
+pub mod scenario;
+pub mod sensors;
+pub mod world;
 
-pub use bicycle::{BicycleParams, BicycleState, KinematicBicycle};
+pub use ego::{Ego, EgoModel, EgoParams, EgoState};
+pub use scenario::Scenario;
+pub use world::{Observations, SimError, SimParams, SimWorld};
