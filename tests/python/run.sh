@@ -2,7 +2,8 @@
 # Runs the independent Python client tests against the real vehicle binary.
 # Installs eclipse-zenoh, protobuf, grpcio-tools and pytest into a virtualenv;
 # if that is impossible, prints SKIPPED with the reason and exits 0 so the
-# rest of `make test` counts it as skipped, not passed.
+# rest of `make test` counts it as skipped, not passed. Then tries lanelet2 on
+# its own (the Lanelet2 cross-check skips itself without it).
 set -uo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 root="$(cd "$here/../.." && pwd)"
@@ -14,6 +15,13 @@ if [ ! -x "$venv/bin/python" ]; then
 fi
 if ! "$venv/bin/python" -c "import zenoh, google.protobuf, grpc_tools, pytest" >/dev/null 2>&1; then
   "$venv/bin/pip" install --quiet $reqs >"$venv/pip.log" 2>&1 || skip "pip could not install $reqs (see $venv/pip.log)"
+fi
+# Optional: the official lanelet2 package for test_lanelet2_crosscheck.py. A
+# failed install only skips that test (it says why), never the others.
+l2req="lanelet2==1.2.3"
+if ! "$venv/bin/python" -c "import importlib.metadata as m, lanelet2; assert m.version('lanelet2') == '${l2req#*==}'" >/dev/null 2>&1; then
+  "$venv/bin/pip" install --quiet "$l2req" >"$venv/pip-lanelet2.log" 2>&1 \
+    || echo "NOTE: pip could not install $l2req (see $venv/pip-lanelet2.log); the lanelet2 cross-check will be skipped"
 fi
 cd "$root"
 exec "$venv/bin/python" -m pytest -q "$here"
