@@ -89,7 +89,7 @@ impl VehicleConfig {
                 "must lie between the axles (0, sim.ego.wheelbase_m)".into(),
             ));
         }
-        if !(st.blend_low_mps < st.blend_high_mps) {
+        if !(st.blend_low_mps >= 0.0 && st.blend_low_mps < st.blend_high_mps) {
             return Err(field(
                 "sim.ego.single_track.blend_low_mps",
                 "must be below sim.ego.single_track.blend_high_mps".into(),
@@ -108,7 +108,10 @@ impl VehicleConfig {
             }
         }
         if sensors.lidar.beams == 0 || sensors.lidar.columns == 0 {
-            return Err(field("sim.sensors.lidar.beams", "beams and columns must be at least 1".into()));
+            return Err(field(
+                "sim.sensors.lidar.beams",
+                "beams and columns must be at least 1".into(),
+            ));
         }
         if c.world.origin_lat_deg.is_some() != c.world.origin_lon_deg.is_some() {
             return Err(field(

@@ -1,19 +1,23 @@
 //! The Tandem vehicle agent.
 //!
 //! Pure, deterministic algorithms stepped with explicit time:
-//! - [`sim`]: the embedded simulated vehicle (kinematic bicycle).
+//! - [`sim`]: the embedded simulated world (map, ego dynamics, pedestrians,
+//!   cyclists, obstacles, sensors, collision checking).
 //! - [`control`]: path tracking (pure pursuit + speed PI).
 //! - [`teleop`]: control grant, command validation, staged deadman.
 //! - [`modes`]: operating modes.
 //! - [`core`]: all of the above combined into one steppable core.
+//! - [`headless`]: the world driven by the path tracker in simulated time.
 //!
 //! Wiring: [`agent`] connects the core to Zenoh and the clock; [`world`]
-//! loads the map; [`config`] reads `config/vehicle.toml`.
+//! loads the scenario and its map; [`simulate`] runs scenarios headless; [`config`] reads `config/vehicle.toml`.
 pub mod agent;
 pub mod config;
 pub mod control;
 pub mod core;
+pub mod headless;
 pub mod modes;
 pub mod sim;
+pub mod simulate;
 pub mod teleop;
 pub mod world;

@@ -1,8 +1,8 @@
 //! Loads the simulated world the agent runs on: the configured (or chosen)
 //! scenario, its Lanelet2 map, and the [`SimWorld`] built from them.
 use crate::config::WorldConfig;
-use crate::sim::{SimError, SimParams, SimWorld};
 use crate::sim::Scenario;
+use crate::sim::{SimError, SimParams, SimWorld};
 use std::path::{Path, PathBuf};
 use tandem_common::config::ConfigError;
 use tandem_common::lanelet2::{GeoOrigin, LaneletMap, MapError};

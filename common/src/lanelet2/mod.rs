@@ -63,7 +63,10 @@ fn join_rings(mut ways: Vec<Vec<i64>>) -> Vec<Vec<i64>> {
     while let Some(mut ring) = (!ways.is_empty()).then(|| ways.remove(0)) {
         while ring.len() > 1 && ring.first() != ring.last() {
             let end = *ring.last().unwrap();
-            let Some(i) = ways.iter().position(|w| w.first() == Some(&end) || w.last() == Some(&end)) else {
+            let Some(i) = ways
+                .iter()
+                .position(|w| w.first() == Some(&end) || w.last() == Some(&end))
+            else {
                 break;
             };
             let mut w = ways.remove(i);
@@ -573,7 +576,10 @@ mod tests {
         assert_eq!(m.area_count, 76);
         assert_eq!(m.regulatory_element_count, 9);
         assert_eq!(m.areas.len(), 76);
-        assert!(m.areas.values().all(|a| !a.outer.is_empty()), "every area has an outer ring");
+        assert!(
+            m.areas.values().all(|a| !a.outer.is_empty()),
+            "every area has an outer ring"
+        );
         let referenced: usize = m.lanelets.values().map(|l| l.regulatory_elements.len()).sum();
         assert!(referenced > 0, "lanelets refer to regulatory elements");
         assert!(m.regulatory_elements.values().all(|r| !r.members.is_empty()));

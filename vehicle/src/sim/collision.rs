@@ -84,13 +84,25 @@ pub fn distance(a: Pose2, fa: &Footprint, b: Pose2, fb: &Footprint) -> f64 {
         (Footprint::Disc { radius_m: ra }, Footprint::Disc { radius_m: rb }) => {
             query::distance(&ia, &Ball::new(ra), &ib, &Ball::new(rb))
         }
-        (Footprint::Disc { radius_m }, Footprint::Box { half_length_m, half_width_m }) => query::distance(
+        (
+            Footprint::Disc { radius_m },
+            Footprint::Box {
+                half_length_m,
+                half_width_m,
+            },
+        ) => query::distance(
             &ia,
             &Ball::new(radius_m),
             &ib,
             &Cuboid::new(Vector2::new(half_length_m, half_width_m)),
         ),
-        (Footprint::Box { half_length_m, half_width_m }, Footprint::Disc { radius_m }) => query::distance(
+        (
+            Footprint::Box {
+                half_length_m,
+                half_width_m,
+            },
+            Footprint::Disc { radius_m },
+        ) => query::distance(
             &ia,
             &Cuboid::new(Vector2::new(half_length_m, half_width_m)),
             &ib,
@@ -146,7 +158,14 @@ pub struct CollisionMonitor {
 impl CollisionMonitor {
     /// Checks the ego footprint at `ego_pose` (its centre), moving at
     /// `ego_velocity`, against every object.
-    pub fn update(&mut self, t_s: f64, ego_pose: Pose2, ego_fp: &Footprint, ego_velocity: Vec2, objects: &[ObjectTruth]) {
+    pub fn update(
+        &mut self,
+        t_s: f64,
+        ego_pose: Pose2,
+        ego_fp: &Footprint,
+        ego_velocity: Vec2,
+        objects: &[ObjectTruth],
+    ) {
         for o in objects {
             let d = distance(ego_pose, ego_fp, o.pose, &o.footprint);
             let e = self.min_distance_m.entry(o.id).or_insert((o.class, f64::INFINITY));
@@ -192,7 +211,10 @@ mod tests {
     use super::*;
 
     fn pose(x: f64, y: f64, yaw: f64) -> Pose2 {
-        Pose2 { p: Vec2::new(x, y), yaw }
+        Pose2 {
+            p: Vec2::new(x, y),
+            yaw,
+        }
     }
 
     const CAR: Footprint = Footprint::Box {

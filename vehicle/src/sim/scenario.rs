@@ -232,10 +232,10 @@ impl Scenario {
             }
             Ok(())
         };
-        if !(self.timeout_s > 0.0) {
+        if !(self.timeout_s > 0.0 && self.timeout_s.is_finite()) {
             return Err(field("timeout_s".into(), "must be positive"));
         }
-        if !(self.reference_speed_mps > 0.0) {
+        if !(self.reference_speed_mps > 0.0 && self.reference_speed_mps.is_finite()) {
             return Err(field("reference_speed_mps".into(), "must be positive"));
         }
         for (i, g) in self.pedestrians.iter().enumerate() {
@@ -252,8 +252,12 @@ impl Scenario {
             range(format!("cyclists[{i}].start_s_m"), g.start_s_m, 0.0)?;
         }
         for (i, o) in self.obstacles.iter().enumerate() {
-            for (name, v) in [("length_m", o.length_m), ("width_m", o.width_m), ("height_m", o.height_m)] {
-                if v.is_some_and(|v| !(v > 0.0)) {
+            for (name, v) in [
+                ("length_m", o.length_m),
+                ("width_m", o.width_m),
+                ("height_m", o.height_m),
+            ] {
+                if v.is_some_and(|v| !(v > 0.0 && v.is_finite())) {
                     return Err(field(format!("obstacles[{i}].{name}"), "must be positive"));
                 }
             }

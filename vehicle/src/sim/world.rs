@@ -13,8 +13,8 @@ use crate::sim::collision::{CollisionEvent, CollisionMonitor, Footprint};
 use crate::sim::ego::{Ego, EgoParams, EgoState};
 use crate::sim::scenario::{ObstacleKind, PedestrianBehaviour, Range, Region, Scenario};
 use crate::sim::sensors::{
-    DetectionFrame, Gnss, GnssFix, Imu, ImuSample, Lidar, LidarScan, Odometry, OdometrySample, SceneObject,
-    SceneShape, SensorParams, SimulatedObjectDetector,
+    DetectionFrame, Gnss, GnssFix, Imu, ImuSample, Lidar, LidarScan, Odometry, OdometrySample, SceneObject, SceneShape,
+    SensorParams, SimulatedObjectDetector,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -283,10 +283,7 @@ impl SimWorld {
             pedestrians,
             cyclists,
             ped_rng: ChaCha8Rng::seed_from_u64(stream_seed(seed, 2)),
-            lidar: s
-                .lidar
-                .enabled
-                .then(|| Lidar::new(s.lidar, stream_seed(seed, 3), 0.0)),
+            lidar: s.lidar.enabled.then(|| Lidar::new(s.lidar, stream_seed(seed, 3), 0.0)),
             gnss: Gnss::new(s.gnss, zones, stream_seed(seed, 4), 0.0),
             imu: Imu::new(s.imu, stream_seed(seed, 5), 0.0),
             odometry: Odometry::new(s.odometry, stream_seed(seed, 6), 0.0),
@@ -469,7 +466,7 @@ impl SimWorld {
 }
 
 /// The LiDAR's view of an object.
-fn scene_object(o: &ObjectTruth) -> SceneObject {
+pub fn scene_object(o: &ObjectTruth) -> SceneObject {
     let shape = match o.footprint {
         Footprint::Disc { radius_m } => SceneShape::Cylinder {
             pose: o.pose,

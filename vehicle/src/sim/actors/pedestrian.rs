@@ -335,7 +335,10 @@ mod tests {
             step(&mut alone, &[], None, &p, k as f64 * 0.01, 0.01, &mut rng);
         }
         assert!(alone[0].position.y.abs() < 1e-12);
-        assert!((alone[0].velocity.norm() - 1.4).abs() < 0.01, "reaches the desired speed");
+        assert!(
+            (alone[0].velocity.norm() - 1.4).abs() < 0.01,
+            "reaches the desired speed"
+        );
     }
 
     #[test]

@@ -110,18 +110,47 @@ mod tests {
         assert!((a.steering_rad - 0.08).abs() < 1e-9, "{}", a.steering_rad);
         run(&mut a, 2.0, cmd);
         assert!((a.steering_rad - 0.4).abs() < 1e-3);
-        run(&mut a, 2.0, ActuatorCommand { steering_rad: 9.0, ..cmd });
+        run(
+            &mut a,
+            2.0,
+            ActuatorCommand {
+                steering_rad: 9.0,
+                ..cmd
+            },
+        );
         assert!((a.steering_rad - 0.5).abs() < 1e-3, "clamped to the limit");
     }
 
     #[test]
     fn powertrain_and_brake_lags_reach_63_percent_after_one_time_constant() {
         let mut a = Actuators::default();
-        run(&mut a, 0.25, ActuatorCommand { steering_rad: 0.0, accel_mps2: 1.0 });
-        assert!((a.accel_mps2 - (1.0 - (-1.0f64).exp())).abs() < 1e-9, "{}", a.accel_mps2);
+        run(
+            &mut a,
+            0.25,
+            ActuatorCommand {
+                steering_rad: 0.0,
+                accel_mps2: 1.0,
+            },
+        );
+        assert!(
+            (a.accel_mps2 - (1.0 - (-1.0f64).exp())).abs() < 1e-9,
+            "{}",
+            a.accel_mps2
+        );
         let mut a = Actuators::default();
-        run(&mut a, 0.1, ActuatorCommand { steering_rad: 0.0, accel_mps2: -3.0 });
-        assert!((a.accel_mps2 + 3.0 * (1.0 - (-1.0f64).exp())).abs() < 1e-9, "{}", a.accel_mps2);
+        run(
+            &mut a,
+            0.1,
+            ActuatorCommand {
+                steering_rad: 0.0,
+                accel_mps2: -3.0,
+            },
+        );
+        assert!(
+            (a.accel_mps2 + 3.0 * (1.0 - (-1.0f64).exp())).abs() < 1e-9,
+            "{}",
+            a.accel_mps2
+        );
     }
 
     #[test]
@@ -130,7 +159,14 @@ mod tests {
             steering_rad: 0.2,
             accel_mps2: 1.0,
         };
-        run(&mut a, 1.0, ActuatorCommand { steering_rad: f64::NAN, accel_mps2: f64::INFINITY });
+        run(
+            &mut a,
+            1.0,
+            ActuatorCommand {
+                steering_rad: f64::NAN,
+                accel_mps2: f64::INFINITY,
+            },
+        );
         assert_eq!(a.steering_rad, 0.2);
         assert!((a.accel_mps2 + 6.0).abs() < 1e-3);
     }

@@ -111,8 +111,8 @@ impl SimulatedObjectDetector {
             if range > self.p.range_m {
                 continue;
             }
-            let miss =
-                self.p.miss_probability_near + (self.p.miss_probability_far - self.p.miss_probability_near) * range / self.p.range_m;
+            let miss = self.p.miss_probability_near
+                + (self.p.miss_probability_far - self.p.miss_probability_near) * range / self.p.range_m;
             if u < miss {
                 continue;
             }
@@ -209,7 +209,10 @@ mod tests {
             }
         }
         assert!(near > 950, "near object seen {near}/{frames}");
-        assert!((550..750).contains(&far), "30 m object: miss p 0.375, seen {far}/{frames}");
+        assert!(
+            (550..750).contains(&far),
+            "30 m object: miss p 0.375, seen {far}/{frames}"
+        );
         assert!((120..290).contains(&fp), "false positives {fp}");
         let rms = (err / near as f64 / 2.0).sqrt();
         assert!((rms - 0.1).abs() < 0.02, "position rms {rms}");

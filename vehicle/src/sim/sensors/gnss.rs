@@ -92,9 +92,15 @@ impl Gnss {
         // Gauss–Markov bias: exact discretisation of dx = -x/τ dt + σ√(2/τ) dW.
         let phi = (-period / self.p.bias_time_constant_s).exp();
         let q = self.p.bias_m * (1.0 - phi * phi).sqrt();
-        let w = Vec2::new(StandardNormal.sample(&mut self.rng), StandardNormal.sample(&mut self.rng));
+        let w = Vec2::new(
+            StandardNormal.sample(&mut self.rng),
+            StandardNormal.sample(&mut self.rng),
+        );
         self.bias = self.bias.scale(phi).plus(w.scale(q));
-        let n = Vec2::new(StandardNormal.sample(&mut self.rng), StandardNormal.sample(&mut self.rng));
+        let n = Vec2::new(
+            StandardNormal.sample(&mut self.rng),
+            StandardNormal.sample(&mut self.rng),
+        );
         let u: f64 = self.rng.gen();
         let (factor, drop_p, quality) = if degraded {
             (
@@ -166,6 +172,9 @@ mod tests {
         assert_eq!(n_open, 2000);
         assert!(open < 0.2, "open-sky rms {open}");
         assert!(urban > 5.0 * open, "urban rms {urban} vs open {open}");
-        assert!((1200..1600).contains(&n_urban), "{n_urban} fixes of 2000 with 30 % dropouts");
+        assert!(
+            (1200..1600).contains(&n_urban),
+            "{n_urban} fixes of 2000 with 30 % dropouts"
+        );
     }
 }

@@ -11,6 +11,9 @@
 //! as taken from one pose sees motion distortion, and the per-column time
 //! lets it compensate.
 //!
+//! Boxes and the ground are ray cast with parry3d; pedestrians' upright
+//! cylinders in closed form (checked against parry's cylinder in a test).
+//!
 //! Returns: range with Gaussian noise (`range_noise_m`), dropped with
 //! probability `dropout_probability`, absent beyond `max_range_m` or below
 //! `min_range_m`. Each return carries the id of the object it hit (0 for the
@@ -21,7 +24,7 @@
 //! frozen within a physics step.
 use parry3d_f64::na::{Isometry3, Point3, Vector3};
 use parry3d_f64::query::{Ray, RayCast};
-use parry3d_f64::shape::{Cuboid, Cylinder, HalfSpace};
+use parry3d_f64::shape::{Cuboid, HalfSpace};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -119,16 +122,47 @@ impl SceneObject {
                 pose,
                 radius_m,
                 height_m,
-            } => {
-                // parry's cylinder axis is y: rotate it upright.
-                let iso = Isometry3::new(
-                    Vector3::new(pose.p.x, pose.p.y, 0.5 * height_m),
-                    Vector3::new(std::f64::consts::FRAC_PI_2, 0.0, 0.0),
-                );
-                Cylinder::new(0.5 * height_m, radius_m).cast_ray(&iso, ray, max_toi, true)
+            } => ray_upright_cylinder(ray, pose.p, radius_m, height_m, max_toi),
+        }
+    }
+}
+
+/// Exact ray cast against an upright cylinder standing on the ground
+/// (side and top cap), closed-form. parry's cylinder cast goes through GJK,
+/// several times slower; the test below checks both agree.
+pub fn ray_upright_cylinder(
+    ray: &Ray,
+    centre: tandem_common::geometry::Vec2,
+    radius_m: f64,
+    height_m: f64,
+    max_toi: f64,
+) -> Option<f64> {
+    let (o, d) = (ray.origin, ray.dir);
+    let (ox, oy) = (o.x - centre.x, o.y - centre.y);
+    let mut best: Option<f64> = None;
+    let a = d.x * d.x + d.y * d.y;
+    if a > 1e-18 {
+        let b = 2.0 * (ox * d.x + oy * d.y);
+        let c = ox * ox + oy * oy - radius_m * radius_m;
+        let disc = b * b - 4.0 * a * c;
+        if disc >= 0.0 {
+            let t = (-b - disc.sqrt()) / (2.0 * a);
+            let z = o.z + t * d.z;
+            if t >= 0.0 && t <= max_toi && (0.0..=height_m).contains(&z) {
+                best = Some(t);
             }
         }
     }
+    if d.z.abs() > 1e-18 {
+        let t = (height_m - o.z) / d.z;
+        if t >= 0.0 && t <= max_toi && best.is_none_or(|b| t < b) {
+            let (x, y) = (ox + t * d.x, oy + t * d.y);
+            if x * x + y * y <= radius_m * radius_m {
+                best = Some(t);
+            }
+        }
+    }
+    best
 }
 
 /// One revolution.
@@ -399,6 +433,50 @@ mod tests {
     }
 
     #[test]
+    fn closed_form_cylinder_agrees_with_parry() {
+        use parry3d_f64::shape::Cylinder;
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let (r, h) = (0.3, 1.75);
+        let centre = Vec2::new(4.0, 1.0);
+        let iso = Isometry3::new(
+            Vector3::new(centre.x, centre.y, 0.5 * h),
+            Vector3::new(std::f64::consts::FRAC_PI_2, 0.0, 0.0),
+        );
+        let cyl = Cylinder::new(0.5 * h, r);
+        let mut hits = 0;
+        for _ in 0..20_000 {
+            let o = Point3::new(
+                rng.gen_range(-2.0..2.0),
+                rng.gen_range(-2.0..2.0),
+                rng.gen_range(0.2..3.0),
+            );
+            let target = Point3::new(
+                centre.x + rng.gen_range(-0.5..0.5),
+                centre.y + rng.gen_range(-0.5..0.5),
+                rng.gen_range(-0.5..2.5),
+            );
+            let ray = Ray::new(o, (target - o).normalize());
+            let ours = ray_upright_cylinder(&ray, centre, r, h, 100.0);
+            let theirs = cyl.cast_ray(&iso, &ray, 100.0, true);
+            match (ours, theirs) {
+                (Some(a), Some(b)) => {
+                    assert!((a - b).abs() < 1e-6, "{a} vs {b}");
+                    hits += 1;
+                }
+                (None, None) => {}
+                // Grazing rays may differ at the rim by rounding only.
+                (a, b) => {
+                    let t = a.or(b).unwrap();
+                    let p = ray.point_at(t);
+                    let rim = ((p.x - centre.x).hypot(p.y - centre.y) - r).abs() < 1e-6 || (p.z - h).abs() < 1e-6;
+                    assert!(rim, "ours {a:?} parry {b:?}");
+                }
+            }
+        }
+        assert!(hits > 5000, "{hits}");
+    }
+
+    #[test]
     fn ranges_to_a_wall_match_the_analytic_distance() {
         let p = params();
         let scan = sweep(p, &[wall_at(10.0)], Pose2::default(), Pose2::default());
@@ -462,9 +540,15 @@ mod tests {
                 }
                 let [x, y, z] = scan.world_point(b, c).unwrap();
                 let (dx, dy) = (x - 1.0, y - 8.0);
-                let (lx, ly) = (dx * 0.3f64.cos() + dy * 0.3f64.sin(), -dx * 0.3f64.sin() + dy * 0.3f64.cos());
+                let (lx, ly) = (
+                    dx * 0.3f64.cos() + dy * 0.3f64.sin(),
+                    -dx * 0.3f64.sin() + dy * 0.3f64.cos(),
+                );
                 let out = (lx.abs() - 2.25).max(ly.abs() - 0.9).max(z - 1.5);
-                assert!(out.abs() < 1e-4 || (out < 0.0 && (z - 1.5).abs() < 1e-4), "({lx}, {ly}, {z})");
+                assert!(
+                    out.abs() < 1e-4 || (out < 0.0 && (z - 1.5).abs() < 1e-4),
+                    "({lx}, {ly}, {z})"
+                );
                 hits += 1;
             }
         }
@@ -505,10 +589,13 @@ mod tests {
                 compensated.push(scan.world_point(b, c).unwrap()[0]);
             }
         }
-        let spread = |v: &[f64]| {
-            v.iter().cloned().fold(f64::MIN, f64::max) - v.iter().cloned().fold(f64::MAX, f64::min)
-        };
+        let spread =
+            |v: &[f64]| v.iter().cloned().fold(f64::MIN, f64::max) - v.iter().cloned().fold(f64::MAX, f64::min);
         assert!(spread(&naive) > 0.8, "naive spread {}", spread(&naive));
-        assert!(spread(&compensated) < 1e-3, "compensated spread {}", spread(&compensated));
+        assert!(
+            spread(&compensated) < 1e-3,
+            "compensated spread {}",
+            spread(&compensated)
+        );
     }
 }
