@@ -4,7 +4,7 @@ SHELL := /bin/bash
 export CARGO_TARGET_DIR ?= /var/tmp/tandem-target
 CARGO ?= cargo
 
-.PHONY: deps demo test lint bench bench-latency bench-deadman
+.PHONY: deps demo test lint bench bench-latency bench-deadman bench-sim
 
 deps:
 	@scripts/install-deps.sh
@@ -22,7 +22,7 @@ lint:
 	$(CARGO) fmt --all -- --check
 	$(CARGO) clippy --workspace --all-targets -- -D warnings
 
-bench: bench-latency bench-deadman
+bench: bench-latency bench-deadman bench-sim
 
 bench-latency: deps
 	$(CARGO) build --release --bins
@@ -31,3 +31,7 @@ bench-latency: deps
 bench-deadman: deps
 	$(CARGO) build --release --bins
 	TANDEM_BIN_DIR=$(CARGO_TARGET_DIR)/release $(CARGO_TARGET_DIR)/release/tandem-bench deadman --kills 20
+
+bench-sim: deps
+	$(CARGO) build --release --bin vehicle
+	$(CARGO_TARGET_DIR)/release/vehicle simulate --bench

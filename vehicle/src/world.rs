@@ -13,9 +13,14 @@ pub enum WorldError {
     /// The scenario file is unreadable or invalid.
     #[error(transparent)]
     Scenario(#[from] ConfigError),
-    /// The map is unreadable or invalid.
-    #[error(transparent)]
-    Map(#[from] MapError),
+    /// The scenario's map is unreadable or invalid.
+    #[error("{scenario}: {source}")]
+    Map {
+        /// Scenario file naming the map.
+        scenario: PathBuf,
+        /// What is wrong with the map.
+        source: MapError,
+    },
     /// The scenario does not fit its map.
     #[error(transparent)]
     Sim(#[from] SimError),
@@ -73,7 +78,10 @@ impl World {
             (Some(lat_deg), Some(lon_deg)) => Some(GeoOrigin { lat_deg, lon_deg }),
             _ => None,
         };
-        let map = LaneletMap::load(&scenario.map, origin)?;
+        let map = LaneletMap::load(&scenario.map, origin).map_err(|source| WorldError::Map {
+            scenario: path.clone(),
+            source,
+        })?;
         let seed = opts.seed.unwrap_or(scenario.seed);
         let sim = SimWorld::new(params, &scenario, &map, seed)?;
         Ok(Self {
