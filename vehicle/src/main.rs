@@ -204,12 +204,12 @@ fn bench_sim(path: &std::path::Path, overrides: &[String]) -> anyhow::Result<()>
             pedestrians: peds,
             ..Default::default()
         };
-        // Three runs of the whole scenario; the median counts.
-        let mut runs: Vec<simulate::SimReport> = (0..3)
+        // Five runs of the whole scenario; the median counts (shared VMs are noisy).
+        let mut runs: Vec<simulate::SimReport> = (0..5)
             .map(|_| simulate::run(&cfg, &opts, f64::INFINITY))
             .collect::<Result<_, _>>()?;
         runs.sort_by(|a, b| a.real_time_factor.total_cmp(&b.real_time_factor));
-        let r = &runs[1];
+        let r = &runs[2];
         lines.push(format!(
             "| {} | {} | {} | {:.1} | {:.3} | {:.0}x |",
             r.scenario, r.objects, r.lidar, r.sim_time_s, r.wall_time_s, r.real_time_factor
