@@ -3,7 +3,8 @@
 # Installs eclipse-zenoh, protobuf, grpcio-tools and pytest into a virtualenv;
 # if that is impossible, prints SKIPPED with the reason and exits 0 so the
 # rest of `make test` counts it as skipped, not passed. Then tries lanelet2 on
-# its own (the Lanelet2 cross-check skips itself without it).
+# its own (the Lanelet2 cross-check skips itself without it), and cantools
+# likewise for the CAN DBC cross-check.
 set -uo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 root="$(cd "$here/../.." && pwd)"
@@ -23,5 +24,13 @@ if ! "$venv/bin/python" -c "import importlib.metadata as m, lanelet2; assert m.v
   "$venv/bin/pip" install --quiet "$l2req" >"$venv/pip-lanelet2.log" 2>&1 \
     || echo "NOTE: pip could not install $l2req (see $venv/pip-lanelet2.log); the lanelet2 cross-check will be skipped"
 fi
+# Optional: cantools for test_can_crosscheck.py (our DBC codec against an
+# independent one). A failed install only skips that test.
+ctreq="cantools==45.1.0"
+if ! "$venv/bin/python" -c "import importlib.metadata as m, cantools; assert m.version('cantools') == '${ctreq#*==}'" >/dev/null 2>&1; then
+  "$venv/bin/pip" install --quiet "$ctreq" >"$venv/pip-cantools.log" 2>&1 \
+    || echo "NOTE: pip could not install $ctreq (see $venv/pip-cantools.log); the cantools cross-check will be skipped"
+fi
 cd "$root"
-exec "$venv/bin/python" -m pytest -q "$here"
+# -rP: show what passing tests print (the cross-checks' counts and worst differences).
+exec "$venv/bin/python" -m pytest -q -rP "$here"

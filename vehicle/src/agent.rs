@@ -4,6 +4,8 @@
 //! loop that steps the core and publishes state and diagnostics.
 use crate::config::VehicleConfig;
 use crate::core::VehicleCore;
+use crate::dbw::dbc::Database;
+use crate::dbw::sim_link::SimDbwLink;
 use crate::world::{World, WorldOptions};
 use anyhow::Context;
 use std::sync::{Arc, Mutex, MutexGuard};
@@ -46,6 +48,8 @@ pub struct RunSummary {
     pub collisions: Vec<crate::sim::collision::CollisionEvent>,
     /// Minimum distance from the ego footprint to each object class, m.
     pub min_distance_m: std::collections::BTreeMap<String, f64>,
+    /// Drive-by-wire counters and the box's last mode and faults (empty when off).
+    pub dbw: std::collections::BTreeMap<String, u64>,
     /// Wall time the agent ran, s.
     pub duration_s: f64,
     /// Distance driven, m.
@@ -108,13 +112,21 @@ pub async fn run(opts: AgentOptions) -> anyhow::Result<RunSummary> {
     let mut core_params = cfg.core;
     core_params.autonomy.speed_mps = world.scenario.reference_speed_mps;
     let (scenario_name, sim_seed) = (world.scenario.name.clone(), world.seed);
-    let core: Shared = Arc::new(Mutex::new(VehicleCore::new(
-        &vid,
-        &map_name,
-        core_params,
-        world.sim,
-        seed,
-    )));
+    let mut vehicle_core = VehicleCore::new(&vid, &map_name, core_params, world.sim, seed);
+    let mut external_bus = None;
+    if cfg.dbw.enabled {
+        let db = Arc::new(Database::load(&cfg.dbw.dbc).context("loading the drive-by-wire CAN database")?);
+        let e = &cfg.sim.ego;
+        let link = SimDbwLink::new(db, cfg.dbw.driver, cfg.dbw.ecu_emulator, e.track_m, e.wheelbase_m);
+        vehicle_core = vehicle_core.with_drive_by_wire(link);
+        external_bus = cfg.dbw.bus.open().context("opening the drive-by-wire CAN bus")?;
+        info!(
+            dbc = %cfg.dbw.dbc.display(),
+            bus = external_bus.as_ref().map(|b| b.name()).unwrap_or_else(|| "in-process".into()),
+            "drive-by-wire: driver → CAN → ECU emulator"
+        );
+    }
+    let core: Shared = Arc::new(Mutex::new(vehicle_core));
     let clock = Instant::now();
 
     let zcfg = session::zenoh_config(&cfg.agent.zenoh_config, &opts.listen, &opts.connect)?;
@@ -250,12 +262,35 @@ pub async fn run(opts: AgentOptions) -> anyhow::Result<RunSummary> {
         let now = clock.elapsed().as_secs_f64();
         // Physics follows the wall clock; a late cycle integrates the real gap.
         let dt = (now - last).clamp(1e-4, 5.0 * period.as_secs_f64());
-        let (state, diag, goal, mode) = {
+        let (state, diag, goal, mode, traffic) = {
             let mut c = lock(&core);
             if now - last > 1.5 * period.as_secs_f64() && n > 1 {
                 c.count_deadline_miss();
             }
+            if let Some(bus) = external_bus.as_mut() {
+                // Frames from the external bus (fault injection, the emulated
+                // safety driver) join the in-process bus this cycle.
+                loop {
+                    match bus.try_recv() {
+                        Ok(Some(f)) => {
+                            if let Some(l) = c.dbw_mut() {
+                                l.inject(f);
+                            }
+                        }
+                        Ok(None) => break,
+                        Err(e) => {
+                            c.count_decode_error("dbw-bus", "malformed");
+                            debug!(error = %e, "external CAN bus");
+                            break;
+                        }
+                    }
+                }
+            }
             let obs = c.step(now, dt);
+            let traffic = match (external_bus.is_some(), c.dbw_mut()) {
+                (true, Some(l)) => l.drain_traffic(),
+                _ => Vec::new(),
+            };
             for e in &obs.collisions {
                 warn!(
                     t_s = format!("{:.2}", e.t_s),
@@ -268,8 +303,16 @@ pub async fn run(opts: AgentOptions) -> anyhow::Result<RunSummary> {
             let stamp = wall_ns();
             let state = n.is_multiple_of(state_every).then(|| c.state_msg(stamp));
             let diag = n.is_multiple_of(diag_every).then(|| c.diagnostics_msg(stamp));
-            (state, diag, c.goal_reached(), c.mode())
+            (state, diag, c.goal_reached(), c.mode(), traffic)
         };
+        if let Some(bus) = external_bus.as_mut() {
+            for f in &traffic {
+                if let Err(e) = bus.send(f) {
+                    warn!(error = %e, "mirroring to the external CAN bus");
+                    break;
+                }
+            }
+        }
         last = now;
         if mode != last_mode {
             info!(
@@ -322,6 +365,7 @@ fn summarise(c: &VehicleCore, vid: &str, duration_s: f64) -> RunSummary {
         sim_seed: 0,
         collisions: monitor.events().to_vec(),
         min_distance_m,
+        dbw: d.dbw.iter().map(|c| (c.name.clone(), c.count)).collect(),
         duration_s,
         distance_m: st.distance_m,
         progress_m: s.route_progress_m,

@@ -1,6 +1,9 @@
 //! `config/vehicle.toml`: the agent's identity, rates, world and core
 //! parameters. Paths inside are relative to the file.
 use crate::core::CoreParams;
+use crate::dbw::bus::BusConfig;
+use crate::dbw::driver::DriverParams;
+use crate::sim::ecu::EcuParams;
 use crate::sim::SimParams;
 use std::path::{Path, PathBuf};
 use tandem_common::config::{self, ConfigError};
@@ -15,6 +18,8 @@ pub struct VehicleConfig {
     pub world: WorldConfig,
     /// Simulator parameters: ego vehicle, actors, sensors.
     pub sim: SimParams,
+    /// Drive-by-wire over CAN.
+    pub dbw: DbwConfig,
     /// Vehicle core parameters.
     pub core: CoreParams,
 }
@@ -33,6 +38,24 @@ pub struct AgentConfig {
     pub state_hz: f64,
     /// Diagnostics publication rate, Hz.
     pub diag_hz: f64,
+}
+
+/// Drive-by-wire over CAN (`[dbw]`).
+#[derive(Debug, Clone, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DbwConfig {
+    /// Drive the simulated vehicle through driver → CAN → ECU emulator
+    /// (else the actuator targets reach the simulated vehicle directly).
+    pub enabled: bool,
+    /// The Movebox CAN database, relative to this file.
+    pub dbc: PathBuf,
+    /// External bus the traffic is mirrored to and frames are accepted from
+    /// (`in_process`: none).
+    pub bus: BusConfig,
+    /// The driver.
+    pub driver: DriverParams,
+    /// The simulated box.
+    pub ecu_emulator: EcuParams,
 }
 
 /// The embedded simulated world.
@@ -54,6 +77,7 @@ impl VehicleConfig {
         let mut c: VehicleConfig = config::load(path, overrides)?;
         c.agent.zenoh_config = config::resolve_relative(path, &c.agent.zenoh_config);
         c.world.scenario = config::resolve_relative(path, &c.world.scenario);
+        c.dbw.dbc = config::resolve_relative(path, &c.dbw.dbc);
         let field = |field: &str, message: String| ConfigError::Field {
             path: path.to_owned(),
             field: field.to_owned(),

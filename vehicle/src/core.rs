@@ -6,6 +6,9 @@
 //! the same call that validates them, so "applied" is the moment
 //! [`VehicleCore::on_drive_command`] returns `Ok`.
 use crate::control::{ActuatorCommand, PathTracker, TrackerParams};
+use crate::dbw::driver::{DbwCommand, Health};
+use crate::dbw::movebox::gear;
+use crate::dbw::sim_link::SimDbwLink;
 use crate::modes::ModeMachine;
 use crate::sim::{Observations, SimWorld};
 use crate::teleop::{
@@ -48,13 +51,14 @@ pub struct GrantOutcome {
 }
 
 /// The vehicle core.
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 pub struct VehicleCore {
     id: String,
     map_name: String,
     params: CoreParams,
     path: Polyline,
     sim: SimWorld,
+    dbw: Option<SimDbwLink>,
     tracker: PathTracker,
     grants: GrantManager,
     validator: CommandValidator,
@@ -102,6 +106,7 @@ impl VehicleCore {
             map_name: map_name.to_owned(),
             params,
             sim,
+            dbw: None,
             tracker: PathTracker::new(params.autonomy),
             grants: GrantManager::new(params.grant_expiry_ms as u64, grant_seed),
             validator: CommandValidator::new(params.limits),
@@ -125,6 +130,23 @@ impl VehicleCore {
             safe_stop_t_s: 0.0,
             standstill_t_s: 0.0,
         }
+    }
+
+    /// Drives the simulated vehicle through the drive-by-wire chain
+    /// (driver → CAN → ECU emulator) instead of directly.
+    pub fn with_drive_by_wire(mut self, link: SimDbwLink) -> Self {
+        self.dbw = Some(link);
+        self
+    }
+
+    /// The drive-by-wire chain, when in use.
+    pub fn dbw(&self) -> Option<&SimDbwLink> {
+        self.dbw.as_ref()
+    }
+
+    /// The drive-by-wire chain, mutable (frame injection, traffic mirroring).
+    pub fn dbw_mut(&mut self) -> Option<&mut SimDbwLink> {
+        self.dbw.as_mut()
     }
 
     /// Current mode.
@@ -319,7 +341,23 @@ impl VehicleCore {
             }
         }
         let before = self.sim.ego().pose.p;
-        let obs = self.sim.step(dt_s, self.actuators);
+        let obs = match &mut self.dbw {
+            None => self.sim.step(dt_s, self.actuators),
+            Some(link) => {
+                let mode = self.modes.mode();
+                let cmd = DbwCommand {
+                    enable: mode != Mode::Manual,
+                    steering_rad: self.actuators.steering_rad,
+                    accel_mps2: self.actuators.accel_mps2,
+                    gear: gear::DRIVE,
+                    hazard: mode == Mode::SafeStop,
+                    horn: false,
+                };
+                let applied = link.cycle(now_s, &cmd, self.sim.ego());
+                self.sim.step(dt_s, applied)
+            }
+        };
+        self.dbw_mode_logic(now_s);
         let after = *self.sim.ego();
         self.distance_m += after.pose.p.dist(before);
         self.progress_m = self.path.project(after.pose.p, Some((self.progress_m, 10.0))).s;
@@ -330,6 +368,69 @@ impl VehicleCore {
             self.standstill_t_s = now_s;
         }
         obs
+    }
+
+    /// What the drive-by-wire box reports decides `Manual` and faults.
+    fn dbw_mode_logic(&mut self, now_s: f64) {
+        let Some(link) = &mut self.dbw else { return };
+        let health = link.driver.health(now_s);
+        let mode = self.modes.mode();
+        match health {
+            Health::DriverOverride if mode != Mode::Manual => {
+                self.grants.revoke();
+                self.remote = None;
+                self.enter(Mode::Manual, "driver override");
+            }
+            Health::DriverOverride => {}
+            // The safety driver let go: stay stopped until told to resume.
+            _ if mode == Mode::Manual => self.enter(Mode::SafeStop, "driver released"),
+            Health::Fault(why) if mode != Mode::SafeStop => {
+                self.enter(Mode::SafeStop, &format!("drive-by-wire fault: {why}"));
+            }
+            Health::StatusTimeout if mode != Mode::SafeStop => {
+                self.enter(Mode::SafeStop, "drive-by-wire status timeout");
+            }
+            _ => {}
+        }
+    }
+
+    fn dbw_counters(&self) -> Vec<Counter> {
+        let Some(link) = &self.dbw else { return Vec::new() };
+        let mut v = Vec::new();
+        let push = |v: &mut Vec<Counter>, prefix: &str, j: serde_json::Value| {
+            if let serde_json::Value::Object(m) = j {
+                for (k, x) in m {
+                    if let Some(n) = x.as_u64() {
+                        v.push(Counter {
+                            name: format!("{prefix}.{k}"),
+                            count: n,
+                        });
+                    }
+                }
+            }
+        };
+        push(
+            &mut v,
+            "driver",
+            serde_json::to_value(link.driver.counters()).unwrap_or_default(),
+        );
+        push(
+            &mut v,
+            "ecu",
+            serde_json::to_value(link.ecu.counters()).unwrap_or_default(),
+        );
+        let st = link.driver.status();
+        v.push(Counter {
+            name: format!("box.mode.{:?}", st.control_mode).to_lowercase(),
+            count: 1,
+        });
+        for f in st.faults.names() {
+            v.push(Counter {
+                name: format!("box.fault.{f}"),
+                count: 1,
+            });
+        }
+        v
     }
 
     fn safe_stop_command(&self) -> ActuatorCommand {
@@ -386,6 +487,7 @@ impl VehicleCore {
             deadline_misses: self.deadline_misses,
             command_latency: Some(self.latency.summary()),
             grant_refusals: counters(&self.grant_refusals),
+            dbw: self.dbw_counters(),
         }
     }
 

@@ -5,16 +5,20 @@
 //!   cyclists, obstacles, sensors, collision checking).
 //! - [`control`]: path tracking (pure pursuit + speed PI).
 //! - [`teleop`]: control grant, command validation, staged deadman.
+//! - [`dbw`]: drive-by-wire over CAN (Movebox DBC, codec, bus backends, driver).
 //! - [`modes`]: operating modes.
 //! - [`core`]: all of the above combined into one steppable core.
 //! - [`headless`]: the world driven by the path tracker in simulated time.
 //!
 //! Wiring: [`agent`] connects the core to Zenoh and the clock; [`world`]
-//! loads the scenario and its map; [`simulate`] runs scenarios headless; [`config`] reads `config/vehicle.toml`.
+//! loads the scenario and its map; [`simulate`] runs scenarios headless;
+//! [`can_tools`] are the `vehicle can` bench tools; [`config`] reads `config/vehicle.toml`.
 pub mod agent;
+pub mod can_tools;
 pub mod config;
 pub mod control;
 pub mod core;
+pub mod dbw;
 pub mod headless;
 pub mod modes;
 pub mod sim;

@@ -63,6 +63,11 @@ enum Cmd {
         #[arg(long)]
         bench: bool,
     },
+    /// Drive-by-wire CAN bench tools.
+    Can {
+        #[command(subcommand)]
+        cmd: CanCmd,
+    },
     /// Load a Lanelet2 map and print its lanelets and default route.
     CheckMap {
         /// OSM file.
@@ -72,6 +77,129 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
+}
+
+#[derive(Subcommand)]
+enum CanCmd {
+    /// Decode and print frames from a bus (candump with signal names).
+    Dump {
+        /// Bus: udp (python-can udp_multicast, 239.74.163.2:43113), udp:PORT, socketcan:IFACE.
+        #[arg(long, default_value = "udp")]
+        bus: String,
+        /// CAN database.
+        #[arg(long, default_value = "config/dbc/movebox.dbc")]
+        dbc: PathBuf,
+        /// Stop after this many frames.
+        #[arg(long)]
+        count: Option<u64>,
+        /// Stop after this many seconds.
+        #[arg(long)]
+        duration_s: Option<f64>,
+    },
+    /// Encode a message from SIGNAL=VALUE pairs (alive counter and checksum
+    /// filled in for Movebox messages) and send it.
+    Send {
+        /// Message name, e.g. MB_STATUS or SIM_DRIVER_INPUT.
+        message: String,
+        /// Signal values, e.g. CONTROL_MODE=2.
+        signals: Vec<String>,
+        /// Bus: udp, udp:PORT, socketcan:IFACE.
+        #[arg(long, default_value = "udp")]
+        bus: String,
+        /// CAN database.
+        #[arg(long, default_value = "config/dbc/movebox.dbc")]
+        dbc: PathBuf,
+        /// Send this many times (the alive counter advances each time).
+        #[arg(long, default_value_t = 1)]
+        repeat: u64,
+        /// Period between repeats, ms.
+        #[arg(long, default_value_t = 10)]
+        period_ms: u64,
+        /// First alive counter value.
+        #[arg(long, default_value_t = 0)]
+        alive: u8,
+    },
+    /// Latency from a control decision to the frame on the bus, and cyclic
+    /// send jitter at 100 Hz, on the in-process and UDP buses.
+    Bench {
+        /// Cycles per bus (100 per second).
+        #[arg(long, default_value_t = 3000)]
+        cycles: u64,
+        /// CAN database.
+        #[arg(long, default_value = "config/dbc/movebox.dbc")]
+        dbc: PathBuf,
+        /// UDP port of the UDP run (a private one by default).
+        #[arg(long, default_value_t = 43199)]
+        port: u16,
+    },
+}
+
+fn can(cmd: CanCmd) -> anyhow::Result<()> {
+    use tandem_vehicle::can_tools;
+    use tandem_vehicle::dbw::dbc::Database;
+    let bus_of = |spec: &str| can_tools::parse_bus(spec).map_err(|e| anyhow::anyhow!(e));
+    match cmd {
+        CanCmd::Dump {
+            bus,
+            dbc,
+            count,
+            duration_s,
+        } => {
+            let db = Database::load(&dbc)?;
+            let mut b = can_tools::open(&bus_of(&bus)?)?;
+            can_tools::dump(
+                &db,
+                b.as_mut(),
+                count,
+                duration_s.map(std::time::Duration::from_secs_f64),
+            )
+        }
+        CanCmd::Send {
+            message,
+            signals,
+            bus,
+            dbc,
+            repeat,
+            period_ms,
+            alive,
+        } => {
+            let db = Database::load(&dbc)?;
+            let values = can_tools::parse_signals(&signals)?;
+            let refs: Vec<(&str, f64)> = values.iter().map(|(k, v)| (k.as_str(), *v)).collect();
+            let mut b = can_tools::open(&bus_of(&bus)?)?;
+            for k in 0..repeat {
+                let a = alive.wrapping_add(k as u8) & 0x0F;
+                let f = db.encode_with_integrity(&message, &refs, a)?;
+                b.send(&f)?;
+                println!("{}  {}", b.name(), can_tools::describe(&db, &f));
+                if k + 1 < repeat {
+                    std::thread::sleep(std::time::Duration::from_millis(period_ms));
+                }
+            }
+            Ok(())
+        }
+        CanCmd::Bench { cycles, dbc, port } => {
+            let db = std::sync::Arc::new(Database::load(&dbc)?);
+            println!("| bus | cycles | decision → frame received p50 / p99 / max | 100 Hz period jitter p50 / p99 / max | lost |");
+            println!("|---|---|---|---|---|");
+            for cfg in [bus_of("in-process")?, bus_of(&format!("udp:{port}"))?] {
+                let r = can_tools::bench(db.clone(), &cfg, cycles)?;
+                println!(
+                    "| {} | {} | {:.1} / {:.1} / {:.1} µs | {:.1} / {:.1} / {:.1} µs | {} |",
+                    r.bus,
+                    r.cycles,
+                    r.latency_us[0],
+                    r.latency_us[1],
+                    r.latency_us[2],
+                    r.jitter_us[0],
+                    r.jitter_us[1],
+                    r.jitter_us[2],
+                    r.lost
+                );
+            }
+            Ok(())
+        }
+    }
 }
 
 fn main() -> anyhow::Result<()> {
@@ -140,6 +268,7 @@ fn main() -> anyhow::Result<()> {
             }
             Ok(())
         }
+        Cmd::Can { cmd } => can(cmd),
         Cmd::CheckMap { map, json } => {
             let m = tandem_common::lanelet2::LaneletMap::load(&map, None)?;
             if json {

@@ -7,9 +7,11 @@
 //! - [`ego`]: the ego vehicle (actuators, kinematic or single-track dynamics).
 //! - [`actors`]: pedestrians (social force) and cyclists.
 //! - [`collision`]: exact footprint collision checking and minimum distances.
+//! - [`ecu`]: the drive-by-wire box's emulator (Movebox protocol over CAN).
 //! - [`sensors`]: LiDAR, GNSS, IMU, wheel odometry, simulated object detector.
 pub mod actors;
 pub mod collision;
+pub mod ecu;
 pub mod ego;
 pub mod scenario;
 pub mod sensors;

@@ -1,0 +1,18 @@
+//! Drive-by-wire over CAN: the Movebox protocol (`config/dbc/movebox.dbc`),
+//! a DBC-driven codec, the CAN bus behind a trait, the driver, and the
+//! simulated chain to the ECU emulator.
+//!
+//! - [`dbc`]: DBC loading and signal encoding/decoding (Intel and Motorola).
+//! - [`movebox`]: the protocol's names, enums and fault flags.
+//! - [`driver`]: the agent's driver: cyclic commands, status checks, health.
+//! - [`bus`]: the [`CanBus`](bus::CanBus) trait and its in-process, UDP and
+//!   SocketCAN backends.
+//! - [`sim_link`]: driver → in-process bus → ECU emulator, per control cycle.
+pub mod bus;
+pub mod dbc;
+pub mod driver;
+pub mod frame;
+pub mod movebox;
+pub mod sim_link;
+
+pub use frame::{CanFrame, FrameError};

@@ -1,0 +1,308 @@
+//! The drive-by-wire chain in simulated time: driver → CAN (in-process) →
+//! ECU emulator → simulated vehicle, with faults injected into the bus.
+use std::path::Path;
+use std::sync::Arc;
+use tandem_common::msg::{grant_request::Action, GrantRequest, Header, Mode};
+use tandem_vehicle::config::VehicleConfig;
+use tandem_vehicle::core::VehicleCore;
+use tandem_vehicle::dbw::dbc::Database;
+use tandem_vehicle::dbw::driver::{DbwCommand, Health, MoveboxDriver};
+use tandem_vehicle::dbw::movebox::{gear, ControlMode};
+use tandem_vehicle::dbw::sim_link::SimDbwLink;
+use tandem_vehicle::dbw::CanFrame;
+use tandem_vehicle::sim::ecu::EcuEmulator;
+use tandem_vehicle::sim::EgoState;
+use tandem_vehicle::world::World;
+
+const DT: f64 = 0.01;
+
+fn cfg() -> VehicleConfig {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/vehicle.toml");
+    VehicleConfig::load(&path, &["sim.sensors.lidar.enabled=false".into()]).unwrap()
+}
+
+fn db(cfg: &VehicleConfig) -> Arc<Database> {
+    Arc::new(Database::load(&cfg.dbw.dbc).unwrap())
+}
+
+fn core(dbw: bool) -> VehicleCore {
+    let cfg = cfg();
+    let w = World::load(&cfg.world, cfg.sim, &Default::default()).unwrap();
+    let c = VehicleCore::new("veh", "track", cfg.core, w.sim, 1);
+    if !dbw {
+        return c;
+    }
+    let e = cfg.sim.ego;
+    c.with_drive_by_wire(SimDbwLink::new(
+        db(&cfg),
+        cfg.dbw.driver,
+        cfg.dbw.ecu_emulator,
+        e.track_m,
+        e.wheelbase_m,
+    ))
+}
+
+fn run(c: &mut VehicleCore, t: &mut f64, secs: f64, mut each: impl FnMut(&mut VehicleCore, f64)) {
+    for _ in 0..(secs / DT).round() as usize {
+        *t += DT;
+        each(c, *t);
+        c.step(*t, DT);
+    }
+}
+
+fn override_frame(db: &Database, alive: u8) -> CanFrame {
+    db.encode_with_integrity("SIM_DRIVER_INPUT", &[("OVERRIDE", 1.0)], alive)
+        .unwrap()
+}
+
+#[test]
+fn through_the_ecu_emulator_the_track_drives_like_the_direct_path() {
+    let mut ends = Vec::new();
+    for dbw in [false, true] {
+        let mut c = core(dbw);
+        let mut t = 0.0;
+        while !c.goal_reached() && t < 100.0 {
+            run(&mut c, &mut t, 0.1, |_, _| {});
+        }
+        assert!(c.goal_reached(), "dbw {dbw}: goal not reached");
+        assert_eq!(
+            c.mode(),
+            Mode::Autonomous,
+            "dbw {dbw}: {:?}",
+            c.status_msg(0).mode_changes
+        );
+        ends.push((t, c.sim().ego().pose.p, c.distance_m()));
+    }
+    assert!((ends[0].0 - ends[1].0).abs() < 1.0, "{ends:?}");
+    assert!(ends[0].1.dist(ends[1].1) < 0.5, "{ends:?}");
+    let c = core(true);
+    assert!(c.dbw().is_some());
+}
+
+#[test]
+fn driver_override_means_manual_until_released() {
+    let mut c = core(true);
+    let d = db(&cfg());
+    let mut t = 0.0;
+    run(&mut c, &mut t, 3.0, |_, _| {});
+    assert_eq!(c.mode(), Mode::Autonomous);
+    assert!(c.sim().ego().speed_mps > 1.0);
+    let mut alive = 0u8;
+    run(&mut c, &mut t, 4.0, |c, _| {
+        alive = (alive + 1) & 0x0F;
+        c.dbw_mut().unwrap().inject(override_frame(&d, alive));
+    });
+    assert_eq!(c.mode(), Mode::Manual);
+    assert_eq!(c.dbw().unwrap().ecu.mode(), ControlMode::DriverOverride);
+    assert_eq!(
+        c.sim().ego().speed_mps,
+        0.0,
+        "the emulated safety driver stopped the car"
+    );
+    // Neither the tower nor autonomy may command it.
+    let req = GrantRequest {
+        header: Some(Header {
+            source_id: "rct".into(),
+            ..Default::default()
+        }),
+        action: Action::Acquire as i32,
+        ..Default::default()
+    };
+    let out = c.on_grant_request(t, &req);
+    assert!(!out.reply.granted, "granted while in Manual");
+    let resume = GrantRequest {
+        action: Action::ResumeAutonomy as i32,
+        ..req.clone()
+    };
+    assert!(!c.on_grant_request(t, &resume).reply.granted);
+    assert_eq!(c.mode(), Mode::Manual);
+    // Released: the vehicle stays stopped in SafeStop until told to resume.
+    run(&mut c, &mut t, 1.0, |_, _| {});
+    assert_eq!(c.mode(), Mode::SafeStop);
+    let log = c.status_msg(0).mode_changes;
+    assert!(log.iter().any(|m| m.reason == "driver override"), "{log:?}");
+    assert!(log.iter().any(|m| m.reason == "driver released"), "{log:?}");
+    c.on_grant_request(t, &resume);
+    assert_eq!(c.mode(), Mode::Autonomous);
+    run(&mut c, &mut t, 2.0, |_, _| {});
+    assert!(c.sim().ego().speed_mps > 0.5, "drives again");
+}
+
+/// Drives for 2 s, injects `bad` once, and returns the core 1 s later.
+fn inject_fault(bad: impl Fn(&Database, &CanFrame) -> CanFrame) -> VehicleCore {
+    let mut c = core(true);
+    let d = db(&cfg());
+    let mut t = 0.0;
+    run(&mut c, &mut t, 2.0, |_, _| {});
+    let last_steer = c
+        .dbw_mut()
+        .unwrap()
+        .drain_traffic()
+        .into_iter()
+        .rfind(|f| f.id == 0x100)
+        .unwrap();
+    c.dbw_mut().unwrap().inject(bad(&d, &last_steer));
+    run(&mut c, &mut t, 1.0, |_, _| {});
+    c
+}
+
+fn dbw_counter(c: &VehicleCore, name: &str) -> u64 {
+    c.diagnostics_msg(0)
+        .dbw
+        .iter()
+        .find(|x| x.name == name)
+        .map(|x| x.count)
+        .unwrap_or(0)
+}
+
+#[test]
+fn a_frozen_alive_counter_faults_the_box_and_the_vehicle_safe_stops() {
+    // The same frame again: its alive counter did not advance.
+    let c = inject_fault(|_, last| *last);
+    assert_eq!(c.mode(), Mode::SafeStop);
+    let log = c.status_msg(0).mode_changes;
+    assert!(log.last().unwrap().reason.contains("counter"), "{log:?}");
+    assert!(dbw_counter(&c, "ecu.counter_errors") >= 1);
+}
+
+#[test]
+fn a_wrong_checksum_faults_the_box_and_the_vehicle_safe_stops() {
+    let c = inject_fault(|_, last| {
+        let mut f = *last;
+        f.data[7] ^= 0x5A;
+        f.data[6] = f.data[6].wrapping_add(0x10);
+        f
+    });
+    assert_eq!(c.mode(), Mode::SafeStop);
+    assert!(c.status_msg(0).mode_changes.last().unwrap().reason.contains("checksum"));
+    assert!(dbw_counter(&c, "ecu.checksum_errors") >= 1);
+}
+
+#[test]
+fn out_of_range_values_are_refused_never_wrapped() {
+    let cfg = cfg();
+    let d = db(&cfg);
+    // Beyond the DBC range: the codec refuses to encode.
+    let e = d.encode_with_integrity("MB_STEER_CMD", &[("STEER_ANGLE_TARGET", 20.0)], 0);
+    assert!(e.is_err(), "20 rad encoded: {e:?}");
+    // Within the DBC, beyond the car: the box refuses and faults.
+    let c = inject_fault(|d, last| {
+        let alive = (last.data[6] >> 4).wrapping_add(1) & 0x0F;
+        d.encode_with_integrity(
+            "MB_STEER_CMD",
+            &[
+                ("STEER_ENABLE", 1.0),
+                ("STEER_ANGLE_TARGET", 0.9),
+                ("STEER_RATE_LIMIT", 0.6),
+            ],
+            alive,
+        )
+        .unwrap()
+    });
+    assert_eq!(c.mode(), Mode::SafeStop);
+    assert!(c.status_msg(0).mode_changes.last().unwrap().reason.contains("range"));
+    assert!(
+        c.sim().ego().steering_rad.abs() < 0.5,
+        "the 0.9 rad target never reached the wheels"
+    );
+}
+
+#[test]
+fn a_stopped_command_stream_drops_the_box_to_its_safe_state_within_its_timeout() {
+    let cfg = cfg();
+    let d = db(&cfg);
+    let mut driver = MoveboxDriver::new(d.clone(), cfg.dbw.driver);
+    let mut ecu = EcuEmulator::new(d.clone(), cfg.dbw.ecu_emulator);
+    let ego = EgoState {
+        speed_mps: 5.0,
+        ..Default::default()
+    };
+    let cmd = DbwCommand {
+        enable: true,
+        steering_rad: 0.1,
+        accel_mps2: 1.0,
+        gear: gear::DRIVE,
+        ..Default::default()
+    };
+    let mut t = 0.0;
+    for _ in 0..100 {
+        t += DT;
+        for f in driver.frames(t, &cmd) {
+            ecu.on_frame(t, &f);
+        }
+        let a = ecu.actuators(t, &ego);
+        for f in ecu.status_frames(&ego, [5.0; 4]) {
+            driver.on_frame(t, &f);
+        }
+        if t > 0.1 {
+            assert_eq!(ecu.mode(), ControlMode::Autonomous, "t {t}");
+            assert!((a.accel_mps2 - 1.0).abs() < 1e-9 && (a.steering_rad - 0.1).abs() < 1e-3);
+        }
+    }
+    let last = t;
+    // The driver goes silent; the box keeps running.
+    let timeout = cfg.dbw.ecu_emulator.command_timeout_ms as f64 / 1000.0;
+    let mut safe_at = None;
+    while t < last + 0.5 {
+        t += DT;
+        let a = ecu.actuators(t, &ego);
+        if ecu.mode() == ControlMode::SafeState && safe_at.is_none() {
+            safe_at = Some(t);
+            assert!(a.accel_mps2 <= -cfg.dbw.ecu_emulator.safe_state_decel_mps2 + 1e-9);
+        }
+    }
+    let gap = safe_at.expect("no safe state") - last;
+    assert!(
+        gap > timeout - 1e-9 && gap <= timeout + DT + 1e-9,
+        "safe state {gap} s after the last command"
+    );
+    assert!(ecu.faults().timeout);
+    // The driver sees the fault and refuses to enable until acknowledged.
+    for f in ecu.status_frames(&ego, [0.0; 4]) {
+        driver.on_frame(t, &f);
+    }
+    assert!(matches!(driver.health(t), Health::Fault(_)));
+    let frames = driver.frames(t, &cmd);
+    let steer = d.decode(&frames[0]).unwrap();
+    assert_eq!(steer.get("STEER_ENABLE"), Some(0.0), "enable refused while faulted");
+    assert!(driver.counters().enable_refused >= 1);
+    // Acknowledged (enable 0 on both streams): the fault clears, enable returns.
+    for f in &frames {
+        ecu.on_frame(t, f);
+    }
+    ecu.actuators(t, &ego);
+    assert!(!ecu.faults().any());
+    for f in ecu.status_frames(&ego, [0.0; 4]) {
+        driver.on_frame(t, &f);
+    }
+    assert_eq!(driver.health(t), Health::Ok);
+}
+
+#[test]
+fn the_driver_counts_bad_status_frames_and_notices_silence() {
+    let cfg = cfg();
+    let d = db(&cfg);
+    let mut driver = MoveboxDriver::new(d.clone(), cfg.dbw.driver);
+    let mut ecu = EcuEmulator::new(d, cfg.dbw.ecu_emulator);
+    let ego = EgoState::default();
+    let mut t = 0.0;
+    assert_eq!(driver.health(t), Health::Starting);
+    for k in 0..10 {
+        t += DT;
+        let mut frames = ecu.status_frames(&ego, [0.0; 4]);
+        if k == 5 {
+            frames[0].data[7] ^= 1; // corrupt one MB_STATUS checksum
+        }
+        if k == 7 {
+            frames.remove(1); // lose one MB_STEER_STATUS: its counter then jumps
+        }
+        for f in &frames {
+            driver.on_frame(t, f);
+        }
+    }
+    assert_eq!(driver.counters().checksum_errors, 1);
+    assert!(driver.counters().counter_jumps >= 1);
+    assert_eq!(driver.health(t), Health::Ok);
+    assert_eq!(driver.health(t + 0.2), Health::StatusTimeout);
+    assert_eq!(driver.counters().status_timeouts, 1);
+}
