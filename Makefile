@@ -4,7 +4,7 @@ SHELL := /bin/bash
 export CARGO_TARGET_DIR ?= /var/tmp/tandem-target
 CARGO ?= cargo
 
-.PHONY: deps demo test lint bench bench-latency bench-deadman bench-sim
+.PHONY: deps demo test lint bench bench-latency bench-deadman bench-sim bench-can
 
 deps:
 	@scripts/install-deps.sh
@@ -22,7 +22,7 @@ lint:
 	$(CARGO) fmt --all -- --check
 	$(CARGO) clippy --workspace --all-targets -- -D warnings
 
-bench: bench-latency bench-deadman bench-sim
+bench: bench-latency bench-deadman bench-sim bench-can
 
 bench-latency: deps
 	$(CARGO) build --release --bins
@@ -35,3 +35,7 @@ bench-deadman: deps
 bench-sim: deps
 	$(CARGO) build --release --bin vehicle
 	$(CARGO_TARGET_DIR)/release/vehicle simulate --bench
+
+bench-can: deps
+	$(CARGO) build --release --bin vehicle
+	$(CARGO_TARGET_DIR)/release/vehicle can bench --cycles 3000

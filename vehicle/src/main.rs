@@ -166,6 +166,8 @@ fn can(cmd: CanCmd) -> anyhow::Result<()> {
             let db = Database::load(&dbc)?;
             let values = can_tools::parse_signals(&signals)?;
             let refs: Vec<(&str, f64)> = values.iter().map(|(k, v)| (k.as_str(), *v)).collect();
+            // Refuse bad values before touching the bus.
+            db.encode_with_integrity(&message, &refs, alive)?;
             let mut b = can_tools::open(&bus_of(&bus)?)?;
             for k in 0..repeat {
                 let a = alive.wrapping_add(k as u8) & 0x0F;

@@ -306,3 +306,49 @@ fn the_driver_counts_bad_status_frames_and_notices_silence() {
     assert_eq!(driver.health(t + 0.2), Health::StatusTimeout);
     assert_eq!(driver.counters().status_timeouts, 1);
 }
+
+#[test]
+fn crossing_through_the_ecu_emulator_gives_the_direct_result() {
+    // The paper's crossing with four pedestrians, in simulated time, once
+    // with the actuator targets applied directly and once through driver →
+    // CAN → ECU emulator: the same collisions and nearly the same path.
+    let cfg = cfg();
+    let mut results = Vec::new();
+    for dbw in [false, true] {
+        let w = World::load(
+            &cfg.world,
+            cfg.sim,
+            &tandem_vehicle::world::WorldOptions {
+                scenario: Some("crossing".into()),
+                pedestrians: Some(4),
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        let mut params = cfg.core;
+        params.autonomy.speed_mps = w.scenario.reference_speed_mps;
+        let mut c = VehicleCore::new("veh", "crossing", params, w.sim, 1);
+        if dbw {
+            let e = cfg.sim.ego;
+            c = c.with_drive_by_wire(SimDbwLink::new(
+                db(&cfg),
+                cfg.dbw.driver,
+                cfg.dbw.ecu_emulator,
+                e.track_m,
+                e.wheelbase_m,
+            ));
+        }
+        let mut t = 0.0;
+        while !c.goal_reached() && t < 40.0 {
+            run(&mut c, &mut t, 0.1, |_, _| {});
+        }
+        let hits: Vec<u32> = c.sim().monitor().events().iter().map(|e| e.object_id).collect();
+        results.push((c.goal_reached(), t, c.sim().ego().pose.p, hits, c.mode()));
+    }
+    let (direct, via_can) = (&results[0], &results[1]);
+    assert!(direct.0 && via_can.0, "{results:?}");
+    assert_eq!(direct.4, via_can.4, "same final mode");
+    assert_eq!(direct.3, via_can.3, "same collisions");
+    assert!((direct.1 - via_can.1).abs() < 0.5, "{results:?}");
+    assert!(direct.2.dist(via_can.2) < 0.3, "{results:?}");
+}
