@@ -3,8 +3,8 @@
 # Installs eclipse-zenoh, protobuf, grpcio-tools and pytest into a virtualenv;
 # if that is impossible, prints SKIPPED with the reason and exits 0 so the
 # rest of `make test` counts it as skipped, not passed. Then tries lanelet2 on
-# its own (the Lanelet2 cross-check skips itself without it), and cantools
-# likewise for the CAN DBC cross-check.
+# its own (the Lanelet2 cross-check skips itself without it), and cantools,
+# python-can and msgpack likewise for the CAN cross-checks.
 set -uo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 root="$(cd "$here/../.." && pwd)"
@@ -25,11 +25,15 @@ if ! "$venv/bin/python" -c "import importlib.metadata as m, lanelet2; assert m.v
     || echo "NOTE: pip could not install $l2req (see $venv/pip-lanelet2.log); the lanelet2 cross-check will be skipped"
 fi
 # Optional: cantools for test_can_crosscheck.py (our DBC codec against an
-# independent one). A failed install only skips that test.
-ctreq="cantools==45.1.0"
-if ! "$venv/bin/python" -c "import importlib.metadata as m, cantools; assert m.version('cantools') == '${ctreq#*==}'" >/dev/null 2>&1; then
-  "$venv/bin/pip" install --quiet "$ctreq" >"$venv/pip-cantools.log" 2>&1 \
-    || echo "NOTE: pip could not install $ctreq (see $venv/pip-cantools.log); the cantools cross-check will be skipped"
+# independent one), and python-can + msgpack for test_python_can_peer.py (an
+# independent peer on our UDP CAN bus). A failed install only skips those.
+canreqs="cantools==45.1.0 python-can==4.6.1 msgpack==1.1.0"
+if ! "$venv/bin/python" -c "
+import importlib.metadata as m
+assert m.version('cantools') == '45.1.0' and m.version('python-can') == '4.6.1' and m.version('msgpack') == '1.1.0'
+" >/dev/null 2>&1; then
+  "$venv/bin/pip" install --quiet $canreqs >"$venv/pip-can.log" 2>&1 \
+    || echo "NOTE: pip could not install $canreqs (see $venv/pip-can.log); the CAN cross-checks will be skipped"
 fi
 cd "$root"
 # -rP: show what passing tests print (the cross-checks' counts and worst differences).
