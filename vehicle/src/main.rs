@@ -30,31 +30,16 @@ enum Cmd {
         /// Seed of the grant tokens (default: random).
         #[arg(long)]
         seed: Option<u64>,
-        /// Scenario: a name in config/scenarios/ (crossing, blocked-lane,
-        /// urban-crowd, track) or a path to a scenario file.
-        #[arg(long)]
-        scenario: Option<String>,
-        /// Number of pedestrians of the scenario's first group.
-        #[arg(long)]
-        pedestrians: Option<usize>,
-        /// Simulation seed (default: the scenario's).
-        #[arg(long)]
-        sim_seed: Option<u64>,
+        #[command(flatten)]
+        world: ScenarioArgs,
     },
     /// Run a scenario headless in simulated time, as fast as possible, and
     /// print a JSON report (collisions, minimum distances, real-time factor).
     Simulate {
         #[command(flatten)]
         common: ConfigArgs,
-        /// Scenario name in config/scenarios/ or a path (default: the configured one).
-        #[arg(long)]
-        scenario: Option<String>,
-        /// Number of pedestrians of the scenario's first group.
-        #[arg(long)]
-        pedestrians: Option<usize>,
-        /// Simulation seed (default: the scenario's).
-        #[arg(long)]
-        sim_seed: Option<u64>,
+        #[command(flatten)]
+        world: ScenarioArgs,
         /// Stop after this many simulated seconds (default: the scenario's time-out).
         #[arg(long)]
         duration_s: Option<f64>,
@@ -77,6 +62,32 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
+}
+
+/// Which scenario to simulate, shared by `run` and `simulate`.
+#[derive(clap::Args)]
+struct ScenarioArgs {
+    /// Scenario: a name in config/scenarios/ (crossing, blocked-lane,
+    /// urban-crowd, track) or a path to a scenario file (default: the configured one).
+    #[arg(long)]
+    scenario: Option<String>,
+    /// Number of pedestrians of the scenario's first group.
+    #[arg(long)]
+    pedestrians: Option<usize>,
+    /// Simulation seed (default: the scenario's).
+    #[arg(long)]
+    sim_seed: Option<u64>,
+}
+
+impl From<ScenarioArgs> for WorldOptions {
+    fn from(a: ScenarioArgs) -> Self {
+        WorldOptions {
+            scenario: a.scenario,
+            pedestrians: a.pedestrians,
+            seed: a.sim_seed,
+            overrides: Vec::new(),
+        }
+    }
 }
 
 #[derive(Subcommand)]
@@ -212,9 +223,7 @@ fn main() -> anyhow::Result<()> {
             exit_at_goal,
             duration_s,
             seed,
-            scenario,
-            pedestrians,
-            sim_seed,
+            world,
         } => {
             let path = common.config_path("config/vehicle.toml");
             let mut cfg = VehicleConfig::load(&path, &common.overrides_with_id("agent.id"))?;
@@ -229,12 +238,7 @@ fn main() -> anyhow::Result<()> {
                 exit_at_goal,
                 duration_s,
                 seed,
-                world: WorldOptions {
-                    scenario,
-                    pedestrians,
-                    seed: sim_seed,
-                    overrides: Vec::new(),
-                },
+                world: world.into(),
             }))?;
             let json = serde_json::to_string(&summary)?;
             println!("SUMMARY {json}");
@@ -245,9 +249,7 @@ fn main() -> anyhow::Result<()> {
         }
         Cmd::Simulate {
             common,
-            scenario,
-            pedestrians,
-            sim_seed,
+            world,
             duration_s,
             bench,
         } => {
@@ -256,12 +258,7 @@ fn main() -> anyhow::Result<()> {
             if bench {
                 return bench_sim(&path, &common.overrides);
             }
-            let opts = WorldOptions {
-                scenario,
-                pedestrians,
-                seed: sim_seed,
-                overrides: Vec::new(),
-            };
+            let opts: WorldOptions = world.into();
             let report = simulate::run(&cfg, &opts, duration_s.unwrap_or(f64::INFINITY))?;
             let json = serde_json::to_string_pretty(&report)?;
             println!("{json}");
