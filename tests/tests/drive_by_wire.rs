@@ -176,3 +176,38 @@ fn vehicle_run_drives_the_crossing_through_the_ecu_emulator_like_the_direct_path
         assert_eq!(c(bad), 0, "{bad}: {dbw}");
     }
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn garbage_on_the_bus_is_counted_and_the_vehicle_drives_on() {
+    let ep = Endpoints::new();
+    let logs = log_dir("dbw-garbage");
+    let port = free_port();
+    let _veh = spawn_vehicle(&ep, "veh-g", &["--set", &udp_bus(port)], &logs).unwrap();
+    let client = Client::connect(&ep).await.unwrap();
+    client
+        .wait_status("veh-g", Duration::from_secs(20), |s| {
+            s.state.as_ref().is_some_and(|st| st.speed_mps > 1.0)
+        })
+        .await
+        .unwrap();
+    // Datagrams that are not python-can messages, to the bus port on
+    // loopback (the agent's bus socket receives unicast there too).
+    let sock = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    for junk in [&b"\x93\x01\x02"[..], b"", b"not msgpack at all", &[0xFF; 300]] {
+        sock.send_to(junk, ("127.0.0.1", port)).unwrap();
+    }
+    let s = client
+        .wait_status("veh-g", Duration::from_secs(5), |s| {
+            s.diagnostics.as_ref().is_some_and(|d| {
+                d.decode_errors
+                    .iter()
+                    .any(|c| c.name.starts_with("dbw-bus") && c.count >= 3)
+            })
+        })
+        .await
+        .unwrap();
+    assert_eq!(mode(&s), Mode::Autonomous as i32, "{:?}", s.mode_changes);
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let s = client.status("veh-g").await.unwrap();
+    assert!(s.state.unwrap().speed_mps > 1.0, "still driving");
+}

@@ -352,3 +352,35 @@ fn crossing_through_the_ecu_emulator_gives_the_direct_result() {
     assert!((direct.1 - via_can.1).abs() < 0.5, "{results:?}");
     assert!(direct.2.dist(via_can.2) < 0.3, "{results:?}");
 }
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig::with_cases(256))]
+
+    /// Arbitrary frames on the bus (any id, length and payload) never panic
+    /// the driver or the box; each one is accepted or counted as bad.
+    #[test]
+    fn arbitrary_frames_are_counted_never_panic(
+        frames in proptest::collection::vec((0u32..0x800, 0usize..=8, proptest::array::uniform8(0u8..)), 1..40)
+    ) {
+        let cfg = cfg();
+        let d = db(&cfg);
+        let mut driver = MoveboxDriver::new(d.clone(), cfg.dbw.driver);
+        let mut ecu = EcuEmulator::new(d, cfg.dbw.ecu_emulator);
+        let ego = EgoState::default();
+        for (k, (id, len, data)) in frames.iter().enumerate() {
+            let f = CanFrame::new(*id, false, &data[..*len]).unwrap();
+            let t = k as f64 * DT;
+            driver.on_frame(t, &f);
+            ecu.on_frame(t, &f);
+            let a = ecu.actuators(t, &ego);
+            proptest::prop_assert!(a.steering_rad.is_finite() && a.accel_mps2.is_finite());
+            proptest::prop_assert!(a.steering_rad.abs() <= cfg.dbw.ecu_emulator.max_steering_rad + 1e-9);
+            let _ = driver.health(t);
+        }
+        let dc = driver.counters();
+        let ec = ecu.counters();
+        let seen = dc.frames_accepted + dc.checksum_errors + dc.decode_errors;
+        proptest::prop_assert!(seen <= frames.len() as u64);
+        proptest::prop_assert!(ec.accepted + ec.checksum_errors + ec.counter_errors + ec.range_errors + ec.decode_errors <= frames.len() as u64);
+    }
+}
