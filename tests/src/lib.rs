@@ -1,6 +1,7 @@
 //! Harness for end-to-end tests, the demo and the benchmarks: starts the real
 //! `vehicle` and `tower` binaries as processes on loopback with unique ports,
 //! and talks to them through a Zenoh session of its own.
+pub mod netem;
 pub mod plot;
 
 use anyhow::{anyhow, Context};

@@ -1,0 +1,63 @@
+//! Link profiles: `config/links/<name>.toml`, one [`DirectionParams`] per
+//! direction (`up` = vehicle → tower, `down` = tower → vehicle) and the
+//! outages both share.
+use super::model::{parse_trace, Direction, DirectionParams, Outage, Rate};
+use anyhow::Context;
+use std::path::{Path, PathBuf};
+
+/// A link profile.
+#[derive(Debug, Clone, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LinkProfile {
+    /// Name (the file stem by convention).
+    pub name: String,
+    /// What it emulates.
+    pub description: String,
+    /// Vehicle → tower.
+    pub up: DirectionParams,
+    /// Tower → vehicle.
+    pub down: DirectionParams,
+    /// Outages of the whole link.
+    #[serde(default)]
+    pub outages: Vec<Outage>,
+    #[serde(skip)]
+    dir: PathBuf,
+}
+
+impl LinkProfile {
+    /// Loads `config/links/<name>.toml` under `root`, or a path.
+    pub fn load(root: &Path, name: &str) -> anyhow::Result<Self> {
+        let path = if name.ends_with(".toml") {
+            PathBuf::from(name)
+        } else {
+            root.join("config/links").join(format!("{name}.toml"))
+        };
+        let mut p: LinkProfile = tandem_common::config::load(&path, &[])?;
+        p.dir = path.parent().unwrap_or(Path::new(".")).to_owned();
+        Ok(p)
+    }
+
+    fn trace(&self, d: &DirectionParams) -> anyhow::Result<Vec<u64>> {
+        match &d.rate {
+            Rate::Trace { file } => {
+                let f = tandem_common::config::resolve_relative(&self.dir.join("x"), file);
+                let text = std::fs::read_to_string(&f).with_context(|| format!("trace {}", f.display()))?;
+                parse_trace(&text).map_err(|e| anyhow::anyhow!("{}: {e}", f.display()))
+            }
+            _ => Ok(Vec::new()),
+        }
+    }
+
+    /// The two direction models, seeded from `seed`.
+    pub fn models(&self, seed: u64) -> anyhow::Result<(Direction, Direction)> {
+        Ok((
+            Direction::new(self.up.clone(), self.outages.clone(), self.trace(&self.up)?, seed),
+            Direction::new(
+                self.down.clone(),
+                self.outages.clone(),
+                self.trace(&self.down)?,
+                seed ^ 0x5A5A,
+            ),
+        ))
+    }
+}
