@@ -4,7 +4,7 @@ SHELL := /bin/bash
 export CARGO_TARGET_DIR ?= /var/tmp/tandem-target
 CARGO ?= cargo
 
-.PHONY: deps demo test lint bench bench-latency bench-deadman bench-sim bench-can
+.PHONY: deps demo test lint bench bench-latency bench-deadman bench-sim bench-can link
 
 deps:
 	@scripts/install-deps.sh
@@ -39,3 +39,8 @@ bench-sim: deps
 bench-can: deps
 	$(CARGO) build --release --bin vehicle
 	$(CARGO_TARGET_DIR)/release/vehicle can bench --cycles 3000
+
+PROFILE ?= 5g-good
+link: deps
+	$(CARGO) build --release --bins
+	TANDEM_BIN_DIR=$(CARGO_TARGET_DIR)/release $(CARGO_TARGET_DIR)/release/tandem-link --profile $(PROFILE)

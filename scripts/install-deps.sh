@@ -5,8 +5,9 @@ set -euo pipefail
 need=()
 have() { dpkg-query -W -f='${Status}' "$1" 2>/dev/null | grep -q "install ok installed"; }
 # build: a C toolchain for -sys crates; tests: python3 with venv for the
-# independent client; fonts-dejavu-core for the labels of plots.
-for p in build-essential pkg-config python3 python3-venv python3-pip fonts-dejavu-core; do
+# independent client; fonts-dejavu-core for the labels of plots; iproute2 (ip netns)
+# for the link emulation and the python-can peer test.
+for p in build-essential pkg-config python3 python3-venv python3-pip fonts-dejavu-core iproute2; do
   have "$p" || need+=("$p")
 done
 # A Python from elsewhere (pyenv) that can create virtualenvs (ensurepip) is fine

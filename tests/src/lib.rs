@@ -56,22 +56,34 @@ pub fn free_port() -> u16 {
 }
 
 /// The vehicle's loopback endpoints for one test.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub struct Endpoints {
+    /// Address the vehicle listens on.
+    pub host: String,
     /// TCP and UDP port the vehicle listens on.
     pub port: u16,
 }
 
 impl Endpoints {
-    /// Fresh unique port.
+    /// Fresh unique port on loopback.
     pub fn new() -> Self {
-        Self { port: free_port() }
+        Self {
+            host: "127.0.0.1".into(),
+            port: free_port(),
+        }
+    }
+    /// `port` on `host` (e.g. the vehicle's address inside a test namespace).
+    pub fn on(host: &str, port: u16) -> Self {
+        Self {
+            host: host.into(),
+            port,
+        }
     }
     /// `tcp/…` and `udp/…` locators of the vehicle.
     pub fn vehicle(&self) -> Vec<String> {
         vec![
-            format!("tcp/127.0.0.1:{}", self.port),
-            format!("udp/127.0.0.1:{}", self.port),
+            format!("tcp/{}:{}", self.host, self.port),
+            format!("udp/{}:{}", self.host, self.port),
         ]
     }
 }
@@ -244,6 +256,40 @@ pub fn log_dir(test: &str) -> PathBuf {
 
 /// Starts `vehicle run` on the simulated world, listening on `ep`.
 pub fn spawn_vehicle(ep: &Endpoints, vid: &str, extra: &[&str], logs: &Path) -> anyhow::Result<Proc> {
+    Proc::spawn(vid, &bin_path("vehicle")?, &vehicle_args(ep, vid, extra), logs)
+}
+
+/// Starts `vehicle run` inside the network namespace `ns`.
+pub fn spawn_vehicle_in(
+    ns: &netem::netns::Netns,
+    ep: &Endpoints,
+    vid: &str,
+    extra: &[&str],
+    logs: &Path,
+) -> anyhow::Result<Proc> {
+    spawn_in(ns, vid, "vehicle", vehicle_args(ep, vid, extra), logs)
+}
+
+/// Starts `tower run` inside the network namespace `ns`.
+pub fn spawn_tower_in(
+    ns: &netem::netns::Netns,
+    ep: &Endpoints,
+    tid: &str,
+    extra: &[&str],
+    logs: &Path,
+) -> anyhow::Result<Proc> {
+    spawn_in(ns, tid, "tower", tower_args(ep, tid, extra), logs)
+}
+
+/// Starts binary `bin` with `args` inside `ns` (`ip netns exec`, which execs it).
+fn spawn_in(ns: &netem::netns::Netns, name: &str, bin: &str, args: Vec<String>, logs: &Path) -> anyhow::Result<Proc> {
+    let mut a = ns.exec_prefix()[1..].to_vec();
+    a.push(bin_path(bin)?.display().to_string());
+    a.extend(args);
+    Proc::spawn(name, Path::new("ip"), &a, logs)
+}
+
+fn vehicle_args(ep: &Endpoints, vid: &str, extra: &[&str]) -> Vec<String> {
     let mut args: Vec<String> = vec![
         "run".into(),
         "--config".into(),
@@ -258,7 +304,7 @@ pub fn spawn_vehicle(ep: &Endpoints, vid: &str, extra: &[&str], logs: &Path) -> 
         args.push(e);
     }
     args.extend(extra.iter().map(|s| s.to_string()));
-    Proc::spawn(vid, &bin_path("vehicle")?, &args, logs)
+    args
 }
 
 /// Starts `tower run` connecting to the vehicle at `ep`.

@@ -48,6 +48,8 @@ pub struct RunSummary {
     pub collisions: Vec<crate::sim::collision::CollisionEvent>,
     /// Minimum distance from the ego footprint to each object class, m.
     pub min_distance_m: std::collections::BTreeMap<String, f64>,
+    /// Every SafeStop: reason, last command, entry and standstill times (vehicle clock).
+    pub safe_stops: Vec<crate::core::SafeStopRecord>,
     /// Drive-by-wire counters and the box's last mode and faults (empty when off).
     pub dbw: std::collections::BTreeMap<String, u64>,
     /// Wall time the agent ran, s.
@@ -366,6 +368,7 @@ fn summarise(c: &VehicleCore, vid: &str, duration_s: f64) -> RunSummary {
         collisions: monitor.events().to_vec(),
         min_distance_m,
         dbw: d.dbw.iter().map(|c| (c.name.clone(), c.count)).collect(),
+        safe_stops: c.safe_stops().to_vec(),
         duration_s,
         distance_m: st.distance_m,
         progress_m: s.route_progress_m,

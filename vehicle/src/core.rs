@@ -50,6 +50,20 @@ pub struct GrantOutcome {
     pub refusal: Option<Refusal>,
 }
 
+/// One SafeStop: when the last valid remote command had arrived, when the
+/// vehicle entered SafeStop and when it stood still (vehicle clock, s).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct SafeStopRecord {
+    /// Why.
+    pub reason: String,
+    /// Arrival of the last applied remote command (0 if none yet).
+    pub last_command_t_s: f64,
+    /// SafeStop entry.
+    pub safe_stop_t_s: f64,
+    /// Standstill (0 while still moving).
+    pub standstill_t_s: f64,
+}
+
 /// The vehicle core.
 #[derive(Debug)]
 pub struct VehicleCore {
@@ -80,6 +94,7 @@ pub struct VehicleCore {
     last_command_t_s: f64,
     safe_stop_t_s: f64,
     standstill_t_s: f64,
+    safe_stops: Vec<SafeStopRecord>,
 }
 
 fn count<K: Ord>(map: &mut BTreeMap<K, u64>, k: K) {
@@ -129,6 +144,7 @@ impl VehicleCore {
             last_command_t_s: 0.0,
             safe_stop_t_s: 0.0,
             standstill_t_s: 0.0,
+            safe_stops: Vec::new(),
         }
     }
 
@@ -137,6 +153,11 @@ impl VehicleCore {
     pub fn with_drive_by_wire(mut self, link: SimDbwLink) -> Self {
         self.dbw = Some(link);
         self
+    }
+
+    /// Every SafeStop so far (the first 1024).
+    pub fn safe_stops(&self) -> &[SafeStopRecord] {
+        &self.safe_stops
     }
 
     /// The drive-by-wire chain, when in use.
@@ -196,6 +217,14 @@ impl VehicleCore {
                     self.safe_stop_t_s = self.t_s;
                     self.standstill_t_s = 0.0;
                     self.deadman.disarm();
+                    if self.safe_stops.len() < 1024 {
+                        self.safe_stops.push(SafeStopRecord {
+                            reason: reason.to_owned(),
+                            last_command_t_s: self.last_command_t_s,
+                            safe_stop_t_s: self.t_s,
+                            standstill_t_s: 0.0,
+                        });
+                    }
                 }
                 Mode::Autonomous => {
                     self.tracker.reset();
@@ -366,6 +395,9 @@ impl VehicleCore {
             && after.speed_mps <= self.params.standstill_speed_mps
         {
             self.standstill_t_s = now_s;
+            if let Some(r) = self.safe_stops.last_mut() {
+                r.standstill_t_s = now_s;
+            }
         }
         obs
     }

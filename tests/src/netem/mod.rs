@@ -10,4 +10,5 @@ pub mod link;
 pub mod model;
 pub mod netns;
 pub mod profile;
+pub mod run;
 pub mod tun;
