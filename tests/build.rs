@@ -1,8 +1,17 @@
 //! `netem`: this build machine can run the link-emulation tests (root,
 //! `/dev/net/tun`, `ip netns`); without it those tests are ignored with the
-//! reason instead of passing silently.
+//! reason instead of passing silently. `shared_traces`: the mahimahi traces of
+//! the shared reference data are there.
 fn main() {
     println!("cargo::rustc-check-cfg=cfg(netem)");
+    println!("cargo::rustc-check-cfg=cfg(shared_traces)");
+    println!("cargo:rerun-if-env-changed=TANDEM_SHARED_DATA");
+    let shared = std::env::var_os("TANDEM_SHARED_DATA")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| std::path::PathBuf::from("../../shared/data"));
+    if shared.join("traces/ATT-LTE-driving.up").is_file() {
+        println!("cargo:rustc-cfg=shared_traces");
+    }
     let root = std::process::Command::new("id")
         .arg("-u")
         .output()

@@ -15,14 +15,13 @@ fn all_profiles_load_and_their_models_run() {
         "handover",
         "outage",
     ] {
-        let p = match LinkProfile::load(&repo_root(), name) {
-            Ok(p) => p,
-            Err(e) if name == "lte-driving" && !repo_root().join("../shared/data/traces").exists() => {
-                eprintln!("lte-driving needs ../shared/data/traces: {e}");
-                continue;
-            }
-            Err(e) => panic!("{name}: {e:#}"),
-        };
+        let p = LinkProfile::load(&repo_root(), name).unwrap_or_else(|e| panic!("{name}: {e:#}"));
+        let missing = p.missing_traces();
+        if !missing.is_empty() {
+            // Reported, and the trace-driven profile gets its own ignored test below.
+            eprintln!("{name}: traces absent, model not run: {missing:?}");
+            continue;
+        }
         assert_eq!(p.name, name);
         let (mut up, _) = p.models(1).unwrap();
         // 50 Hz of 200-byte packets for 30 s.
@@ -38,4 +37,23 @@ fn all_profiles_load_and_their_models_run() {
         };
         assert!(delivered >= expect, "{name}: {delivered} of 1500 delivered");
     }
+}
+
+#[test]
+#[cfg_attr(
+    not(shared_traces),
+    ignore = "needs the mahimahi traces in ../shared/data/traces (or $TANDEM_SHARED_DATA)"
+)]
+fn the_trace_driven_profile_finds_its_traces_and_paces_by_them() {
+    let p = LinkProfile::load(&repo_root(), "lte-driving").unwrap();
+    assert!(p.missing_traces().is_empty(), "{:?}", p.missing_traces());
+    let (mut up, _) = p.models(1).unwrap();
+    // A burst of 1000 full packets at once leaves at the trace's pace.
+    let mut last = 0.0;
+    for _ in 0..100 {
+        if let Verdict::Deliver(t) = up.on_packet(0.0, 1500) {
+            last = f64::max(last, t);
+        }
+    }
+    assert!(last > 0.03, "100 packets out within {last} s: not paced by the trace");
 }

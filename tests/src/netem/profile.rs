@@ -37,10 +37,36 @@ impl LinkProfile {
         Ok(p)
     }
 
+    /// Where a trace file named in the profile is: `shared:<path>` is inside
+    /// the shared reference data (`$TANDEM_SHARED_DATA`, else
+    /// `../shared/data` next to the project), anything else is relative to
+    /// the profile.
+    pub fn trace_path(&self, file: &Path) -> PathBuf {
+        match file.to_str().and_then(|f| f.strip_prefix("shared:")) {
+            Some(rest) => std::env::var_os("TANDEM_SHARED_DATA")
+                .map(PathBuf::from)
+                .unwrap_or_else(|| crate::repo_root().join("../shared/data"))
+                .join(rest),
+            None => tandem_common::config::resolve_relative(&self.dir.join("x"), file),
+        }
+    }
+
+    /// The trace files this profile needs that are absent.
+    pub fn missing_traces(&self) -> Vec<PathBuf> {
+        [&self.up, &self.down]
+            .into_iter()
+            .filter_map(|d| match &d.rate {
+                Rate::Trace { file } => Some(self.trace_path(file)),
+                _ => None,
+            })
+            .filter(|p| !p.is_file())
+            .collect()
+    }
+
     fn trace(&self, d: &DirectionParams) -> anyhow::Result<Vec<u64>> {
         match &d.rate {
             Rate::Trace { file } => {
-                let f = tandem_common::config::resolve_relative(&self.dir.join("x"), file);
+                let f = self.trace_path(file);
                 let text = std::fs::read_to_string(&f).with_context(|| format!("trace {}", f.display()))?;
                 parse_trace(&text).map_err(|e| anyhow::anyhow!("{}: {e}", f.display()))
             }
