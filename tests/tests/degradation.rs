@@ -118,3 +118,92 @@ fn outages_end_in_safe_stop_and_control_resumes() {
     }
     assert!(f(&r.up, "lost_outage") > 0.0);
 }
+
+/// What every case must show, whatever the profile: the vehicle applied
+/// commands only in order (no link here reorders, so none is refused as
+/// stale), every deadman SafeStop came within deadman + 100 ms of the last
+/// command that arrived and ended in standstill (unless the case ended
+/// first), and control came back after each.
+fn invariants(r: &CaseReport) -> Vec<String> {
+    let v = &r.vehicle;
+    let mut bad = Vec::new();
+    let rejected = |k: &str| v["commands_rejected"][k].as_u64().unwrap_or(0);
+    for k in [
+        "stale_sequence",
+        "bad_token",
+        "not_grant_holder",
+        "out_of_range",
+        "non_finite",
+    ] {
+        if rejected(k) > 0 {
+            bad.push(format!("{} commands rejected as {k}", rejected(k)));
+        }
+    }
+    let applied = v["commands_applied"].as_u64().unwrap_or(0);
+    let sent = r.tower["commands_sent"].as_u64().unwrap_or(0);
+    if applied == 0 || applied > sent {
+        bad.push(format!("applied {applied} of {sent} sent"));
+    }
+    let end = f(v, "duration_s");
+    for s in safe_stops(v) {
+        let gap = f(&s, "safe_stop_t_s") - f(&s, "last_command_t_s");
+        if s["reason"] == "deadman" && !(0.5..=0.6).contains(&gap) {
+            bad.push(format!("SafeStop {gap:.3} s after the last command"));
+        }
+        if f(&s, "standstill_t_s") == 0.0 && f(&s, "safe_stop_t_s") < end - 3.0 {
+            bad.push(format!("no standstill after {s}"));
+        }
+    }
+    bad
+}
+
+fn matrix_row(r: &CaseReport) -> String {
+    let v = &r.vehicle;
+    let deadman = safe_stops(v).iter().filter(|s| s["reason"] == "deadman").count();
+    format!(
+        "| {} | {} / {} | {:.2} | {:.2} | {:.1} | {} | {} / {} / {} |",
+        r.profile,
+        v["commands_applied"],
+        r.tower["commands_sent"],
+        f(v, "command_latency_p50_ms"),
+        f(v, "command_latency_p99_ms"),
+        f(v, "command_latency_max_ms"),
+        deadman,
+        r.up["lost_outage"],
+        r.up["lost_random"],
+        r.up["lost_queue"],
+    )
+}
+
+#[test]
+#[cfg_attr(not(netem), ignore = "needs root, /dev/net/tun and ip netns at build time")]
+fn degraded_profiles_keep_the_safety_invariants() {
+    let mut rows = Vec::new();
+    let mut failures = Vec::new();
+    for (k, name) in ["5g-edge", "handover", "congested", "lte-driving"]
+        .into_iter()
+        .enumerate()
+    {
+        let p = LinkProfile::load(&repo_root(), name).unwrap();
+        if !p.missing_traces().is_empty() {
+            eprintln!("{name}: skipped, traces absent: {:?}", p.missing_traces());
+            continue;
+        }
+        let r = case(name, 20.0, &format!("m{k}{}", std::process::id() % 1000));
+        for b in invariants(&r) {
+            failures.push(format!("{name}: {b}"));
+        }
+        // Short outages (handover) stay under the deadman: no SafeStop.
+        if name == "handover" && !safe_stops(&r.vehicle).is_empty() {
+            failures.push(format!("handover: SafeStop {:?}", safe_stops(&r.vehicle)));
+        }
+        rows.push(matrix_row(&r));
+    }
+    let table = format!(
+        "| profile | applied / sent | p50 ms | p99 ms | max ms | deadman SafeStops | up lost outage / random / queue |\n|---|---|---|---|---|---|---|\n{}\n",
+        rows.join("\n")
+    );
+    eprintln!("{table}");
+    std::fs::write(repo_root().join("reports/netem/matrix.md"), &table).unwrap();
+    assert!(failures.is_empty(), "{failures:#?}\n{table}");
+}
