@@ -356,11 +356,7 @@ fn summarise(c: &VehicleCore, vid: &str, duration_s: f64) -> RunSummary {
     let s = st.state.clone().unwrap_or_default();
     let lat = d.command_latency.unwrap_or_default();
     let monitor = c.sim().monitor();
-    let mut min_distance_m = std::collections::BTreeMap::new();
-    for (class, d) in monitor.min_distances().values() {
-        let e = min_distance_m.entry(class.as_str().to_owned()).or_insert(f64::INFINITY);
-        *e = d.min(*e);
-    }
+    let min_distance_m = monitor.min_distance_by_class();
     RunSummary {
         vehicle: vid.to_owned(),
         scenario: String::new(),

@@ -53,11 +53,7 @@ pub fn run(cfg: &VehicleConfig, opts: &WorldOptions, max_time_s: f64) -> Result<
     });
     let wall = t0.elapsed().as_secs_f64();
     let l = &cfg.sim.sensors.lidar;
-    let mut min_distance_m = BTreeMap::new();
-    for (class, d) in sim.monitor().min_distances().values() {
-        let e = min_distance_m.entry(class.as_str().to_owned()).or_insert(f64::INFINITY);
-        *e = d.min(*e);
-    }
+    let min_distance_m = sim.monitor().min_distance_by_class();
     Ok(SimReport {
         scenario: w.scenario.name,
         seed: w.seed,

@@ -196,6 +196,16 @@ impl CollisionMonitor {
         &self.min_distance_m
     }
 
+    /// Minimum distance to each class seen, metres, keyed by class name.
+    pub fn min_distance_by_class(&self) -> BTreeMap<String, f64> {
+        let mut out = BTreeMap::new();
+        for (class, d) in self.min_distance_m.values() {
+            let e = out.entry(class.as_str().to_owned()).or_insert(f64::INFINITY);
+            *e = d.min(*e);
+        }
+        out
+    }
+
     /// Minimum distance to any object of `class`, metres (∞ if none).
     pub fn min_distance_to(&self, class: ActorClass) -> f64 {
         self.min_distance_m

@@ -128,6 +128,8 @@ pub struct SimWorld {
     t_s: f64,
     ego: Ego,
     obstacles: Vec<ObjectTruth>,
+    /// The obstacles as pedestrians feel them (static: built once).
+    repellers: Vec<pedestrian::Repeller>,
     pedestrians: Vec<Pedestrian>,
     cyclists: Vec<Cyclist>,
     ped_rng: ChaCha8Rng,
@@ -279,6 +281,13 @@ impl SimWorld {
             timeout_s: scenario.timeout_s,
             t_s: 0.0,
             ego: Ego::new(params.ego, start, scenario.ego.speed_mps),
+            repellers: obstacles
+                .iter()
+                .map(|o| pedestrian::Repeller {
+                    pose: o.pose,
+                    footprint: o.footprint,
+                })
+                .collect(),
             obstacles,
             pedestrians,
             cyclists,
@@ -409,14 +418,6 @@ impl SimWorld {
         let t0 = self.t_s;
         let ego0 = self.ego.state().pose;
         self.ego.step(dt_s, cmd);
-        let repellers: Vec<pedestrian::Repeller> = self
-            .obstacles
-            .iter()
-            .map(|o| pedestrian::Repeller {
-                pose: o.pose,
-                footprint: o.footprint,
-            })
-            .collect();
         let (ego_pose, ego_fp) = self.ego_footprint();
         let vehicle = pedestrian::Repeller {
             pose: ego_pose,
@@ -424,7 +425,7 @@ impl SimWorld {
         };
         pedestrian::step(
             &mut self.pedestrians,
-            &repellers,
+            &self.repellers,
             Some(vehicle),
             &self.params.pedestrians,
             t0,

@@ -217,6 +217,17 @@ impl LidarScan {
     }
 }
 
+/// Beam elevations, radians, lowest first, spread evenly over the field of view.
+fn elevations(p: &LidarParams) -> Vec<f64> {
+    let n = p.beams;
+    (0..n)
+        .map(|i| {
+            let f = if n > 1 { i as f64 / (n - 1) as f64 } else { 0.5 };
+            (p.lower_fov_deg + f * (p.upper_fov_deg - p.lower_fov_deg)).to_radians()
+        })
+        .collect()
+}
+
 fn transform(pose: Pose2, z0: f64, [x, y, z]: [f64; 3]) -> [f64; 3] {
     let (c, s) = (pose.yaw.cos(), pose.yaw.sin());
     [pose.p.x + c * x - s * y, pose.p.y + s * x + c * y, z0 + z]
@@ -232,6 +243,7 @@ pub struct Lidar {
     t_scan_start_s: f64,
     current: Option<LidarScan>,
     rng: ChaCha8Rng,
+    elevations: Vec<f64>,
 }
 
 impl Lidar {
@@ -245,6 +257,7 @@ impl Lidar {
             t_scan_start_s: t0_s,
             current: None,
             rng: ChaCha8Rng::seed_from_u64(seed),
+            elevations: elevations(&p),
         }
     }
 
@@ -257,23 +270,12 @@ impl Lidar {
         1.0 / (self.p.rate_hz * self.p.columns as f64)
     }
 
-    fn elevations(&self) -> Vec<f64> {
-        let n = self.p.beams;
-        (0..n)
-            .map(|i| {
-                let f = if n > 1 { i as f64 / (n - 1) as f64 } else { 0.5 };
-                (self.p.lower_fov_deg + f * (self.p.upper_fov_deg - self.p.lower_fov_deg)).to_radians()
-            })
-            .collect()
-    }
-
     /// Fires every column due in `(t0_s, t1_s]`, the vehicle's rear-axle
     /// pose moving linearly from `ego0` to `ego1`, against `scene`. Returns
     /// the scans completed in that interval.
     pub fn fire(&mut self, t0_s: f64, t1_s: f64, ego0: Pose2, ego1: Pose2, scene: &[SceneObject]) -> Vec<LidarScan> {
         let mut done = Vec::new();
         let period = self.column_period_s();
-        let elevations = self.elevations();
         let mount = |e: Pose2| {
             let (c, s) = (e.yaw.cos(), e.yaw.sin());
             Pose2 {
@@ -318,7 +320,7 @@ impl Lidar {
                 column_period_s: period,
                 beams: self.p.beams,
                 columns: self.p.columns,
-                elevations_rad: elevations.clone(),
+                elevations_rad: self.elevations.clone(),
                 ranges_m: vec![0.0; self.p.beams * self.p.columns],
                 labels: vec![0; self.p.beams * self.p.columns],
                 column_poses: vec![Pose2::default(); self.p.columns],
@@ -339,7 +341,7 @@ impl Lidar {
                 .collect();
             let origin = Point3::new(pose.p.x, pose.p.y, self.p.mount_z_m);
             let (ca, sa) = (az_world.cos(), az_world.sin());
-            for (b, el) in elevations.iter().enumerate() {
+            for (b, el) in self.elevations.iter().enumerate() {
                 let dir = Vector3::new(el.cos() * ca, el.cos() * sa, el.sin());
                 let ray = Ray::new(origin, dir);
                 let mut best = self.p.max_range_m;
