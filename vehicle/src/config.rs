@@ -1,6 +1,7 @@
 //! `config/vehicle.toml`: the agent's identity, rates, world and core
 //! parameters. Paths inside are relative to the file.
 use crate::core::CoreParams;
+use crate::planning::PlanningConfig;
 use crate::dbw::bus::BusConfig;
 use crate::dbw::driver::DriverParams;
 use crate::sim::ecu::EcuParams;
@@ -22,6 +23,8 @@ pub struct VehicleConfig {
     pub dbw: DbwConfig,
     /// Vehicle core parameters.
     pub core: CoreParams,
+    /// Motion planning.
+    pub planning: PlanningConfig,
 }
 
 /// Runtime wiring.

@@ -21,6 +21,7 @@ pub mod core;
 pub mod dbw;
 pub mod headless;
 pub mod modes;
+pub mod planning;
 pub mod sim;
 pub mod simulate;
 pub mod teleop;

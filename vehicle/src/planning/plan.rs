@@ -1,0 +1,135 @@
+//! What every planner takes and returns.
+use super::mpc::model::{ix, Input, State};
+use super::{Prediction, Reference};
+use tandem_common::geometry::Vec2;
+
+/// One planning cycle's input.
+#[derive(Debug, Clone, Copy)]
+pub struct PlanningInput<'a> {
+    /// Planning time, s.
+    pub t_s: f64,
+    /// Ego state: rear axle x, y, heading, speed, road-wheel angle, and
+    /// progress along the reference.
+    pub x0: State,
+    /// Reference path and corridor.
+    pub reference: &'a Reference,
+    /// Reference speed, m/s.
+    pub reference_speed_mps: f64,
+    /// Arc length to stop at, if any, m.
+    pub stop_s_m: Option<f64>,
+    /// Predicted obstacles.
+    pub obstacles: &'a [Prediction],
+}
+
+/// A timed state trajectory with the inputs between its states.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Trajectory {
+    /// Time of `states[0]`, s.
+    pub t0_s: f64,
+    /// Step, s.
+    pub dt_s: f64,
+    /// States at t0 + k·dt.
+    pub states: Vec<State>,
+    /// Inputs (acceleration, steering rate) applied over each step.
+    pub inputs: Vec<Input>,
+}
+
+impl Trajectory {
+    /// Linearly interpolated state at time `t_s` (clamped to the ends).
+    pub fn state_at(&self, t_s: f64) -> State {
+        let n = self.states.len();
+        if n == 0 {
+            return [0.0; 6];
+        }
+        let x = ((t_s - self.t0_s) / self.dt_s).clamp(0.0, (n - 1) as f64);
+        let i = (x.floor() as usize).min(n.saturating_sub(2));
+        if n == 1 {
+            return self.states[0];
+        }
+        let f = x - i as f64;
+        std::array::from_fn(|j| self.states[i][j] + f * (self.states[i + 1][j] - self.states[i][j]))
+    }
+
+    /// Input applied at time `t_s` (zero outside).
+    pub fn input_at(&self, t_s: f64) -> Input {
+        let k = ((t_s - self.t0_s) / self.dt_s).floor();
+        if k < 0.0 || self.inputs.is_empty() {
+            return [0.0, 0.0];
+        }
+        self.inputs[(k as usize).min(self.inputs.len() - 1)]
+    }
+
+    /// Positions of the point `offset_m` ahead of the rear axle.
+    pub fn points(&self, offset_m: f64) -> Vec<Vec2> {
+        self.states
+            .iter()
+            .map(|x| Vec2::new(x[0] + offset_m * x[ix::PSI].cos(), x[1] + offset_m * x[ix::PSI].sin()))
+            .collect()
+    }
+}
+
+/// One planner slot's result.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Candidate {
+    /// Slot index (guided slots first, the fallback last).
+    pub slot: usize,
+    /// Guided by a guidance trajectory (else the non-guided planner).
+    pub guided: bool,
+    /// Homotopy class id (stable across cycles), if known.
+    pub class_id: Option<u64>,
+    /// Human label of the class.
+    pub class_label: String,
+    /// Objective value.
+    pub cost: f64,
+    /// Solved within tolerance.
+    pub feasible: bool,
+    /// Largest slack used, m.
+    pub max_slack_m: f64,
+    /// Why it failed, if it did.
+    pub failure: Option<String>,
+    /// The trajectory.
+    pub trajectory: Trajectory,
+}
+
+/// A planning cycle's decision.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Plan {
+    /// The trajectory to drive.
+    pub trajectory: Trajectory,
+    /// Index of the chosen candidate; `None` with `braking`.
+    pub chosen: Option<usize>,
+    /// Nothing was feasible: the braking trajectory.
+    pub braking: bool,
+    /// Every slot's result.
+    pub candidates: Vec<Candidate>,
+    /// Clarabel's solve time of every QP this cycle, s.
+    pub qp_times_s: Vec<f64>,
+    /// Guidance trajectories found.
+    pub guidance_paths: usize,
+}
+
+impl Plan {
+    /// The chosen candidate.
+    pub fn chosen(&self) -> Option<&Candidate> {
+        self.chosen.and_then(|i| self.candidates.get(i))
+    }
+
+    /// Label of the chosen class ("braking" when braking).
+    pub fn class_label(&self) -> String {
+        match self.chosen() {
+            Some(c) => c.class_label.clone(),
+            None if self.braking => "braking".into(),
+            None => String::new(),
+        }
+    }
+}
+
+/// A motion planner.
+pub trait Planner: Send {
+    /// Name as in the experiment tables.
+    fn name(&self) -> &'static str;
+    /// One planning cycle.
+    fn plan(&mut self, input: &PlanningInput) -> Plan;
+    /// Forgets everything carried between cycles.
+    fn reset(&mut self);
+}
