@@ -39,7 +39,8 @@ wire_message!(
     GrantRequest,
     GrantReply,
     Diagnostics,
-    Status
+    Status,
+    PlanSet
 );
 
 /// Why a payload could not be decoded.

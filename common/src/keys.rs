@@ -109,6 +109,14 @@ pub fn diag(vid: &str) -> Stream {
     }
 }
 
+/// The planner's chosen trajectory and alternatives, 10 Hz.
+pub fn plan(vid: &str) -> Stream {
+    Stream {
+        key: vehicle(vid, "plan"),
+        qos: qos::DATA,
+    }
+}
+
 /// Full status snapshot queryable.
 pub fn status(vid: &str) -> Stream {
     Stream {

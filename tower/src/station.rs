@@ -73,6 +73,10 @@ pub struct StationSummary {
     pub rtt_samples: u64,
     /// State samples that could not be decoded (rejected, not shown).
     pub state_decode_errors: u64,
+    /// The planner the vehicle reported.
+    pub planner: String,
+    /// State samples per chosen plan class shown.
+    pub plan_classes: BTreeMap<String, u64>,
 }
 
 #[derive(Default)]
@@ -80,6 +84,8 @@ struct Seen {
     states: HashMap<String, (VehicleState, Instant)>,
     alive: BTreeMap<String, bool>,
     decode_errors: u64,
+    planner: String,
+    plan_classes: BTreeMap<String, u64>,
 }
 
 enum Control {
@@ -212,6 +218,10 @@ pub async fn run(mut opts: StationOptions) -> anyhow::Result<StationSummary> {
                 match codec::decode::<VehicleState>(&s.payload().to_bytes(), Some(&enc)) {
                     Ok(st) => {
                         if let Some(vid) = keys::vehicle_id_from_key(s.key_expr().as_str()) {
+                            if !st.plan_class.is_empty() && g.plan_classes.len() < 256 {
+                                *g.plan_classes.entry(st.plan_class.clone()).or_insert(0) += 1;
+                            }
+                            g.planner.clone_from(&st.planner);
                             g.states.insert(vid.to_owned(), (st, Instant::now()));
                         }
                     }
@@ -284,11 +294,13 @@ pub async fn run(mut opts: StationOptions) -> anyhow::Result<StationSummary> {
                             Some((s, at)) => {
                                 let p = s.pose.unwrap_or_default();
                                 format!(
-                                    "[{tid}] {v}: {:<10} {:5.2} m/s  x {:7.2} y {:7.2}  rtt {}  grant {}  progress {:.0}/{:.0} m  sent {}  (state {} ms old)",
+                                    "[{tid}] {v}: {:<10} {:5.2} m/s  x {:7.2} y {:7.2}  plan {} {}  rtt {}  grant {}  progress {:.0}/{:.0} m  sent {}  (state {} ms old)",
                                     mode_name(s.mode),
                                     s.speed_mps,
                                     p.x_m,
                                     p.y_m,
+                                    if s.planner.is_empty() { "-" } else { &s.planner },
+                                    if s.plan_class.is_empty() { "-" } else { &s.plan_class },
                                     probe.as_ref().map(|(_, d)| format!("{:.2} ms", d.as_secs_f64() * 1e3)).unwrap_or_else(|| "timeout".into()),
                                     if s.grant_holder.is_empty() { "-" } else { &s.grant_holder },
                                     s.route_progress_m,
@@ -440,7 +452,12 @@ pub async fn run(mut opts: StationOptions) -> anyhow::Result<StationSummary> {
     summary.rtt_max_ms = r.max_ms();
     summary.rtt_samples = r.count();
     summary.commands_sent = sent.load(std::sync::atomic::Ordering::Relaxed);
-    summary.state_decode_errors = lock(&seen).decode_errors;
+    {
+        let g = lock(&seen);
+        summary.state_decode_errors = g.decode_errors;
+        summary.planner.clone_from(&g.planner);
+        summary.plan_classes.clone_from(&g.plan_classes);
+    }
     z.close().await.ok();
     Ok(summary)
 }

@@ -2,10 +2,12 @@
 //! command subscriber and grant/status queryables (decoded in Zenoh's
 //! callbacks and handed to the [`VehicleCore`] at once), and the physics
 //! loop that steps the core and publishes state and diagnostics.
+use crate::autonomy::{ego_geometry, make_planner, Autonomy, PlanRequest};
 use crate::config::VehicleConfig;
 use crate::core::VehicleCore;
 use crate::dbw::dbc::Database;
 use crate::dbw::sim_link::SimDbwLink;
+use crate::planning::{Plan, Planner, Reference};
 use crate::world::{World, WorldOptions};
 use anyhow::Context;
 use std::sync::{Arc, Mutex, MutexGuard};
@@ -114,7 +116,22 @@ pub async fn run(opts: AgentOptions) -> anyhow::Result<RunSummary> {
     let mut core_params = cfg.core;
     core_params.autonomy.speed_mps = world.scenario.reference_speed_mps;
     let (scenario_name, sim_seed) = (world.scenario.name.clone(), world.seed);
+    // The planner runs on its own thread (it takes up to tens of ms; the
+    // physics and control loop must not wait for it).
+    let planner_kind = cfg.planning.planner;
+    let mut planning = None;
+    let workers = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    let reference = Reference::new(world.sim.path().clone(), world.sim.boundaries(), 1.0);
+    let goal_s = world.sim.goal_s_m();
+    let planner = make_planner(planner_kind, &cfg.planning, ego_geometry(&cfg.sim.ego), workers);
     let mut vehicle_core = VehicleCore::new(&vid, &map_name, core_params, world.sim, seed);
+    if let Some(planner) = planner {
+        let speed = world.scenario.reference_speed_mps;
+        let autonomy = Autonomy::new(cfg.planning, None, reference.clone(), speed, Some(goal_s));
+        vehicle_core = vehicle_core.with_planner(autonomy, planner_kind.name());
+        planning = Some(spawn_planner(planner, reference, speed, Some(goal_s))?);
+        info!(planner = planner_kind.name(), workers, "motion planner running");
+    }
     let mut external_bus = None;
     if cfg.dbw.enabled {
         let db = Arc::new(Database::load(&cfg.dbw.dbc).context("loading the drive-by-wire CAN database")?);
@@ -240,6 +257,9 @@ pub async fn run(opts: AgentOptions) -> anyhow::Result<RunSummary> {
     let state_pub = session::declare_publisher(&z, &keys::state(&vid))
         .await
         .map_err(|e| anyhow::anyhow!("declaring the state publisher: {e}"))?;
+    let plan_pub = session::declare_publisher(&z, &keys::plan(&vid))
+        .await
+        .map_err(|e| anyhow::anyhow!("declaring the plan publisher: {e}"))?;
     let diag_pub = session::declare_publisher(&z, &keys::diag(&vid))
         .await
         .map_err(|e| anyhow::anyhow!("declaring the diagnostics publisher: {e}"))?;
@@ -264,6 +284,7 @@ pub async fn run(opts: AgentOptions) -> anyhow::Result<RunSummary> {
         let now = clock.elapsed().as_secs_f64();
         // Physics follows the wall clock; a late cycle integrates the real gap.
         let dt = (now - last).clamp(1e-4, 5.0 * period.as_secs_f64());
+        let mut plan_out = None;
         let (state, diag, goal, mode, traffic) = {
             let mut c = lock(&core);
             if now - last > 1.5 * period.as_secs_f64() && n > 1 {
@@ -285,6 +306,17 @@ pub async fn run(opts: AgentOptions) -> anyhow::Result<RunSummary> {
                             debug!(error = %e, "external CAN bus");
                             break;
                         }
+                    }
+                }
+            }
+            if let Some(p) = &planning {
+                while let Ok((plan, ms)) = p.plans.try_recv() {
+                    c.accept_plan(plan, ms);
+                    plan_out = c.plan_msg(wall_ns());
+                }
+                if let Some(req) = c.planning_request(now) {
+                    if p.requests.send(req).is_err() {
+                        warn!("the planner thread stopped");
                     }
                 }
             }
@@ -323,6 +355,11 @@ pub async fn run(opts: AgentOptions) -> anyhow::Result<RunSummary> {
                 "mode change"
             );
             last_mode = mode;
+        }
+        if let Some(p) = plan_out {
+            if let Err(e) = session::put(&plan_pub, &p).await {
+                warn!(error = %e, "plan publication failed");
+            }
         }
         if let Some(s) = state {
             if let Err(e) = session::put(&state_pub, &s).await {
@@ -396,4 +433,38 @@ fn summarise(c: &VehicleCore, vid: &str, duration_s: f64) -> RunSummary {
         command_latency_max_ms: lat.max_ms,
         deadline_misses: d.deadline_misses,
     }
+}
+
+/// The planner thread's ends: requests in, plans (with the planner's wall
+/// time, ms) out.
+struct PlannerThread {
+    requests: std::sync::mpsc::Sender<PlanRequest>,
+    plans: std::sync::mpsc::Receiver<(Plan, f64)>,
+}
+
+fn spawn_planner(
+    mut planner: Box<dyn Planner>,
+    reference: Reference,
+    speed: f64,
+    stop: Option<f64>,
+) -> anyhow::Result<PlannerThread> {
+    let (req_tx, req_rx) = std::sync::mpsc::channel::<PlanRequest>();
+    let (plan_tx, plan_rx) = std::sync::mpsc::channel();
+    std::thread::Builder::new()
+        .name("planner".into())
+        .spawn(move || {
+            while let Ok(req) = req_rx.recv() {
+                let start = Instant::now();
+                let plan = Autonomy::run(planner.as_mut(), &reference, speed, stop, &req);
+                let ms = start.elapsed().as_secs_f64() * 1e3;
+                if plan_tx.send((plan, ms)).is_err() {
+                    break;
+                }
+            }
+        })
+        .context("starting the planner thread")?;
+    Ok(PlannerThread {
+        requests: req_tx,
+        plans: plan_rx,
+    })
 }

@@ -1,9 +1,9 @@
 //! `config/vehicle.toml`: the agent's identity, rates, world and core
 //! parameters. Paths inside are relative to the file.
 use crate::core::CoreParams;
-use crate::planning::PlanningConfig;
 use crate::dbw::bus::BusConfig;
 use crate::dbw::driver::DriverParams;
+use crate::planning::PlanningConfig;
 use crate::sim::ecu::EcuParams;
 use crate::sim::SimParams;
 use std::path::{Path, PathBuf};

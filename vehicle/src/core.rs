@@ -5,11 +5,13 @@
 //! what it returns. Remote commands are written to the actuator targets in
 //! the same call that validates them, so "applied" is the moment
 //! [`VehicleCore::on_drive_command`] returns `Ok`.
+use crate::autonomy::{Autonomy, PlanRequest};
 use crate::control::{ActuatorCommand, PathTracker, TrackerParams};
 use crate::dbw::driver::{DbwCommand, Health};
 use crate::dbw::movebox::gear;
 use crate::dbw::sim_link::SimDbwLink;
 use crate::modes::ModeMachine;
+use crate::planning::Plan;
 use crate::sim::{Observations, SimWorld};
 use crate::teleop::{
     CommandLimits, CommandValidator, Deadman, DeadmanParams, GrantManager, Refusal, RejectReason, Stage, ValidCommand,
@@ -19,7 +21,7 @@ use tandem_common::codec::header;
 use tandem_common::geometry::Polyline;
 use tandem_common::msg::{
     grant_request::Action, Counter, DeadmanStage, Diagnostics, DriveCommand, Gear, GrantReply, GrantRequest, Mode,
-    Pose2D, Status, VehicleState,
+    PlanSet, PlannedTrajectory, Pose2D, Status, VehicleState,
 };
 use tandem_common::stats::LatencyRecorder;
 
@@ -74,6 +76,9 @@ pub struct VehicleCore {
     sim: SimWorld,
     dbw: Option<SimDbwLink>,
     tracker: PathTracker,
+    autonomy: Option<Autonomy>,
+    planner_name: String,
+    planner_ms: f64,
     grants: GrantManager,
     validator: CommandValidator,
     deadman: Deadman,
@@ -123,6 +128,9 @@ impl VehicleCore {
             sim,
             dbw: None,
             tracker: PathTracker::new(params.autonomy),
+            autonomy: None,
+            planner_name: "tracker".into(),
+            planner_ms: 0.0,
             grants: GrantManager::new(params.grant_expiry_ms as u64, grant_seed),
             validator: CommandValidator::new(params.limits),
             deadman: Deadman::new(params.deadman),
@@ -153,6 +161,101 @@ impl VehicleCore {
     pub fn with_drive_by_wire(mut self, link: SimDbwLink) -> Self {
         self.dbw = Some(link);
         self
+    }
+
+    /// Drives autonomously with a planner instead of the path tracker.
+    /// `planner_name` is what the status reports.
+    pub fn with_planner(mut self, autonomy: Autonomy, planner_name: &str) -> Self {
+        self.autonomy = Some(autonomy);
+        self.planner_name = planner_name.to_owned();
+        self
+    }
+
+    /// The planner-driven autonomy, when in use.
+    pub fn autonomy_mut(&mut self) -> Option<&mut Autonomy> {
+        self.autonomy.as_mut()
+    }
+
+    /// A planning request when one is due in autonomous mode (for a planner
+    /// running on another thread; see [`Autonomy::take_planner`]).
+    pub fn planning_request(&mut self, now_s: f64) -> Option<PlanRequest> {
+        if !matches!(self.mode(), Mode::Autonomous | Mode::AssistanceRequested) {
+            return None;
+        }
+        let ego = *self.sim.ego();
+        let objects = self.sim.objects();
+        let a = self.autonomy.as_mut()?;
+        let r = a.request(now_s, &ego, &objects);
+        if r.is_some() {
+            a.mark_pending();
+        }
+        r
+    }
+
+    /// A plan computed elsewhere, and the planner's wall time for it.
+    pub fn accept_plan(&mut self, plan: Plan, planner_ms: f64) {
+        if let Some(a) = &mut self.autonomy {
+            a.accept(plan);
+            self.planner_ms = planner_ms;
+        }
+    }
+
+    /// The last plan as a message, stamped `stamp_ns`.
+    pub fn plan_msg(&self, stamp_ns: u64) -> Option<PlanSet> {
+        let plan = self.autonomy.as_ref()?.plan()?;
+        let traj = |c: &crate::planning::Candidate| PlannedTrajectory {
+            class_id: c.class_id.unwrap_or(0),
+            class_label: c.class_label.clone(),
+            cost: c.cost,
+            feasible: c.feasible,
+            max_slack_m: c.max_slack_m,
+            guided: c.guided,
+            poses: c
+                .trajectory
+                .states
+                .iter()
+                .map(|x| Pose2D {
+                    x_m: x[0],
+                    y_m: x[1],
+                    yaw_rad: x[2],
+                })
+                .collect(),
+            speeds_mps: c.trajectory.states.iter().map(|x| x[3]).collect(),
+        };
+        let chosen = match plan.chosen() {
+            Some(c) => traj(c),
+            None => PlannedTrajectory {
+                class_label: "braking".into(),
+                poses: plan
+                    .trajectory
+                    .states
+                    .iter()
+                    .map(|x| Pose2D {
+                        x_m: x[0],
+                        y_m: x[1],
+                        yaw_rad: x[2],
+                    })
+                    .collect(),
+                speeds_mps: plan.trajectory.states.iter().map(|x| x[3]).collect(),
+                ..Default::default()
+            },
+        };
+        Some(PlanSet {
+            header: Some(header(&self.id, stamp_ns)),
+            planner: self.planner_name.clone(),
+            t0_s: plan.trajectory.t0_s,
+            dt_s: plan.trajectory.dt_s,
+            chosen: Some(chosen),
+            alternatives: plan
+                .candidates
+                .iter()
+                .enumerate()
+                .filter(|(i, _)| Some(*i) != plan.chosen)
+                .map(|(_, c)| traj(c))
+                .collect(),
+            braking: plan.braking,
+            planner_ms: self.planner_ms,
+        })
     }
 
     /// Every SafeStop so far (the first 1024).
@@ -228,6 +331,9 @@ impl VehicleCore {
                 }
                 Mode::Autonomous => {
                     self.tracker.reset();
+                    if let Some(a) = &mut self.autonomy {
+                        a.reset(self.t_s);
+                    }
                     self.deadman.disarm();
                 }
                 _ => {}
@@ -358,6 +464,17 @@ impl VehicleCore {
                 Stage::Ok | Stage::Idle => {}
             },
             Mode::SafeStop => self.actuators = self.safe_stop_command(),
+            Mode::Autonomous | Mode::AssistanceRequested if self.autonomy.is_some() => {
+                let a = self.autonomy.as_mut().expect("autonomy");
+                self.actuators = a.command(now_s, &self.sim);
+                let remaining = self.path.length() - self.progress_m;
+                if remaining <= self.params.autonomy.goal_tolerance_m
+                    && state.speed_mps <= self.params.standstill_speed_mps
+                    && !self.goal_reached
+                {
+                    self.goal_reached = true;
+                }
+            }
             Mode::Autonomous | Mode::AssistanceRequested => {
                 let out = self.tracker.step(dt_s, &self.path, state.pose, state.speed_mps);
                 self.actuators = out.command;
@@ -505,6 +622,13 @@ impl VehicleCore {
             deadman: self.deadman_stage() as i32,
             last_cmd_seq: self.last_seq,
             goal_reached: self.goal_reached,
+            planner: self.planner_name.clone(),
+            plan_class: self
+                .autonomy
+                .as_ref()
+                .and_then(|a| a.plan())
+                .map(|p| p.class_label())
+                .unwrap_or_default(),
         }
     }
 

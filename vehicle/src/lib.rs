@@ -14,11 +14,13 @@
 //! loads the scenario and its map; [`simulate`] runs scenarios headless;
 //! [`can_tools`] are the `vehicle can` bench tools; [`config`] reads `config/vehicle.toml`.
 pub mod agent;
+pub mod autonomy;
 pub mod can_tools;
 pub mod config;
 pub mod control;
 pub mod core;
 pub mod dbw;
+pub mod experiment;
 pub mod headless;
 pub mod modes;
 pub mod planning;

@@ -5,8 +5,8 @@ use std::path::PathBuf;
 use tandem_common::cli::{init_logging, ConfigArgs};
 use tandem_vehicle::agent::{self, AgentOptions};
 use tandem_vehicle::config::VehicleConfig;
-use tandem_vehicle::simulate;
 use tandem_vehicle::world::WorldOptions;
+use tandem_vehicle::{experiment, simulate};
 
 #[derive(Parser)]
 #[command(name = "vehicle", version, about = "Tandem vehicle agent")]
@@ -47,6 +47,33 @@ enum Cmd {
         /// urban-crowd without and with LiDAR, and the LiDAR scan time.
         #[arg(long)]
         bench: bool,
+    },
+    /// The planner experiment of the paper's Table I: every planner drives
+    /// the same seeded runs headless; writes runs.csv, summary.md and plots.
+    Experiment {
+        #[command(flatten)]
+        common: ConfigArgs,
+        /// Scenario name or file.
+        #[arg(long, default_value = "crossing")]
+        scenario: String,
+        /// Pedestrian counts, comma-separated.
+        #[arg(long, default_value = "0,2,4", value_delimiter = ',')]
+        pedestrians: Vec<usize>,
+        /// Runs per planner and pedestrian count.
+        #[arg(long, default_value_t = 25)]
+        runs: usize,
+        /// First seed; runs use first_seed, first_seed + 1, ...
+        #[arg(long, default_value_t = 1)]
+        first_seed: u64,
+        /// Planners, comma-separated: autoware, lmpcc, tmpc-nofallback, tmpc.
+        #[arg(long, default_value = "autoware,lmpcc,tmpc-nofallback,tmpc", value_delimiter = ',')]
+        planners: Vec<tandem_vehicle::planning::PlannerKind>,
+        /// MPC worker threads (default: the cores).
+        #[arg(long)]
+        workers: Option<usize>,
+        /// Results folder (default: reports/experiments/SCENARIO).
+        #[arg(long)]
+        out: Option<PathBuf>,
     },
     /// Drive-by-wire CAN bench tools.
     Can {
@@ -265,6 +292,34 @@ fn main() -> anyhow::Result<()> {
             if let Some(p) = &common.summary_json {
                 std::fs::write(p, &json).with_context(|| format!("writing {}", p.display()))?;
             }
+            Ok(())
+        }
+        Cmd::Experiment {
+            common,
+            scenario,
+            pedestrians,
+            runs,
+            first_seed,
+            planners,
+            workers,
+            out,
+        } => {
+            let path = common.config_path("config/vehicle.toml");
+            let cfg = VehicleConfig::load(&path, &common.overrides)?;
+            let spec = experiment::ExperimentSpec {
+                scenario: scenario.clone(),
+                pedestrians,
+                runs: runs.max(1),
+                first_seed,
+                planners,
+                workers: workers.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)),
+                progress: true,
+            };
+            let results = experiment::run_matrix(&cfg, &spec)?;
+            let dir = out.unwrap_or_else(|| PathBuf::from("reports/experiments").join(&scenario));
+            let table = experiment::write_results(&cfg, &spec, &results, &dir).map_err(|e| anyhow::anyhow!("{e}"))?;
+            println!("{table}");
+            println!("results in {}", dir.display());
             Ok(())
         }
         Cmd::Can { cmd } => can(cmd),

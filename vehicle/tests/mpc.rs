@@ -47,7 +47,10 @@ fn check_bounds_and_dynamics(mpc: &Mpc, x0: [f64; 6], sol: &tandem_vehicle::plan
     assert_eq!(sol.states.len(), H.steps + 1);
     assert_eq!(sol.states[0], x0);
     for u in &sol.inputs {
-        assert!(u[0] <= p.max_accel_mps2 + 1e-6 && u[0] >= -p.max_decel_mps2 - 1e-6, "{u:?}");
+        assert!(
+            u[0] <= p.max_accel_mps2 + 1e-6 && u[0] >= -p.max_decel_mps2 - 1e-6,
+            "{u:?}"
+        );
         assert!(u[1].abs() <= p.max_steering_rate_radps + 1e-6);
     }
     for x in &sol.states[1..] {

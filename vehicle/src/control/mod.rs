@@ -8,8 +8,8 @@ pub mod speed_pi;
 pub mod trajectory_tracker;
 
 pub use path_tracker::{PathTracker, TrackerParams};
-pub use trajectory_tracker::{TrajectoryTracker, TrajectoryTrackerParams};
 pub use speed_pi::{SpeedPi, SpeedPiParams};
+pub use trajectory_tracker::{TrajectoryTracker, TrajectoryTrackerParams};
 
 /// Targets for the actuators (drive-by-wire or the simulated vehicle).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]

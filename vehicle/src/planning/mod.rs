@@ -9,14 +9,16 @@
 //! Everything here is pure and deterministic: no I/O, no clock. The only
 //! threads are the planner's own scoped workers, whose results are collected
 //! in slot order, so the outcome does not depend on scheduling.
+pub mod autoware;
 pub mod guidance;
 pub mod mpc;
 pub mod plan;
 pub mod prediction;
 pub mod reference;
+pub mod tmpc;
 
-pub use prediction::{predict, ActorState, Cov2, Prediction, PredictionParams};
 pub use plan::{Candidate, Plan, Planner, PlanningInput, Trajectory};
+pub use prediction::{predict, ActorState, Cov2, Prediction, PredictionParams};
 pub use reference::Reference;
 
 /// The planning horizon.
@@ -61,10 +63,16 @@ impl PlannerKind {
 impl std::str::FromStr for PlannerKind {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
-        [Self::Tmpc, Self::TmpcNofallback, Self::Lmpcc, Self::Autoware, Self::Tracker]
-            .into_iter()
-            .find(|k| k.name() == s)
-            .ok_or_else(|| format!("unknown planner {s:?} (tmpc, tmpc-nofallback, lmpcc, autoware, tracker)"))
+        [
+            Self::Tmpc,
+            Self::TmpcNofallback,
+            Self::Lmpcc,
+            Self::Autoware,
+            Self::Tracker,
+        ]
+        .into_iter()
+        .find(|k| k.name() == s)
+        .ok_or_else(|| format!("unknown planner {s:?} (tmpc, tmpc-nofallback, lmpcc, autoware, tracker)"))
     }
 }
 
@@ -84,6 +92,12 @@ pub struct PlanningConfig {
     pub mpc: mpc::MpcParams,
     /// Parallel planners and decision.
     pub decision: DecisionParams,
+    /// The guidance planner.
+    pub guidance: guidance::GuidanceParams,
+    /// The rule-based baseline.
+    pub autoware: autoware::AutowareParams,
+    /// Following the plan between replans.
+    pub tracking: crate::control::TrajectoryTrackerParams,
 }
 
 /// `[planning.decision]`.

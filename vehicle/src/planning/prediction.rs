@@ -79,7 +79,9 @@ pub fn predict(actors: &[ActorState], n_steps: usize, dt_s: f64, p: &PredictionP
         .iter()
         .map(|a| {
             let v = if a.dynamic { a.velocity } else { Vec2::new(0.0, 0.0) };
-            let mean = (0..=n_steps).map(|k| a.position.plus(v.scale(k as f64 * dt_s))).collect();
+            let mean = (0..=n_steps)
+                .map(|k| a.position.plus(v.scale(k as f64 * dt_s)))
+                .collect();
             let cov = (0..=n_steps)
                 .map(|k| {
                     let t = if a.dynamic { k as f64 * dt_s } else { 0.0 };

@@ -101,9 +101,7 @@ impl EgoGeometry {
     pub fn discs(&self, n: usize) -> (Vec<f64>, f64) {
         let n = n.max(1);
         let seg = self.length_m / n as f64;
-        let offs = (0..n)
-            .map(|i| -self.rear_overhang_m + (i as f64 + 0.5) * seg)
-            .collect();
+        let offs = (0..n).map(|i| -self.rear_overhang_m + (i as f64 + 0.5) * seg).collect();
         let r = ((0.5 * seg).powi(2) + (0.5 * self.width_m).powi(2)).sqrt();
         (offs, r)
     }
@@ -281,7 +279,8 @@ impl Mpc {
         let us = (0..n)
             .map(|k| {
                 [
-                    ((xs[k + 1][ix::V] - xs[k][ix::V]) / dt).clamp(-self.params.max_decel_mps2, self.params.max_accel_mps2),
+                    ((xs[k + 1][ix::V] - xs[k][ix::V]) / dt)
+                        .clamp(-self.params.max_decel_mps2, self.params.max_accel_mps2),
                     (xs[k + 1][ix::DELTA] - xs[k][ix::DELTA]) / dt,
                 ]
             })
@@ -297,7 +296,11 @@ impl Mpc {
                 let mut us: Vec<Input> = last.inputs[1..].to_vec();
                 us.push(*last.inputs.last().unwrap_or(&[0.0, 0.0]));
                 let mut xs: Vec<State> = last.states[1..].to_vec();
-                let tail = self.model.step(xs.last().expect("states"), us.last().expect("inputs"), self.horizon.dt_s);
+                let tail = self.model.step(
+                    xs.last().expect("states"),
+                    us.last().expect("inputs"),
+                    self.horizon.dt_s,
+                );
                 xs.push(tail);
                 xs[0] = pb.x0;
                 return (xs, us);
@@ -307,11 +310,20 @@ impl Mpc {
         let dt = self.horizon.dt_s;
         let mut pts = Vec::with_capacity(n + 1);
         let (mut s, mut v) = (pb.x0[ix::S], pb.x0[ix::V]);
-        let lat0 = pb.reference.path.project(Vec2::new(pb.x0[0], pb.x0[1]), Some((s, 5.0))).lateral;
+        let lat0 = pb
+            .reference
+            .path
+            .project(Vec2::new(pb.x0[0], pb.x0[1]), Some((s, 5.0)))
+            .lateral;
         for k in 0..=n {
             let (h, _) = heading_vec(pb.reference.path.heading_at(s));
             let lat = lat0 * (1.0 - k as f64 / n as f64);
-            pts.push(pb.reference.path.frenet_to_xy(s, lat).plus(h.scale(self.centre_offset_m)));
+            pts.push(
+                pb.reference
+                    .path
+                    .frenet_to_xy(s, lat)
+                    .plus(h.scale(self.centre_offset_m)),
+            );
             let vr = self.v_ref(pb, s);
             v = (v + (vr - v).clamp(-self.params.max_decel_mps2 * dt, self.params.max_accel_mps2 * dt)).max(0.0);
             s += v * dt;
@@ -323,7 +335,10 @@ impl Mpc {
     /// Solves `pb`, warm-started, and keeps the solution for the next cycle.
     pub fn solve(&mut self, pb: &MpcProblem) -> MpcSolution {
         let (mut xs, mut us) = match pb.guidance {
-            Some(g) if g.len() >= 2 && (self.last.is_none() || pb.reinitialise || !self.last.as_ref().is_some_and(|l| l.feasible)) => {
+            Some(g)
+                if g.len() >= 2
+                    && (self.last.is_none() || pb.reinitialise || !self.last.as_ref().is_some_and(|l| l.feasible)) =>
+            {
                 self.guess_from_guidance(pb, g)
             }
             _ => self.guess_default(pb),
@@ -372,7 +387,10 @@ impl Mpc {
         // The plan is the nonlinear rollout of the inputs, clipped to bounds.
         for u in us.iter_mut() {
             u[0] = u[0].clamp(-self.params.max_decel_mps2, self.params.max_accel_mps2);
-            u[1] = u[1].clamp(-self.params.max_steering_rate_radps, self.params.max_steering_rate_radps);
+            u[1] = u[1].clamp(
+                -self.params.max_steering_rate_radps,
+                self.params.max_steering_rate_radps,
+            );
         }
         let states = self.model.rollout(&pb.x0, &us, self.horizon.dt_s);
         let defect = states
@@ -529,7 +547,11 @@ impl Mpc {
                         // its centre would ask the plan to stay behind and get
                         // ahead at once. Push sideways instead, to the side the
                         // iterate is on (left on a tie).
-                        a = if nrm.dot(anchor.minus(mu)) >= 0.0 { nrm } else { nrm.scale(-1.0) };
+                        a = if nrm.dot(anchor.minus(mu)) >= 0.0 {
+                            nrm
+                        } else {
+                            nrm.scale(-1.0)
+                        };
                     }
                     let need = chance::margin(a, cov, rr, self.kappa);
                     let cc = c.minus(Vec2::new(x[0], x[1])).minus(dc.scale(x[ix::PSI]));
@@ -554,7 +576,12 @@ impl Mpc {
                 for o in obs {
                     let kk = k.min(o.mean.len() - 1);
                     let a = chance::normal(o.mean[kk], c, Vec2::new(0.0, 1.0));
-                    let need = chance::margin(a, &o.cov[kk.min(o.cov.len() - 1)], o.radius_m + self.disc_radius_m, self.kappa);
+                    let need = chance::margin(
+                        a,
+                        &o.cov[kk.min(o.cov.len() - 1)],
+                        o.radius_m + self.disc_radius_m,
+                        self.kappa,
+                    );
                     m = m.min(a.dot(c.minus(o.mean[kk])) - need);
                 }
             }

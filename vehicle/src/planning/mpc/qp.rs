@@ -161,6 +161,10 @@ mod tests {
         let mut st = DefaultSettings::default();
         st.verbose = false;
         let s = qp.solve(st);
-        assert!((s.x[0] - s.x[1]).abs() < 1e-6 && (s.x[0] - 1.4925).abs() < 1e-3, "{:?}", s.x);
+        assert!(
+            (s.x[0] - s.x[1]).abs() < 1e-6 && (s.x[0] - 1.4925).abs() < 1e-3,
+            "{:?}",
+            s.x
+        );
     }
 }

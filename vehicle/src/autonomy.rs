@@ -1,0 +1,293 @@
+//! Autonomous driving with a planner: predictions from the world, the
+//! planner at its replanning rate and the trajectory tracker in between.
+//!
+//! Pure and stepped with explicit time like the algorithms it combines. It
+//! can plan inline ([`Autonomy::command`] with a planner present) or hand
+//! out [`PlanRequest`]s for a planner that runs elsewhere (the agent's
+//! planning thread) and take the plans back with [`Autonomy::accept`].
+use crate::control::{ActuatorCommand, TrajectoryTracker};
+use crate::planning::autoware::AutowarePlanner;
+use crate::planning::mpc::model::State;
+use crate::planning::mpc::EgoGeometry;
+use crate::planning::tmpc::TmpcPlanner;
+use crate::planning::{
+    predict, ActorState, DecisionParams, Plan, Planner, PlannerKind, PlanningConfig, PlanningInput, Prediction,
+    Reference,
+};
+use crate::sim::actors::{ActorClass, ObjectTruth};
+use crate::sim::collision::Footprint;
+use crate::sim::{EgoParams, EgoState, SimWorld};
+use tandem_common::geometry::Vec2;
+
+/// The ego body from the simulator's (or the car's) parameters.
+pub fn ego_geometry(e: &EgoParams) -> EgoGeometry {
+    EgoGeometry {
+        wheelbase_m: e.wheelbase_m,
+        length_m: e.length_m,
+        width_m: e.width_m,
+        rear_overhang_m: e.rear_overhang_m,
+    }
+}
+
+/// Discs the planners see for each object: one per pedestrian or cyclist,
+/// a row along each box obstacle. Ids of the extra discs of a box are
+/// `id · 1000 + i`.
+pub fn actors_from_truth(objects: &[ObjectTruth]) -> Vec<ActorState> {
+    let mut out = Vec::with_capacity(objects.len());
+    for o in objects {
+        let dynamic = matches!(o.class, ActorClass::Pedestrian | ActorClass::Cyclist);
+        match o.footprint {
+            Footprint::Disc { radius_m } => out.push(ActorState {
+                id: o.id,
+                position: o.pose.p,
+                velocity: o.velocity,
+                radius_m,
+                dynamic,
+            }),
+            Footprint::Box {
+                half_length_m,
+                half_width_m,
+            } if dynamic => out.push(ActorState {
+                id: o.id,
+                position: o.pose.p,
+                velocity: o.velocity,
+                radius_m: half_length_m.hypot(half_width_m),
+                dynamic,
+            }),
+            Footprint::Box {
+                half_length_m,
+                half_width_m,
+            } => {
+                let n = ((half_length_m / half_width_m.max(0.1)).ceil() as usize).clamp(1, 12);
+                let seg = 2.0 * half_length_m / n as f64;
+                let r = (0.5 * seg).hypot(half_width_m);
+                let h = Vec2::new(o.pose.yaw.cos(), o.pose.yaw.sin());
+                for i in 0..n {
+                    let along = -half_length_m + (i as f64 + 0.5) * seg;
+                    out.push(ActorState {
+                        id: if n == 1 { o.id } else { o.id * 1000 + i as u32 },
+                        position: o.pose.p.plus(h.scale(along)),
+                        velocity: Vec2::new(0.0, 0.0),
+                        radius_m: r,
+                        dynamic: false,
+                    });
+                }
+            }
+        }
+    }
+    out
+}
+
+/// Builds the planner `kind` (`None` for the path tracker). `workers`
+/// threads solve the parallel MPCs.
+pub fn make_planner(
+    kind: PlannerKind,
+    cfg: &PlanningConfig,
+    ego: EgoGeometry,
+    workers: usize,
+) -> Option<Box<dyn Planner>> {
+    let d = cfg.decision;
+    let tmpc = |name, decision: DecisionParams| -> Box<dyn Planner> {
+        Box::new(TmpcPlanner::new(
+            name,
+            cfg.horizon,
+            cfg.mpc,
+            cfg.guidance,
+            decision,
+            ego,
+            workers,
+        ))
+    };
+    match kind {
+        PlannerKind::Tmpc => Some(tmpc("tmpc", DecisionParams { fallback: true, ..d })),
+        PlannerKind::TmpcNofallback => Some(tmpc("tmpc-nofallback", DecisionParams { fallback: false, ..d })),
+        PlannerKind::Lmpcc => Some(tmpc(
+            "lmpcc",
+            DecisionParams {
+                guided_planners: 0,
+                fallback: true,
+                ..d
+            },
+        )),
+        PlannerKind::Autoware => Some(Box::new(AutowarePlanner::new(cfg.autoware, cfg.horizon, ego))),
+        PlannerKind::Tracker => None,
+    }
+}
+
+/// What a planner needs for one cycle, owned (it may cross threads).
+#[derive(Debug, Clone)]
+pub struct PlanRequest {
+    /// Planning time, s.
+    pub t_s: f64,
+    /// Ego state.
+    pub x0: State,
+    /// Predictions.
+    pub obstacles: Vec<Prediction>,
+}
+
+/// Planner-driven autonomy.
+pub struct Autonomy {
+    cfg: PlanningConfig,
+    planner: Option<Box<dyn Planner>>,
+    tracker: TrajectoryTracker,
+    reference: Reference,
+    reference_speed_mps: f64,
+    stop_s_m: Option<f64>,
+    plan: Option<Plan>,
+    next_plan_t_s: f64,
+    progress_m: f64,
+    pending: bool,
+}
+
+impl std::fmt::Debug for Autonomy {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Autonomy")
+            .field("planner", &self.planner.as_ref().map(|p| p.name()))
+            .field("next_plan_t_s", &self.next_plan_t_s)
+            .finish()
+    }
+}
+
+impl Autonomy {
+    /// Autonomy along `reference` at `reference_speed_mps`, stopping at
+    /// `stop_s_m` if given; plans inline with `planner`, or through
+    /// [`Autonomy::request`] and [`Autonomy::accept`] without one.
+    pub fn new(
+        cfg: PlanningConfig,
+        planner: Option<Box<dyn Planner>>,
+        reference: Reference,
+        reference_speed_mps: f64,
+        stop_s_m: Option<f64>,
+    ) -> Self {
+        Self {
+            tracker: TrajectoryTracker::new(cfg.tracking),
+            cfg,
+            planner,
+            reference,
+            reference_speed_mps,
+            stop_s_m,
+            plan: None,
+            next_plan_t_s: 0.0,
+            progress_m: 0.0,
+            pending: false,
+        }
+    }
+
+    /// The reference.
+    pub fn reference(&self) -> &Reference {
+        &self.reference
+    }
+
+    /// The last plan.
+    pub fn plan(&self) -> Option<&Plan> {
+        self.plan.as_ref()
+    }
+
+    /// Moves the planner out (to run it on another thread).
+    pub fn take_planner(&mut self) -> Option<Box<dyn Planner>> {
+        self.planner.take()
+    }
+
+    /// Forgets the plan and the planner's memory (after a mode change).
+    pub fn reset(&mut self, t_s: f64) {
+        self.plan = None;
+        self.next_plan_t_s = t_s;
+        self.pending = false;
+        if let Some(p) = &mut self.planner {
+            p.reset();
+        }
+    }
+
+    /// The request for a plan at `t_s`, when one is due.
+    pub fn request(&mut self, t_s: f64, ego: &EgoState, objects: &[ObjectTruth]) -> Option<PlanRequest> {
+        if t_s + 1e-9 < self.next_plan_t_s || self.pending {
+            return None;
+        }
+        self.next_plan_t_s = t_s + 1.0 / self.cfg.replan_hz;
+        self.progress_m = self.reference.path.project(ego.pose.p, Some((self.progress_m, 10.0))).s;
+        let actors = actors_from_truth(objects);
+        let obstacles = predict(
+            &actors,
+            self.cfg.horizon.steps,
+            self.cfg.horizon.dt_s,
+            &self.cfg.prediction,
+        );
+        Some(PlanRequest {
+            t_s,
+            x0: [
+                ego.pose.p.x,
+                ego.pose.p.y,
+                ego.pose.yaw,
+                ego.speed_mps,
+                ego.steering_rad,
+                self.progress_m,
+            ],
+            obstacles,
+        })
+    }
+
+    /// Marks a request as handed out: no new one until [`Autonomy::accept`].
+    pub fn mark_pending(&mut self) {
+        self.pending = true;
+    }
+
+    /// Runs `planner` on `req` (the same code inline or on a thread).
+    pub fn run(
+        planner: &mut dyn Planner,
+        reference: &Reference,
+        speed: f64,
+        stop: Option<f64>,
+        req: &PlanRequest,
+    ) -> Plan {
+        planner.plan(&PlanningInput {
+            t_s: req.t_s,
+            x0: req.x0,
+            reference,
+            reference_speed_mps: speed,
+            stop_s_m: stop,
+            obstacles: &req.obstacles,
+        })
+    }
+
+    /// Reference speed and stop point (for [`Autonomy::run`] elsewhere).
+    pub fn targets(&self) -> (f64, Option<f64>) {
+        (self.reference_speed_mps, self.stop_s_m)
+    }
+
+    /// A plan computed elsewhere.
+    pub fn accept(&mut self, plan: Plan) {
+        self.pending = false;
+        self.plan = Some(plan);
+    }
+
+    /// Actuator targets at `t_s`, planning inline first when due and the
+    /// planner is here. Without a plan yet: brake.
+    pub fn command(&mut self, t_s: f64, world: &SimWorld) -> ActuatorCommand {
+        if self.planner.is_some() {
+            let ego = *world.ego();
+            if let Some(req) = self.request(t_s, &ego, &world.objects()) {
+                let planner = self.planner.as_mut().expect("planner");
+                let plan = Self::run(
+                    planner.as_mut(),
+                    &self.reference,
+                    self.reference_speed_mps,
+                    self.stop_s_m,
+                    &req,
+                );
+                self.plan = Some(plan);
+            }
+        }
+        self.track(t_s, world.ego())
+    }
+
+    /// Tracks the current plan.
+    pub fn track(&self, t_s: f64, ego: &EgoState) -> ActuatorCommand {
+        match &self.plan {
+            Some(p) => self.tracker.command(&p.trajectory, t_s, ego.pose, ego.speed_mps),
+            None => ActuatorCommand {
+                steering_rad: ego.steering_rad,
+                accel_mps2: -self.cfg.mpc.brake_decel_mps2,
+            },
+        }
+    }
+}

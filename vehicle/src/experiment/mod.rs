@@ -1,0 +1,140 @@
+//! `vehicle experiment`: the paper's Table I experiment. Every planner
+//! drives the same seeded scenarios headless in simulated time; the runs go
+//! to CSV, the summary to a Markdown table in the paper's format, and the
+//! trajectories and speed profiles to plots.
+//!
+//! Wiring, not algorithm: it reads the wall clock to time the planner.
+pub mod plot;
+pub mod report;
+pub mod run;
+
+pub use report::{summarise, Summary};
+pub use run::{run_one, RunOptions, RunResult};
+
+use crate::config::VehicleConfig;
+use crate::planning::{PlannerKind, Reference};
+use crate::world::{World, WorldOptions};
+use indicatif::{ProgressBar, ProgressStyle};
+use run::ExperimentError;
+use std::path::{Path, PathBuf};
+
+/// The experiment matrix.
+#[derive(Debug, Clone)]
+pub struct ExperimentSpec {
+    /// Scenario name or path.
+    pub scenario: String,
+    /// Pedestrian counts.
+    pub pedestrians: Vec<usize>,
+    /// Runs per (planner, pedestrians), seeds `first_seed..first_seed + runs`.
+    pub runs: usize,
+    /// First seed.
+    pub first_seed: u64,
+    /// Planners, in table order.
+    pub planners: Vec<PlannerKind>,
+    /// MPC worker threads.
+    pub workers: usize,
+    /// Show a progress bar.
+    pub progress: bool,
+}
+
+/// Runs the whole matrix; the first seed of every (planner, pedestrians)
+/// keeps its trajectory for the plots.
+pub fn run_matrix(cfg: &VehicleConfig, spec: &ExperimentSpec) -> Result<Vec<RunResult>, ExperimentError> {
+    let total = (spec.pedestrians.len() * spec.planners.len() * spec.runs) as u64;
+    let bar = if spec.progress {
+        ProgressBar::new(total)
+    } else {
+        ProgressBar::hidden()
+    };
+    bar.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {pos}/{len} runs, eta {eta} {msg}")
+            .expect("template")
+            .progress_chars("=> "),
+    );
+    let mut out = Vec::with_capacity(total as usize);
+    for &n in &spec.pedestrians {
+        for &planner in &spec.planners {
+            for i in 0..spec.runs {
+                let seed = spec.first_seed + i as u64;
+                bar.set_message(format!("{} with {n} pedestrians, seed {seed}", planner.name()));
+                out.push(run_one(
+                    cfg,
+                    &RunOptions {
+                        scenario: spec.scenario.clone(),
+                        pedestrians: n,
+                        seed,
+                        planner,
+                        workers: spec.workers,
+                        keep_trajectories: i == 0,
+                    },
+                )?);
+                bar.inc(1);
+            }
+        }
+    }
+    bar.finish_and_clear();
+    Ok(out)
+}
+
+/// Writes `runs.csv`, `summary.md` and one plot per pedestrian count to
+/// `dir`; returns the Markdown table.
+pub fn write_results(
+    cfg: &VehicleConfig,
+    spec: &ExperimentSpec,
+    runs: &[RunResult],
+    dir: &Path,
+) -> Result<String, Box<dyn std::error::Error>> {
+    std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    let write = |name: &str, text: &str| -> Result<PathBuf, String> {
+        let p = dir.join(name);
+        std::fs::write(&p, text).map_err(|e| format!("{}: {e}", p.display()))?;
+        Ok(p)
+    };
+    write("runs.csv", &report::runs_csv(runs))?;
+    let table = report::markdown(&summarise(runs));
+    let header = format!(
+        "# {} experiment\n\n{} runs per planner and pedestrian count, seeds {}..={}.\n\n",
+        spec.scenario,
+        spec.runs,
+        spec.first_seed,
+        spec.first_seed + spec.runs as u64 - 1
+    );
+    write("summary.md", &format!("{header}{table}"))?;
+    // Lane edges for the plots.
+    let w = World::load(
+        &cfg.world,
+        cfg.sim,
+        &WorldOptions {
+            scenario: Some(spec.scenario.clone()),
+            ..Default::default()
+        },
+    )?;
+    let b = w.sim.boundaries();
+    let goal = w.sim.goal_s_m() + 5.0;
+    let reference = Reference::new(w.sim.path().clone(), b, 1.0);
+    let edge = |right: bool| -> Vec<tandem_common::geometry::Vec2> {
+        (0..=(goal as usize))
+            .map(|s| {
+                let (r, l) = reference.bounds_at(s as f64);
+                reference.path.frenet_to_xy(s as f64, if right { r } else { l })
+            })
+            .collect()
+    };
+    let edges = [edge(true), edge(false)];
+    for &n in &spec.pedestrians {
+        let firsts: Vec<&RunResult> = runs
+            .iter()
+            .filter(|r| r.pedestrians == n && r.seed == spec.first_seed && !r.trace.is_empty())
+            .collect();
+        if firsts.is_empty() {
+            continue;
+        }
+        plot::plot_runs(
+            &dir.join(format!("pedestrians_{n}.png")),
+            &format!("{}: {n} pedestrians, seed {}", spec.scenario, spec.first_seed),
+            &edges,
+            &firsts,
+        )?;
+    }
+    Ok(table)
+}

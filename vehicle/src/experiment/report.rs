@@ -1,0 +1,150 @@
+//! Experiment results: the CSV of every run and the Table I summary.
+use super::run::{quantile, RunResult};
+use std::fmt::Write;
+
+/// One row of the table: a planner at one pedestrian count.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Summary {
+    /// Planner.
+    pub planner: String,
+    /// Pedestrians.
+    pub pedestrians: usize,
+    /// Runs.
+    pub runs: usize,
+    /// Task duration over the runs that reached the goal: mean, s.
+    pub duration_mean_s: f64,
+    /// Task duration: standard deviation, s.
+    pub duration_std_s: f64,
+    /// Runs with at least one collision.
+    pub collisions: usize,
+    /// Runs that did not reach the goal in time.
+    pub timeouts: usize,
+    /// Average velocity, mean over runs, m/s.
+    pub avg_speed_mps: f64,
+    /// Smallest ego–pedestrian distance over all runs, m.
+    pub min_pedestrian_distance_m: f64,
+    /// Planner cycle wall time over all cycles: median, ms.
+    pub planner_p50_ms: f64,
+    /// Planner cycle wall time: 99th percentile, ms.
+    pub planner_p99_ms: f64,
+    /// Cycles ending in the braking trajectory.
+    pub braking_cycles: usize,
+    /// Cycles the fallback planner was chosen.
+    pub fallback_cycles: usize,
+}
+
+/// Summaries per (planner, pedestrians), in the order first seen.
+pub fn summarise(runs: &[RunResult]) -> Vec<Summary> {
+    let mut keys: Vec<(String, usize)> = Vec::new();
+    for r in runs {
+        let k = (r.planner.clone(), r.pedestrians);
+        if !keys.contains(&k) {
+            keys.push(k);
+        }
+    }
+    keys.into_iter()
+        .map(|(planner, peds)| {
+            let rs: Vec<&RunResult> = runs
+                .iter()
+                .filter(|r| r.planner == planner && r.pedestrians == peds)
+                .collect();
+            let d: Vec<f64> = rs.iter().filter(|r| r.reached).map(|r| r.duration_s).collect();
+            let mean = if d.is_empty() {
+                f64::NAN
+            } else {
+                d.iter().sum::<f64>() / d.len() as f64
+            };
+            let std = if d.len() < 2 {
+                0.0
+            } else {
+                (d.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (d.len() - 1) as f64).sqrt()
+            };
+            let mut times: Vec<f64> = rs.iter().flat_map(|r| r.planner_ms.iter().copied()).collect();
+            times.sort_by(f64::total_cmp);
+            Summary {
+                planner,
+                pedestrians: peds,
+                runs: rs.len(),
+                duration_mean_s: mean,
+                duration_std_s: std,
+                collisions: rs.iter().filter(|r| r.collisions > 0).count(),
+                timeouts: rs.iter().filter(|r| !r.reached).count(),
+                avg_speed_mps: rs.iter().map(|r| r.avg_speed_mps).sum::<f64>() / rs.len().max(1) as f64,
+                min_pedestrian_distance_m: rs
+                    .iter()
+                    .map(|r| r.min_pedestrian_distance_m)
+                    .fold(f64::INFINITY, f64::min),
+                planner_p50_ms: quantile(&times, 0.5),
+                planner_p99_ms: quantile(&times, 0.99),
+                braking_cycles: rs.iter().map(|r| r.braking_cycles).sum(),
+                fallback_cycles: rs.iter().map(|r| r.fallback_cycles).sum(),
+            }
+        })
+        .collect()
+}
+
+/// Every run as CSV.
+pub fn runs_csv(runs: &[RunResult]) -> String {
+    let mut s = String::from(
+        "planner,pedestrians,seed,duration_s,reached,collisions,first_collision_t_s,first_collision_ego_speed_mps,avg_speed_mps,min_pedestrian_distance_m,planner_p50_ms,planner_p99_ms,planner_max_ms,cycles,braking_cycles,fallback_cycles,max_chosen_slack_m\n",
+    );
+    for r in runs {
+        let _ = writeln!(
+            s,
+            "{},{},{},{:.3},{},{},{:.2},{:.2},{:.3},{:.3},{:.3},{:.3},{:.3},{},{},{},{:.4}",
+            r.planner,
+            r.pedestrians,
+            r.seed,
+            r.duration_s,
+            r.reached,
+            r.collisions,
+            r.first_collision_t_s,
+            r.first_collision_ego_speed_mps,
+            r.avg_speed_mps,
+            r.min_pedestrian_distance_m,
+            r.planner_p50_ms,
+            r.planner_p99_ms,
+            r.planner_max_ms,
+            r.cycles,
+            r.braking_cycles,
+            r.fallback_cycles,
+            r.max_chosen_slack_m
+        );
+    }
+    s
+}
+
+fn min_dist(d: f64) -> String {
+    if d.is_finite() {
+        format!("{d:.2}")
+    } else {
+        "–".into()
+    }
+}
+
+/// The summary as a Markdown table in the paper's format (Table I), plus
+/// the minimum pedestrian distance and planner times.
+pub fn markdown(rows: &[Summary]) -> String {
+    let mut s = String::from(
+        "| pedestrians | planner | task duration [s] mean (std) | collisions | time-outs | avg. velocity [m/s] | min. distance to pedestrians [m] | planner time p50 / p99 [ms] |\n|---|---|---|---|---|---|---|---|\n",
+    );
+    for r in rows {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {:.1} ({:.1}) | {}/{} | {}/{} | {:.2} | {} | {:.1} / {:.1} |",
+            r.pedestrians,
+            r.planner,
+            r.duration_mean_s,
+            r.duration_std_s,
+            r.collisions,
+            r.runs,
+            r.timeouts,
+            r.runs,
+            r.avg_speed_mps,
+            min_dist(r.min_pedestrian_distance_m),
+            r.planner_p50_ms,
+            r.planner_p99_ms
+        );
+    }
+    s
+}

@@ -1,0 +1,171 @@
+//! T-MPC++ as a whole: guided planners keep their class, the fallback
+//! engages when guidance finds nothing, infeasibility brakes, and whole
+//! experiment runs are deterministic and reach the goal on time.
+use std::path::Path;
+use tandem_common::geometry::{Polyline, Vec2};
+use tandem_vehicle::autonomy::{ego_geometry, make_planner};
+use tandem_vehicle::config::VehicleConfig;
+use tandem_vehicle::experiment::{run_one, RunOptions};
+use tandem_vehicle::planning::guidance::classify;
+use tandem_vehicle::planning::mpc::model::ix;
+use tandem_vehicle::planning::{Cov2, PlannerKind, PlanningInput, Prediction, Reference};
+
+fn config() -> VehicleConfig {
+    VehicleConfig::load(
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/vehicle.toml"),
+        &[],
+    )
+    .expect("config")
+}
+
+fn standing(id: u32, at: Vec2, n: usize) -> Prediction {
+    Prediction {
+        id,
+        radius_m: 0.3,
+        dynamic: true,
+        mean: vec![at; n + 1],
+        cov: vec![Cov2::isotropic(0.1); n + 1],
+    }
+}
+
+fn wide_road() -> Reference {
+    let path = Polyline::new(vec![Vec2::new(0.0, 0.0), Vec2::new(120.0, 0.0)]).unwrap();
+    Reference::with_constant_bounds(path, -4.5, 4.5)
+}
+
+#[test]
+fn guided_planners_stay_in_their_class_and_the_fallback_is_classified() {
+    let cfg = config();
+    let n = cfg.planning.horizon.steps;
+    let ego = ego_geometry(&cfg.sim.ego);
+    let mut planner = make_planner(PlannerKind::Tmpc, &cfg.planning, ego, 2).unwrap();
+    let reference = wide_road();
+    // A pedestrian in the middle of a 9 m road: pass left or right.
+    let obs = [standing(7, Vec2::new(14.0, 0.0), n)];
+    let x0 = [0.0, 0.0, 0.0, 2.0, 0.0, 0.0];
+    let mut guided_seen = std::collections::BTreeSet::new();
+    for cycle in 0..5 {
+        let plan = planner.plan(&PlanningInput {
+            t_s: cycle as f64 * 0.1,
+            x0,
+            reference: &reference,
+            reference_speed_mps: 2.0,
+            stop_s_m: None,
+            obstacles: &obs,
+        });
+        assert!(!plan.braking);
+        let centre = ego.length_m / 2.0 - ego.rear_overhang_m;
+        for c in &plan.candidates {
+            let got = classify(
+                &c.trajectory.points(centre),
+                &obs,
+                cfg.planning.guidance.pass_threshold_rad,
+            );
+            if c.guided && c.feasible {
+                assert_eq!(got.label(), c.class_label, "slot {} left its class", c.slot);
+                guided_seen.insert(c.class_label.clone());
+            }
+        }
+        let chosen = plan.chosen().expect("a feasible plan");
+        assert!(chosen.feasible && chosen.max_slack_m <= cfg.planning.mpc.slack_tolerance_m);
+    }
+    assert!(guided_seen.len() >= 2, "both sides planned: {guided_seen:?}");
+}
+
+#[test]
+fn fallback_engages_when_guidance_finds_nothing_and_tmpc_without_it_brakes() {
+    let mut cfg = config();
+    // Guidance that cannot connect anything: edges may not move.
+    cfg.planning.guidance.max_speed_mps = 1e-3;
+    let n = cfg.planning.horizon.steps;
+    let ego = ego_geometry(&cfg.sim.ego);
+    let reference = wide_road();
+    let obs = [standing(7, Vec2::new(14.0, 0.0), n)];
+    let input = PlanningInput {
+        t_s: 0.0,
+        x0: [0.0, 0.0, 0.0, 2.0, 0.0, 0.0],
+        reference: &reference,
+        reference_speed_mps: 2.0,
+        stop_s_m: None,
+        obstacles: &obs,
+    };
+    let mut tmpc = make_planner(PlannerKind::Tmpc, &cfg.planning, ego, 2).unwrap();
+    let plan = tmpc.plan(&input);
+    assert_eq!(plan.guidance_paths, 0);
+    let c = plan.chosen().expect("the fallback");
+    assert!(!c.guided && c.feasible && !plan.braking);
+    let mut nofb = make_planner(PlannerKind::TmpcNofallback, &cfg.planning, ego, 2).unwrap();
+    let plan = nofb.plan(&input);
+    assert!(plan.braking && plan.chosen.is_none());
+}
+
+#[test]
+fn infeasible_everywhere_gives_the_braking_trajectory() {
+    let cfg = config();
+    let n = cfg.planning.horizon.steps;
+    let ego = ego_geometry(&cfg.sim.ego);
+    let reference = wide_road();
+    // A row of obstacles across the whole road 3 m ahead of the bumper at 4 m/s.
+    let obs: Vec<Prediction> = (0..10)
+        .map(|i| standing(i, Vec2::new(7.5, -4.5 + i as f64), n))
+        .collect();
+    for kind in [PlannerKind::Tmpc, PlannerKind::Lmpcc] {
+        let mut p = make_planner(kind, &cfg.planning, ego, 2).unwrap();
+        let plan = p.plan(&PlanningInput {
+            t_s: 0.0,
+            x0: [0.0, 0.0, 0.0, 4.0, 0.0, 0.0],
+            reference: &reference,
+            reference_speed_mps: 4.0,
+            stop_s_m: None,
+            obstacles: &obs,
+        });
+        assert!(
+            plan.braking,
+            "{kind:?}: {:?}",
+            plan.candidates.iter().map(|c| &c.failure).collect::<Vec<_>>()
+        );
+        assert!(plan.candidates.iter().all(|c| !c.feasible));
+        let v: Vec<f64> = plan.trajectory.states.iter().map(|x| x[ix::V]).collect();
+        assert!(
+            v.windows(2).all(|w| w[1] <= w[0] + 1e-9) && v.last().unwrap().abs() < 1e-9,
+            "{v:?}"
+        );
+    }
+}
+
+fn run(seed: u64, pedestrians: usize, planner: PlannerKind) -> tandem_vehicle::experiment::RunResult {
+    run_one(
+        &config(),
+        &RunOptions {
+            scenario: "crossing".into(),
+            pedestrians,
+            seed,
+            planner,
+            workers: 2,
+            keep_trajectories: true,
+        },
+    )
+    .expect("run")
+}
+
+#[test]
+fn an_experiment_run_is_deterministic() {
+    let (a, b) = (run(3, 2, PlannerKind::Tmpc), run(3, 2, PlannerKind::Tmpc));
+    assert!(a.reached && b.reached);
+    assert_eq!(a.duration_s, b.duration_s);
+    assert_eq!(a.collisions, b.collisions);
+    assert_eq!(a.min_pedestrian_distance_m, b.min_pedestrian_distance_m);
+    assert_eq!(a.trace.len(), b.trace.len());
+    for (x, y) in a.trace.iter().zip(&b.trace) {
+        assert_eq!((x.ego, x.speed_mps), (y.ego, y.speed_mps));
+    }
+}
+
+#[test]
+fn without_pedestrians_tmpc_takes_path_length_over_reference_speed() {
+    let r = run(1, 0, PlannerKind::Tmpc);
+    // crossing: 36 m at 2 m/s.
+    let ideal = 36.0 / 2.0;
+    assert!(r.reached && r.collisions == 0);
+    assert!(r.duration_s <= 1.05 * ideal, "{} s against {ideal} s", r.duration_s);
+}
