@@ -4,7 +4,7 @@ SHELL := /bin/bash
 export CARGO_TARGET_DIR ?= /var/tmp/tandem-target
 CARGO ?= cargo
 
-.PHONY: deps demo test lint bench bench-latency bench-deadman bench-sim bench-can link
+.PHONY: deps demo test lint bench bench-latency bench-deadman bench-sim bench-can bench-planner experiment link
 
 deps:
 	@scripts/install-deps.sh
@@ -22,7 +22,7 @@ lint:
 	$(CARGO) fmt --all -- --check
 	$(CARGO) clippy --workspace --all-targets -- -D warnings
 
-bench: bench-latency bench-deadman bench-sim bench-can
+bench: bench-latency bench-deadman bench-sim bench-can bench-planner
 
 bench-latency: deps
 	$(CARGO) build --release --bins
@@ -35,6 +35,17 @@ bench-deadman: deps
 bench-sim: deps
 	$(CARGO) build --release --bin vehicle
 	$(CARGO_TARGET_DIR)/release/vehicle simulate --bench
+
+# Planning cycle and QP times of T-MPC++ (4 guided + fallback) and LMPCC at
+# 4 crossing pedestrians, same seeds.
+bench-planner: deps
+	$(CARGO) build --release --bins
+	$(CARGO_TARGET_DIR)/release/vehicle experiment --scenario crossing --pedestrians 4 --runs 10 --planners lmpcc,tmpc --out reports/bench-planner
+
+# The paper's Table I: 4 planners x 0, 2, 4 pedestrians x 25 seeds.
+experiment: deps
+	$(CARGO) build --release --bins
+	$(CARGO_TARGET_DIR)/release/vehicle experiment --scenario crossing --pedestrians 0,2,4 --runs 25 --planners autoware,lmpcc,tmpc-nofallback,tmpc
 
 bench-can: deps
 	$(CARGO) build --release --bin vehicle

@@ -766,6 +766,38 @@ mod tests {
     }
 
     #[test]
+    fn tmpc_drives_the_test_track_through_the_drive_by_wire_chain() {
+        use crate::autonomy::{ego_geometry, make_planner, Autonomy};
+        use crate::planning::{PlannerKind, Reference};
+        let cfg = cfg();
+        let world = World::load(&cfg.world, cfg.sim, &Default::default()).unwrap();
+        let db = std::sync::Arc::new(crate::dbw::dbc::Database::load(&cfg.dbw.dbc).unwrap());
+        let e = &cfg.sim.ego;
+        let link = SimDbwLink::new(db, cfg.dbw.driver, cfg.dbw.ecu_emulator, e.track_m, e.wheelbase_m);
+        let reference = Reference::new(world.sim.path().clone(), world.sim.boundaries(), 1.0);
+        let goal = world.sim.goal_s_m();
+        let planner = make_planner(PlannerKind::Tmpc, &cfg.planning, ego_geometry(e), 1);
+        let autonomy = Autonomy::new(
+            cfg.planning,
+            planner,
+            reference,
+            cfg.core.autonomy.speed_mps,
+            Some(goal),
+        );
+        let mut c = VehicleCore::new("veh", "track", cfg.core, world.sim, 7)
+            .with_drive_by_wire(link)
+            .with_planner(autonomy, "tmpc");
+        let mut t = 0.0;
+        while !c.goal_reached() && t < 90.0 {
+            t += DT;
+            c.step(t, DT);
+            assert_eq!(c.mode(), Mode::Autonomous, "at {t:.2} s: {:?}", c.modes.log());
+        }
+        assert!(c.goal_reached(), "goal not reached in {t} s");
+        assert!(c.state_msg(0).plan_class.len() > 0);
+    }
+
+    #[test]
     fn grant_switches_to_remote_and_commands_drive() {
         let (mut c, _) = core();
         let mut t = 0.0;

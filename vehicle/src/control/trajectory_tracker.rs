@@ -21,6 +21,10 @@ pub struct TrajectoryTrackerParams {
     pub k_heading: f64,
     /// Road-wheel angle limit, rad.
     pub max_steering_rad: f64,
+    /// Acceleration limit of the output (feedback included), m/s².
+    pub max_accel_mps2: f64,
+    /// Deceleration limit of the output, m/s².
+    pub max_decel_mps2: f64,
 }
 
 /// The trajectory tracker (stateless).
@@ -47,9 +51,16 @@ impl TrajectoryTracker {
         let heading = wrap_angle(pose.yaw - now[ix::PSI]);
         let steering = ahead[ix::DELTA] - p.k_lateral_rad_per_m * lateral - p.k_heading * heading;
         let accel = u[0] + p.k_speed_per_s * (ahead[ix::V] - speed_mps);
+        if !(steering.is_finite() && accel.is_finite()) {
+            // A broken plan never reaches the actuators: brake straight.
+            return ActuatorCommand {
+                steering_rad: 0.0,
+                accel_mps2: -p.max_decel_mps2,
+            };
+        }
         ActuatorCommand {
             steering_rad: steering.clamp(-p.max_steering_rad, p.max_steering_rad),
-            accel_mps2: accel,
+            accel_mps2: accel.clamp(-p.max_decel_mps2, p.max_accel_mps2),
         }
     }
 }

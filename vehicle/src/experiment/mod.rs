@@ -91,7 +91,11 @@ pub fn write_results(
         Ok(p)
     };
     write("runs.csv", &report::runs_csv(runs))?;
-    let table = report::markdown(&summarise(runs));
+    let table = format!(
+        "{}\nPlanner timing (wall time of whole cycles on this machine; clarabel's own QP solve time):\n\n{}",
+        report::markdown(&summarise(runs)),
+        report::timing_markdown(runs)
+    );
     let header = format!(
         "# {} experiment\n\n{} runs per planner and pedestrian count, seeds {}..={}.\n\n",
         spec.scenario,

@@ -148,3 +148,44 @@ pub fn markdown(rows: &[Summary]) -> String {
     }
     s
 }
+
+/// Planner timing per planner over all runs: cycle wall time and clarabel's
+/// per-QP solve time, as Markdown.
+pub fn timing_markdown(runs: &[RunResult]) -> String {
+    let mut names: Vec<&str> = Vec::new();
+    for r in runs {
+        if !names.contains(&r.planner.as_str()) {
+            names.push(&r.planner);
+        }
+    }
+    let mut s = String::from(
+        "| planner | cycles | cycle p50 [ms] | cycle p99 [ms] | cycle max [ms] | QPs | QP p50 [ms] | QP p99 [ms] | QP max [ms] |\n|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for n in names {
+        let mut c: Vec<f64> = runs
+            .iter()
+            .filter(|r| r.planner == n)
+            .flat_map(|r| r.planner_ms.iter().copied())
+            .collect();
+        let mut q: Vec<f64> = runs
+            .iter()
+            .filter(|r| r.planner == n)
+            .flat_map(|r| r.qp_ms.iter().copied())
+            .collect();
+        c.sort_by(f64::total_cmp);
+        q.sort_by(f64::total_cmp);
+        let _ = writeln!(
+            s,
+            "| {n} | {} | {:.1} | {:.1} | {:.1} | {} | {:.2} | {:.2} | {:.2} |",
+            c.len(),
+            quantile(&c, 0.5),
+            quantile(&c, 0.99),
+            c.last().copied().unwrap_or(f64::NAN),
+            q.len(),
+            quantile(&q, 0.5),
+            quantile(&q, 0.99),
+            q.last().copied().unwrap_or(f64::NAN)
+        );
+    }
+    s
+}
