@@ -392,14 +392,21 @@ impl Client {
         &self,
         vid: &str,
     ) -> anyhow::Result<tokio::sync::mpsc::UnboundedReceiver<(VehicleState, Instant)>> {
+        self.subscribe(keys::state(vid).key).await
+    }
+
+    /// Subscribes to `key`; decoded samples arrive with their receipt time
+    /// (undecodable ones are dropped).
+    pub async fn subscribe<M: codec::WireMessage + Send + 'static>(
+        &self,
+        key: String,
+    ) -> anyhow::Result<tokio::sync::mpsc::UnboundedReceiver<(M, Instant)>> {
         let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
         self.session
-            .declare_subscriber(keys::state(vid).key)
+            .declare_subscriber(key)
             .callback(move |s| {
-                if let Ok(st) =
-                    codec::decode::<VehicleState>(&s.payload().to_bytes(), Some(&session::encoding_str(s.encoding())))
-                {
-                    let _ = tx.send((st, Instant::now()));
+                if let Ok(m) = codec::decode::<M>(&s.payload().to_bytes(), Some(&session::encoding_str(s.encoding()))) {
+                    let _ = tx.send((m, Instant::now()));
                 }
             })
             // Lives as long as the session.

@@ -40,6 +40,14 @@ async fn tower_discovers_vehicle_in_under_2_s() {
         "status line: {}",
         tower.stdout()
     );
+    // The vehicle drives with T-MPC++ by default; the tower shows its class
+    // ("free": no obstacle to pass on the empty track).
+    assert_eq!(summary["planner"], "tmpc", "{summary}");
+    assert!(
+        summary["plan_classes"].as_object().is_some_and(|m| !m.is_empty()),
+        "plan classes shown: {summary}"
+    );
+    assert!(tower.stdout().contains("plan tmpc "), "status line: {}", tower.stdout());
     assert!(
         summary["rtt_samples"].as_u64().unwrap() >= 1,
         "round-trip probes: {summary}"

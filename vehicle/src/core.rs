@@ -794,7 +794,7 @@ mod tests {
             assert_eq!(c.mode(), Mode::Autonomous, "at {t:.2} s: {:?}", c.modes.log());
         }
         assert!(c.goal_reached(), "goal not reached in {t} s");
-        assert!(c.state_msg(0).plan_class.len() > 0);
+        assert!(!c.state_msg(0).plan_class.is_empty());
     }
 
     #[test]

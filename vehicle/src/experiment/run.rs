@@ -157,7 +157,7 @@ pub fn run_one(cfg: &VehicleConfig, opts: &RunOptions) -> Result<RunResult, Expe
         let now = *sim.ego();
         distance += now.pose.p.dist(before);
         progress = path.project(now.pose.p, Some((progress, 10.0))).s;
-        if opts.keep_trajectories && (sim.t_s() / dt).round() as u64 % 5 == 0 {
+        if opts.keep_trajectories && ((sim.t_s() / dt).round() as u64).is_multiple_of(5) {
             trace.push(TraceSample {
                 t_s: sim.t_s(),
                 ego: now.pose.p,

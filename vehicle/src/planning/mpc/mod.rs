@@ -353,22 +353,23 @@ impl Mpc {
         for _ in 0..self.params.sqp_iterations.max(1) {
             iters += 1;
             let (qp, lay) = self.build(pb, &obstacles, &xs, &us);
-            let mut st = DefaultSettings::<f64>::default();
-            st.verbose = false;
-            st.max_iter = self.params.qp_max_iterations;
-            st.presolve_enable = false;
-            let sol = qp.solve(st);
+            let sol = qp.solve(DefaultSettings::<f64> {
+                verbose: false,
+                max_iter: self.params.qp_max_iterations,
+                presolve_enable: false,
+                ..Default::default()
+            });
             qp_times.push(sol.solve_time_s);
             if !sol.ok() {
                 failure = Some(format!("QP {:?}", sol.status));
                 break;
             }
             let mut change: f64 = 0.0;
-            for k in 0..=self.horizon.steps {
-                for i in 0..NX {
+            for (k, x) in xs.iter_mut().enumerate() {
+                for (i, xi) in x.iter_mut().enumerate() {
                     let v = sol.x[lay.x(k, i)];
-                    change = change.max((v - xs[k][i]).abs());
-                    xs[k][i] = v;
+                    change = change.max((v - *xi).abs());
+                    *xi = v;
                 }
             }
             for (k, u) in us.iter_mut().enumerate() {

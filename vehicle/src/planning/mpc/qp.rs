@@ -144,9 +144,10 @@ mod tests {
         qp.add_square(1.0, &[(1, 1.0)], -2.0);
         qp.eq(vec![(0, 1.0), (1, 1.0)], 2.0);
         qp.le(vec![(1, 1.0)], 0.8);
-        let mut st = DefaultSettings::default();
-        st.verbose = false;
-        let s = qp.solve(st);
+        let s = qp.solve(DefaultSettings {
+            verbose: false,
+            ..Default::default()
+        });
         assert!(s.ok());
         assert!((s.x[0] - 1.2).abs() < 1e-6 && (s.x[1] - 0.8).abs() < 1e-6, "{:?}", s.x);
     }
@@ -158,9 +159,10 @@ mod tests {
         qp.add_square(1.0, &[(0, 1.0), (1, 1.0)], -3.0);
         qp.add_square(0.01, &[(0, 1.0)], 0.0);
         qp.add_square(0.01, &[(1, 1.0)], 0.0);
-        let mut st = DefaultSettings::default();
-        st.verbose = false;
-        let s = qp.solve(st);
+        let s = qp.solve(DefaultSettings {
+            verbose: false,
+            ..Default::default()
+        });
         assert!(
             (s.x[0] - s.x[1]).abs() < 1e-6 && (s.x[0] - 1.4925).abs() < 1e-3,
             "{:?}",
