@@ -203,15 +203,9 @@ impl VehicleCore {
     /// The last plan as a message, stamped `stamp_ns`.
     pub fn plan_msg(&self, stamp_ns: u64) -> Option<PlanSet> {
         let plan = self.autonomy.as_ref()?.plan()?;
-        let traj = |c: &crate::planning::Candidate| PlannedTrajectory {
-            class_id: c.class_id.unwrap_or(0),
-            class_label: c.class_label.clone(),
-            cost: c.cost,
-            feasible: c.feasible,
-            max_slack_m: c.max_slack_m,
-            guided: c.guided,
-            poses: c
-                .trajectory
+        // Rear-axle poses and speeds of a trajectory, with its candidate's data.
+        let traj = |t: &crate::planning::Trajectory| PlannedTrajectory {
+            poses: t
                 .states
                 .iter()
                 .map(|x| Pose2D {
@@ -220,24 +214,23 @@ impl VehicleCore {
                     yaw_rad: x[2],
                 })
                 .collect(),
-            speeds_mps: c.trajectory.states.iter().map(|x| x[3]).collect(),
+            speeds_mps: t.states.iter().map(|x| x[3]).collect(),
+            ..Default::default()
+        };
+        let candidate = |c: &crate::planning::Candidate| PlannedTrajectory {
+            class_id: c.class_id.unwrap_or(0),
+            class_label: c.class_label.clone(),
+            cost: c.cost,
+            feasible: c.feasible,
+            max_slack_m: c.max_slack_m,
+            guided: c.guided,
+            ..traj(&c.trajectory)
         };
         let chosen = match plan.chosen() {
-            Some(c) => traj(c),
+            Some(c) => candidate(c),
             None => PlannedTrajectory {
                 class_label: "braking".into(),
-                poses: plan
-                    .trajectory
-                    .states
-                    .iter()
-                    .map(|x| Pose2D {
-                        x_m: x[0],
-                        y_m: x[1],
-                        yaw_rad: x[2],
-                    })
-                    .collect(),
-                speeds_mps: plan.trajectory.states.iter().map(|x| x[3]).collect(),
-                ..Default::default()
+                ..traj(&plan.trajectory)
             },
         };
         Some(PlanSet {
@@ -251,7 +244,7 @@ impl VehicleCore {
                 .iter()
                 .enumerate()
                 .filter(|(i, _)| Some(*i) != plan.chosen)
-                .map(|(_, c)| traj(c))
+                .map(|(_, c)| candidate(c))
                 .collect(),
             braking: plan.braking,
             planner_ms: self.planner_ms,

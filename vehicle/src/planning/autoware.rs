@@ -126,26 +126,24 @@ impl Planner for AutowarePlanner {
                 continue;
             }
             let (right, left) = input.reference.bounds_at(pr.s);
-            let offset = pr.lateral + o.radius_m + half_w + p.avoid_margin_m;
-            if offset + half_w <= left {
-                shifts.push(Shift {
+            // Pass on the left if the road has room, else on the right, else stop.
+            let clear = o.radius_m + half_w + p.avoid_margin_m;
+            let (to_left, to_right) = (pr.lateral + clear, pr.lateral - clear);
+            let offset = if to_left + half_w <= left {
+                Some(to_left)
+            } else if to_right - half_w >= right {
+                Some(to_right)
+            } else {
+                None
+            };
+            match offset {
+                Some(offset_m) => shifts.push(Shift {
                     s_in: pr.s - o.radius_m - front,
                     s_out: pr.s + o.radius_m + back,
-                    offset_m: offset,
+                    offset_m,
                     ramp_m: p.avoid_ramp_m,
-                });
-            } else {
-                let offset_r = pr.lateral - o.radius_m - half_w - p.avoid_margin_m;
-                if offset_r - half_w >= right {
-                    shifts.push(Shift {
-                        s_in: pr.s - o.radius_m - front,
-                        s_out: pr.s + o.radius_m + back,
-                        offset_m: offset_r,
-                        ramp_m: p.avoid_ramp_m,
-                    });
-                } else {
-                    stop_s = stop_s.min(pr.s - o.radius_m - p.stop_margin_m - front);
-                }
+                }),
+                None => stop_s = stop_s.min(pr.s - o.radius_m - p.stop_margin_m - front),
             }
         }
         // 2. Moving obstacles: where will they be when the ego gets there?
