@@ -3,7 +3,11 @@
 //! Pure, deterministic algorithms stepped with explicit time:
 //! - [`sim`]: the embedded simulated world (map, ego dynamics, pedestrians,
 //!   cyclists, obstacles, sensors, collision checking).
-//! - [`control`]: path tracking (pure pursuit + speed PI).
+//! - [`planning`]: T-MPC++ (guidance, parallel chance-constrained MPCs on
+//!   clarabel, decision) and its baselines (LMPCC, T-MPC, Autoware-like).
+//! - [`control`]: path tracking (pure pursuit + speed PI) and the tracker of
+//!   planned trajectories.
+//! - [`autonomy`]: predictions, the planner at its rate, tracking in between.
 //! - [`teleop`]: control grant, command validation, staged deadman.
 //! - [`dbw`]: drive-by-wire over CAN (Movebox DBC, codec, bus backends, driver).
 //! - [`modes`]: operating modes.
@@ -12,6 +16,7 @@
 //!
 //! Wiring: [`agent`] connects the core to Zenoh and the clock; [`world`]
 //! loads the scenario and its map; [`simulate`] runs scenarios headless;
+//! [`experiment`] runs the planner comparison of the paper's Table I;
 //! [`can_tools`] are the `vehicle can` bench tools; [`config`] reads `config/vehicle.toml`.
 pub mod agent;
 pub mod autonomy;
