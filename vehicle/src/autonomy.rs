@@ -198,9 +198,14 @@ impl Autonomy {
         }
     }
 
+    /// A plan is due at `t_s` (and none is being computed).
+    pub fn due(&self, t_s: f64) -> bool {
+        t_s + 1e-9 >= self.next_plan_t_s && !self.pending
+    }
+
     /// The request for a plan at `t_s`, when one is due.
     pub fn request(&mut self, t_s: f64, ego: &EgoState, objects: &[ObjectTruth]) -> Option<PlanRequest> {
-        if t_s + 1e-9 < self.next_plan_t_s || self.pending {
+        if !self.due(t_s) {
             return None;
         }
         self.next_plan_t_s = t_s + 1.0 / self.cfg.replan_hz;
@@ -263,7 +268,7 @@ impl Autonomy {
     /// Actuator targets at `t_s`, planning inline first when due and the
     /// planner is here. Without a plan yet: brake.
     pub fn command(&mut self, t_s: f64, world: &SimWorld) -> ActuatorCommand {
-        if self.planner.is_some() {
+        if self.planner.is_some() && self.due(t_s) {
             let ego = *world.ego();
             if let Some(req) = self.request(t_s, &ego, &world.objects()) {
                 let planner = self.planner.as_mut().expect("planner");

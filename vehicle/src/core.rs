@@ -182,6 +182,9 @@ impl VehicleCore {
         if !matches!(self.mode(), Mode::Autonomous | Mode::AssistanceRequested) {
             return None;
         }
+        if !self.autonomy.as_ref()?.due(now_s) {
+            return None;
+        }
         let ego = *self.sim.ego();
         let objects = self.sim.objects();
         let a = self.autonomy.as_mut()?;

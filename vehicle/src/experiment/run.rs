@@ -137,7 +137,12 @@ pub fn run_one(cfg: &VehicleConfig, opts: &RunOptions) -> Result<RunResult, Expe
     while !sim.timed_out() {
         let t = sim.t_s();
         let ego_state = *sim.ego();
-        if let Some(req) = autonomy.request(t, &ego_state, &sim.objects()) {
+        let req = if autonomy.due(t) {
+            autonomy.request(t, &ego_state, &sim.objects())
+        } else {
+            None
+        };
+        if let Some(req) = req {
             let start = Instant::now();
             let plan = Autonomy::run(planner.as_mut(), &reference, speed, stop, &req);
             planner_ms.push(start.elapsed().as_secs_f64() * 1e3);
