@@ -40,7 +40,9 @@ wire_message!(
     GrantReply,
     Diagnostics,
     Status,
-    PlanSet
+    PlanSet,
+    MediaSignal,
+    MediaStats
 );
 
 /// Why a payload could not be decoded.

@@ -9,6 +9,9 @@
 //! | `tandem/v/<vid>/control/cmd` | `DriveCommand`, 50 Hz | RealTime |
 //! | `tandem/v/<vid>/diag` | `Diagnostics`, 1 Hz | Background |
 //! | `tandem/v/<vid>/status` | queryable → `Status` | InteractiveHigh |
+//! | `tandem/v/<vid>/media/<tid>/to_vehicle` | `MediaSignal` tower → vehicle | InteractiveLow |
+//! | `tandem/v/<vid>/media/<tid>/to_tower` | `MediaSignal` vehicle → tower | InteractiveLow |
+//! | `tandem/v/<vid>/media/<tid>/stats` | `MediaStats`, 1 Hz | Background |
 use crate::qos::{self, Qos};
 
 /// Root of the key space.
@@ -125,6 +128,43 @@ pub fn status(vid: &str) -> Stream {
     }
 }
 
+/// WebRTC signalling from tower `tid` to vehicle `vid`.
+pub fn media_to_vehicle(vid: &str, tid: &str) -> Stream {
+    Stream {
+        key: vehicle(vid, &format!("media/{tid}/to_vehicle")),
+        qos: qos::INTERACTIVE_LOW,
+    }
+}
+
+/// Signalling to vehicle `vid` from every tower (the vehicle's subscriber).
+pub fn media_to_vehicle_all(vid: &str) -> String {
+    vehicle(vid, "media/*/to_vehicle")
+}
+
+/// The tower id in a `media/<tid>/…` key.
+pub fn tower_id_from_media_key(key: &str) -> Option<&str> {
+    let rest = key.strip_prefix(ROOT)?.strip_prefix("/v/")?;
+    let mut parts = rest.split('/');
+    let (_vid, media, tid) = (parts.next()?, parts.next()?, parts.next()?);
+    (media == "media").then_some(tid)
+}
+
+/// WebRTC signalling from vehicle `vid` to tower `tid`.
+pub fn media_to_tower(vid: &str, tid: &str) -> Stream {
+    Stream {
+        key: vehicle(vid, &format!("media/{tid}/to_tower")),
+        qos: qos::INTERACTIVE_LOW,
+    }
+}
+
+/// Media sender statistics of vehicle `vid` for tower `tid`, 1 Hz.
+pub fn media_stats(vid: &str, tid: &str) -> Stream {
+    Stream {
+        key: vehicle(vid, &format!("media/{tid}/stats")),
+        qos: qos::BACKGROUND,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -139,6 +179,12 @@ mod tests {
         assert_eq!(diag("car1").key, "tandem/v/car1/diag");
         assert_eq!(status("car1").key, "tandem/v/car1/status");
         assert_eq!(all_vehicles_alive(), "tandem/v/*/alive");
+        assert_eq!(media_to_vehicle("car1", "rct").key, "tandem/v/car1/media/rct/to_vehicle");
+        assert_eq!(media_to_tower("car1", "rct").key, "tandem/v/car1/media/rct/to_tower");
+        assert_eq!(media_stats("car1", "rct").key, "tandem/v/car1/media/rct/stats");
+        assert_eq!(media_to_vehicle("car1", "rct").qos.name, "InteractiveLow");
+        assert_eq!(tower_id_from_media_key("tandem/v/car1/media/rct/to_vehicle"), Some("rct"));
+        assert_eq!(tower_id_from_media_key("tandem/v/car1/state"), None);
     }
 
     #[test]

@@ -9,13 +9,17 @@
 //! - [`geometry`], [`lanelet2`], [`tracking`]: pure geometry, the Lanelet2 map
 //!   loader and the pure-pursuit path follower used by vehicle and tower.
 //! - [`stats`]: latency summaries.
+//! - [`plot`]: the font set-up of every plot.
+//! - [`media`]: the latency pixel code, the WebRTC codec set and GStreamer pipelines.
 pub mod cli;
 pub mod codec;
 pub mod config;
 pub mod geometry;
 pub mod keys;
 pub mod lanelet2;
+pub mod media;
 pub mod msg;
+pub mod plot;
 pub mod qos;
 pub mod session;
 pub mod stats;

@@ -326,6 +326,10 @@ fn tower_args(ep: &Endpoints, tid: &str, extra: &[&str]) -> Vec<String> {
         "config/zenoh/test.json5".into(),
         "--id".into(),
         tid.into(),
+        // Media costs three encoders on the vehicle: only the media tests
+        // (which pass `--set media.enabled=true` after this) ask for it.
+        "--set".into(),
+        "media.enabled=false".into(),
     ];
     for e in ep.vehicle() {
         args.push("--connect".into());
@@ -420,9 +424,19 @@ impl Client {
 /// Starts a vehicle on fresh ports and a harness client connected to it,
 /// and waits until the vehicle answers its status queryable.
 pub async fn vehicle_with_client(test: &str, vid: &str) -> anyhow::Result<(Endpoints, PathBuf, Proc, Client)> {
+    vehicle_with_client_args(test, vid, &[]).await
+}
+
+/// [`vehicle_with_client`] with extra `vehicle run` arguments.
+pub async fn vehicle_with_client_args(
+    test: &str,
+    vid: &str,
+    extra: &[String],
+) -> anyhow::Result<(Endpoints, PathBuf, Proc, Client)> {
     let ep = Endpoints::new();
     let logs = log_dir(test);
-    let veh = spawn_vehicle(&ep, vid, &[], &logs)?;
+    let extra: Vec<&str> = extra.iter().map(String::as_str).collect();
+    let veh = spawn_vehicle(&ep, vid, &extra, &logs)?;
     let client = Client::connect(&ep).await?;
     client.wait_status(vid, Duration::from_secs(20), |_| true).await?;
     Ok((ep, logs, veh, client))

@@ -18,7 +18,6 @@ pub struct Sample {
     pub mode: i32,
 }
 
-const FONT: &str = "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf";
 
 fn mode_colour(mode: i32) -> RGBColor {
     match Mode::try_from(mode).unwrap_or(Mode::Unspecified) {
@@ -31,9 +30,7 @@ fn mode_colour(mode: i32) -> RGBColor {
 }
 
 fn register_font() -> anyhow::Result<()> {
-    let bytes = std::fs::read(FONT).map_err(|e| anyhow::anyhow!("{FONT}: {e} (install fonts-dejavu-core)"))?;
-    plotters::style::register_font("sans-serif", FontStyle::Normal, Box::leak(bytes.into_boxed_slice()))
-        .map_err(|_| anyhow::anyhow!("{FONT}: not a usable font"))
+    tandem_common::plot::register_font().map_err(|e| anyhow::anyhow!(e))
 }
 
 /// Writes a PNG with the path over `bounds` (lane bounds) and speed over time.

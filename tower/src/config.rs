@@ -15,6 +15,8 @@ pub struct TowerConfig {
     pub virtual_operator: VirtualOperatorConfig,
     /// Keyboard driving.
     pub keyboard: KeyboardParams,
+    /// Vehicle video and audio.
+    pub media: crate::media::MediaConfig,
 }
 
 /// Runtime wiring.
@@ -72,6 +74,7 @@ impl TowerConfig {
                 return Err(field(name, format!("{hz} is not in (0, 1000] Hz")));
             }
         }
+        c.media.validate().map_err(|(f, m)| field(&f, m))?;
         Ok(c)
     }
 }

@@ -65,6 +65,15 @@ enum Cmd {
         /// that the vehicle rejects them.
         #[arg(long)]
         send_without_grant: bool,
+        /// No windows and no sound device: video is decoded and measured only.
+        #[arg(long)]
+        headless: bool,
+        /// Record every camera (Matroska, as sent) and the cabin audio (WAV) here.
+        #[arg(long)]
+        record: Option<PathBuf>,
+        /// Write the glass-to-glass latency report (JSON, Markdown, plot) here.
+        #[arg(long)]
+        media_report: Option<PathBuf>,
     },
 }
 
@@ -81,6 +90,9 @@ fn main() -> anyhow::Result<()> {
         exit_after_release,
         duration_s,
         send_without_grant,
+        headless,
+        record,
+        media_report,
     } = Cli::parse().cmd;
     let path = common.config_path("config/tower.toml");
     let mut cfg = TowerConfig::load(&path, &common.overrides_with_id("station.id"))?;
@@ -125,6 +137,9 @@ fn main() -> anyhow::Result<()> {
         send_without_grant,
         auto_reacquire,
         line_end,
+        headless,
+        record_dir: record,
+        media_report_dir: media_report,
     }))?;
     let json = serde_json::to_string(&summary)?;
     print!("SUMMARY {json}{line_end}");

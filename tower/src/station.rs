@@ -4,6 +4,7 @@
 //! from the chosen input source.
 use crate::config::TowerConfig;
 use crate::input::{DriverInput, InputSource, OperatorRequest};
+use crate::media::client::{MediaClient, MediaClientOptions};
 use anyhow::anyhow;
 use std::collections::{BTreeMap, HashMap};
 use std::sync::{Arc, Mutex};
@@ -46,6 +47,12 @@ pub struct StationOptions {
     pub auto_reacquire: bool,
     /// Line ending for the status lines (`\r\n` in raw terminal mode).
     pub line_end: &'static str,
+    /// Never open windows or sound devices (video is still decoded and measured).
+    pub headless: bool,
+    /// Record every camera and the cabin audio into this directory.
+    pub record_dir: Option<std::path::PathBuf>,
+    /// Write the media latency report into this directory.
+    pub media_report_dir: Option<std::path::PathBuf>,
 }
 
 /// What the station did, printed at exit.
@@ -77,6 +84,8 @@ pub struct StationSummary {
     pub planner: String,
     /// State samples per chosen plan class shown.
     pub plan_classes: BTreeMap<String, u64>,
+    /// Video and audio received (None: media off).
+    pub media: Option<crate::media::report::MediaReport>,
 }
 
 #[derive(Default)]
@@ -95,6 +104,22 @@ enum Control {
 
 fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
     m.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// The overlay line of the video windows: what a remote driver needs at a glance.
+fn overlay_text(s: &VehicleState, rtt: Option<Duration>) -> String {
+    let assist = if s.mode == Mode::AssistanceRequested as i32 {
+        "   ASSISTANCE REQUESTED"
+    } else {
+        ""
+    };
+    format!(
+        "{:.1} km/h  {}  rtt {}{assist}",
+        s.speed_mps * 3.6,
+        mode_name(s.mode),
+        rtt.map(|d| format!("{:.0} ms", d.as_secs_f64() * 1e3))
+            .unwrap_or_else(|| "timeout".into()),
+    )
 }
 
 /// Sends one grant request and waits for the reply.
@@ -261,6 +286,20 @@ pub async fn run(mut opts: StationOptions) -> anyhow::Result<StationSummary> {
     info!(vehicle = %vid, after_ms = format!("{:.0}", summary.discovery_ms), "vehicle discovered");
     let discovered = Instant::now();
 
+    let media = if cfg.media.enabled {
+        let opts = MediaClientOptions {
+            config: cfg.media.clone(),
+            vehicle: vid.clone(),
+            tower: tid.clone(),
+            headless: opts.headless,
+            record_dir: opts.record_dir.clone(),
+            report_dir: opts.media_report_dir.clone(),
+        };
+        Some(Arc::new(MediaClient::start(z.clone(), opts).await?))
+    } else {
+        None
+    };
+
     let cmd_pub = session::declare_publisher(&z, &keys::control_cmd(&vid))
         .await
         .map_err(|e| anyhow!("declaring the command publisher: {e}"))?;
@@ -270,6 +309,7 @@ pub async fn run(mut opts: StationOptions) -> anyhow::Result<StationSummary> {
     let sent = Arc::new(std::sync::atomic::AtomicU64::new(0));
     let status_task = {
         let (z, seen, rtt, sent) = (z.clone(), seen.clone(), rtt.clone(), sent.clone());
+        let media = media.clone();
         let period = Duration::from_secs_f64(1.0 / cfg.station.status_hz);
         let line_end = opts.line_end;
         let tid = tid.clone();
@@ -287,6 +327,9 @@ pub async fn run(mut opts: StationOptions) -> anyhow::Result<StationSummary> {
                     let probe = probe_status(&z, &v, Duration::from_millis(500)).await;
                     if let Some((_, d)) = &probe {
                         lock(&rtt).record_s(d.as_secs_f64());
+                    }
+                    if let (Some(m), Some((s, _))) = (&media, lock(&seen).states.get(&v)) {
+                        m.set_overlay(overlay_text(s, probe.as_ref().map(|(_, d)| *d)));
                     }
                     let line = {
                         let g = lock(&seen);
@@ -446,6 +489,12 @@ pub async fn run(mut opts: StationOptions) -> anyhow::Result<StationSummary> {
         }
     }
     status_task.abort();
+    if let Some(m) = media {
+        match Arc::try_unwrap(m) {
+            Ok(m) => summary.media = Some(m.stop().await),
+            Err(m) => summary.media = Some(m.report()),
+        }
+    }
     let r = lock(&rtt).clone();
     summary.rtt_p50_ms = r.quantile_ms(0.5);
     summary.rtt_p99_ms = r.quantile_ms(0.99);

@@ -7,6 +7,11 @@ use crate::config::VehicleConfig;
 use crate::core::VehicleCore;
 use crate::dbw::dbc::Database;
 use crate::dbw::sim_link::SimDbwLink;
+use crate::media::{
+    self,
+    scene::{Scene, SceneFeed},
+};
+use crate::sim::sensors::camera::{GroundRaster, GroundRasterParams};
 use crate::planning::{Plan, Planner, Reference};
 use crate::world::{World, WorldOptions};
 use anyhow::Context;
@@ -80,9 +85,16 @@ pub struct RunSummary {
     pub command_latency_max_ms: f64,
     /// Physics cycles that started more than half a period late.
     pub deadline_misses: u64,
+    /// Media sessions offered to towers.
+    pub media_sessions: u64,
+    /// Media signalling samples rejected, by reason.
+    pub media_rejected: std::collections::BTreeMap<String, u64>,
 }
 
 type Shared = Arc<Mutex<VehicleCore>>;
+
+/// The synthetic cameras see the world at this rate (their frame rate).
+const SCENE_HZ: f64 = 30.0;
 
 fn lock(core: &Shared) -> MutexGuard<'_, VehicleCore> {
     // A panic while holding the lock cannot leave the core half-updated in a
@@ -124,6 +136,14 @@ pub async fn run(opts: AgentOptions) -> anyhow::Result<RunSummary> {
     let reference = Reference::new(world.sim.path().clone(), world.sim.boundaries(), 1.0);
     let goal_s = world.sim.goal_s_m();
     let planner = make_planner(planner_kind, &cfg.planning, ego_geometry(&cfg.sim.ego), workers);
+    // The synthetic cameras' ground raster, once per run (only when media is on).
+    let raster = match cfg.media.enabled {
+        true => Some(Arc::new(
+            GroundRaster::from_map(&world.map, &GroundRasterParams::default())
+                .context("building the synthetic cameras' ground raster")?,
+        )),
+        false => None,
+    };
     let mut vehicle_core = VehicleCore::new(&vid, &map_name, core_params, world.sim, seed);
     if let Some(planner) = planner {
         let speed = world.scenario.reference_speed_mps;
@@ -254,6 +274,14 @@ pub async fn run(opts: AgentOptions) -> anyhow::Result<RunSummary> {
             .map_err(|e| anyhow::anyhow!("declaring the status queryable: {e}"))?
     };
 
+    let scene = SceneFeed::shared();
+    let media = if cfg.media.enabled {
+        Some(media::service::spawn(z.clone(), &vid, cfg.media.clone(), raster, scene.clone()).await?)
+    } else {
+        None
+    };
+    let scene_every = (cfg.agent.physics_hz / SCENE_HZ).round().max(1.0) as u64;
+
     let state_pub = session::declare_publisher(&z, &keys::state(&vid))
         .await
         .map_err(|e| anyhow::anyhow!("declaring the state publisher: {e}"))?;
@@ -334,6 +362,14 @@ pub async fn run(opts: AgentOptions) -> anyhow::Result<RunSummary> {
                     "collision"
                 );
             }
+            if scene.wanted() && n.is_multiple_of(scene_every) {
+                let e = c.sim().ego();
+                scene.publish(Scene {
+                    ego: e.pose,
+                    speed_mps: e.speed_mps,
+                    objects: c.sim().objects(),
+                });
+            }
             let stamp = wall_ns();
             let state = n.is_multiple_of(state_every).then(|| c.state_msg(stamp));
             let diag = n.is_multiple_of(diag_every).then(|| c.diagnostics_msg(stamp));
@@ -381,6 +417,11 @@ pub async fn run(opts: AgentOptions) -> anyhow::Result<RunSummary> {
     }
     drop((cmd_sub, grant_q, status_q));
     let mut summary = summarise(&lock(&core), &vid, clock.elapsed().as_secs_f64());
+    if let Some(m) = media {
+        let c = m.counters();
+        summary.media_sessions = c.sessions;
+        summary.media_rejected = c.rejected;
+    }
     summary.scenario = scenario_name;
     summary.sim_seed = sim_seed;
     z.close().await.ok();
@@ -432,6 +473,8 @@ fn summarise(c: &VehicleCore, vid: &str, duration_s: f64) -> RunSummary {
         command_latency_p99_ms: lat.p99_ms,
         command_latency_max_ms: lat.max_ms,
         deadline_misses: d.deadline_misses,
+        media_sessions: 0,
+        media_rejected: Default::default(),
     }
 }
 

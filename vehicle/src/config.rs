@@ -25,6 +25,8 @@ pub struct VehicleConfig {
     pub core: CoreParams,
     /// Motion planning.
     pub planning: PlanningConfig,
+    /// Camera video and cabin audio to the towers.
+    pub media: crate::media::MediaConfig,
 }
 
 /// Runtime wiring.
@@ -87,6 +89,7 @@ impl VehicleConfig {
             message,
         };
         tandem_common::keys::validate_id(&c.agent.id).map_err(|e| field("agent.id", e.to_string()))?;
+        c.media.validate().map_err(|(f, m)| field(&f, m))?;
         for (name, hz) in [
             ("agent.physics_hz", c.agent.physics_hz),
             ("agent.state_hz", c.agent.state_hz),

@@ -13,6 +13,7 @@
 //! - [`modes`]: operating modes.
 //! - [`core`]: all of the above combined into one steppable core.
 //! - [`headless`]: the world driven by the path tracker in simulated time.
+//! - [`media`]: camera video and cabin audio to the towers over WebRTC.
 //!
 //! Wiring: [`agent`] connects the core to Zenoh and the clock; [`world`]
 //! loads the scenario and its map; [`simulate`] runs scenarios headless;
@@ -27,6 +28,7 @@ pub mod core;
 pub mod dbw;
 pub mod experiment;
 pub mod headless;
+pub mod media;
 pub mod modes;
 pub mod planning;
 pub mod sim;

@@ -5,15 +5,7 @@ use plotters::prelude::*;
 use std::path::Path;
 use tandem_common::geometry::Vec2;
 
-const FONT: &str = "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf";
-
-/// Registers DejaVu Sans as plotters' "sans-serif" (the ab_glyph backend
-/// has no system font lookup).
-pub fn register_font() -> Result<(), String> {
-    let bytes = std::fs::read(FONT).map_err(|e| format!("{FONT}: {e} (install fonts-dejavu-core)"))?;
-    plotters::style::register_font("sans-serif", FontStyle::Normal, Box::leak(bytes.into_boxed_slice()))
-        .map_err(|_| format!("{FONT}: not a usable font"))
-}
+pub use tandem_common::plot::register_font;
 
 const COLOURS: [RGBColor; 5] = [
     RGBColor(31, 119, 180),

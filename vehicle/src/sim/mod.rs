@@ -8,8 +8,11 @@
 //! - [`actors`]: pedestrians (social force) and cyclists.
 //! - [`collision`]: exact footprint collision checking and minimum distances.
 //! - [`ecu`]: the drive-by-wire box's emulator (Movebox protocol over CAN).
-//! - [`sensors`]: LiDAR, GNSS, IMU, wheel odometry, simulated object detector.
+//! - [`sensors`]: LiDAR, GNSS, IMU, wheel odometry, simulated object detector,
+//!   synthetic camera images.
+//! - [`cabin_audio`]: synthetic cabin sound tied to speed.
 pub mod actors;
+pub mod cabin_audio;
 pub mod collision;
 pub mod ecu;
 pub mod ego;

@@ -1,6 +1,8 @@
 //! Simulated sensors, each sampled at its own rate with its own seeded
 //! noise stream: [LiDAR](lidar), [GNSS](gnss), [IMU](imu), [wheel
-//! odometry](odometry) and the [simulated object detector](detector).
+//! odometry](odometry) and the [simulated object detector](detector); and
+//! the synthetic [camera] images for the video stream.
+pub mod camera;
 pub mod detector;
 pub mod gnss;
 pub mod imu;

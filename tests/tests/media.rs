@@ -1,0 +1,285 @@
+//! End-to-end media: the real `vehicle` and `tower` binaries, real WebRTC
+//! (webrtc-rs) between them, real GStreamer encoders and decoders, the
+//! pixel-coded capture time read back at the tower.
+use serde_json::Value;
+use std::path::Path;
+use std::time::{Duration, Instant};
+use tandem_tests::*;
+
+/// Tower arguments that turn media on, bound to `addr`, headless unless `window`.
+fn media_args(addr: &str, report: &Path, duration_s: f64, window: bool) -> Vec<String> {
+    let mut a = vec![
+        "--set".to_string(),
+        "media.enabled=true".into(),
+        "--set".into(),
+        format!("media.bind_addrs=[\"{addr}:0\"]"),
+        "--set".into(),
+        "media.audio_output=\"none\"".into(),
+        "--media-report".into(),
+        report.display().to_string(),
+        "--duration-s".into(),
+        duration_s.to_string(),
+    ];
+    if !window {
+        a.push("--headless".into());
+    }
+    a
+}
+
+fn vehicle_media_args(addr: &str) -> Vec<String> {
+    vec!["--set".into(), format!("media.bind_addrs=[\"{addr}:0\"]")]
+}
+
+fn refs(v: &[String]) -> Vec<&str> {
+    v.iter().map(String::as_str).collect()
+}
+
+fn report(dir: &Path) -> Value {
+    let text = std::fs::read_to_string(dir.join("media-report.json"))
+        .unwrap_or_else(|e| panic!("{}: {e}", dir.join("media-report.json").display()));
+    serde_json::from_str(&text).unwrap()
+}
+
+fn cameras(r: &Value) -> Vec<Value> {
+    r["cameras"].as_array().cloned().unwrap_or_default()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn every_camera_reaches_the_tower_with_its_latency_measured() {
+    let (ep, logs, mut veh, _client) = vehicle_with_client_args("media-loopback", "veh-m", &vehicle_media_args("127.0.0.1"))
+        .await
+        .unwrap();
+    let report_dir = logs.join("report");
+    // 10 s of video after set-up (set-up takes well under 2 s).
+    let mut tower = spawn_tower(&ep, "rct-m", &refs(&media_args("127.0.0.1", &report_dir, 12.0, false)), &logs).unwrap();
+    assert!(
+        tower.wait_exit(Duration::from_secs(40)).is_some_and(|s| s.success()),
+        "tower: {}\nvehicle: {}",
+        tower.stderr(),
+        veh.stderr()
+    );
+    let r = report(&report_dir);
+    let cams = cameras(&r);
+    assert_eq!(cams.len(), 3, "three cameras: {r}");
+    for c in &cams {
+        let name = c["name"].as_str().unwrap();
+        let decoded = c["frames_decoded"].as_u64().unwrap();
+        let expected = c["frames_expected"].as_u64().unwrap();
+        let sent = c["frames_sent_by_vehicle"].as_u64().unwrap();
+        let decoded_then = c["frames_decoded_at_vehicle_stats"].as_u64().unwrap();
+        // Ten seconds at 30 fps, with generous room for a loaded machine.
+        assert!(decoded >= 100, "{name}: only {decoded} frames decoded: {c}");
+        assert!(
+            decoded as f64 >= 0.95 * expected as f64,
+            "{name}: decoded {decoded} of {expected} encoded: {c}"
+        );
+        // Against the vehicle's own count (a few frames may be in flight).
+        assert!(sent >= 100, "{name}: vehicle reported {sent} sent: {c}");
+        assert!(
+            (decoded_then + 3) as f64 >= 0.95 * sent as f64,
+            "{name}: decoded {decoded_then} of {sent} sent: {c}"
+        );
+        let p50 = c["latency_p50_ms"].as_f64().unwrap();
+        let p95 = c["latency_p95_ms"].as_f64().unwrap();
+        assert!(p50 > 0.0 && p50 <= p95 && p95 < 2000.0, "{name}: latency {p50}/{p95} ms: {c}");
+        assert!(c["timeline"].as_array().unwrap().len() >= 8, "{name}: timeline: {c}");
+    }
+    assert!(r["audio"]["packets"].as_u64().unwrap() > 100, "cabin audio: {}", r["audio"]);
+    assert!(report_dir.join("media-report.md").exists());
+    assert!(std::fs::metadata(report_dir.join("media-latency.png")).unwrap().len() > 1000);
+    let summary = tower.summary().expect("tower summary");
+    assert!(summary["media"]["cameras"].as_array().is_some_and(|c| c.len() == 3), "{summary}");
+    veh.terminate();
+    let vs = veh.wait_exit(Duration::from_secs(10));
+    assert!(vs.is_some(), "vehicle did not stop");
+    let vsum = veh.summary().expect("vehicle summary");
+    assert!(vsum["media_sessions"].as_u64().unwrap() >= 1, "{vsum}");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn video_resumes_within_3_s_after_the_tower_is_killed_and_restarted() {
+    let (ep, logs, _veh, _client) = vehicle_with_client_args("media-restart", "veh-r", &vehicle_media_args("127.0.0.1"))
+        .await
+        .unwrap();
+    let first_dir = logs.join("first");
+    let mut first = spawn_tower(&ep, "rct-r", &refs(&media_args("127.0.0.1", &first_dir, 60.0, false)), &logs).unwrap();
+    assert!(
+        first.wait_for_log("video from every camera", Duration::from_secs(20)).is_some(),
+        "first tower never got video: {}",
+        first.stderr()
+    );
+    std::thread::sleep(Duration::from_secs(2));
+    first.kill9();
+    first.wait_exit(Duration::from_secs(5));
+    let second_dir = logs.join("second");
+    let started = Instant::now();
+    let mut second = spawn_tower(&ep, "rct-r", &refs(&media_args("127.0.0.1", &second_dir, 8.0, false)), &logs).unwrap();
+    let seen = second.wait_for_log("video from every camera", Duration::from_secs(15));
+    let after = started.elapsed();
+    assert!(seen.is_some(), "video never resumed: {}", second.stderr());
+    assert!(
+        after < Duration::from_secs(3),
+        "video resumed {after:?} after the tower restarted (process start included)"
+    );
+    assert!(second.wait_exit(Duration::from_secs(30)).is_some());
+    let r = report(&second_dir);
+    for c in cameras(&r) {
+        assert!(c["frames_decoded"].as_u64().unwrap() > 60, "{c}");
+    }
+}
+
+/// Vehicle and tower in two network namespaces joined by a veth pair whose
+/// vehicle → tower direction is capped by a `tbf` qdisc.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+#[cfg_attr(not(netem), ignore = "needs root, /dev/net/tun and ip netns at build time")]
+async fn under_a_bandwidth_cap_the_bitrate_settles_below_it_without_freezing() {
+    let cap_kbps = 1200u64;
+    let tag = std::process::id() % 10_000;
+    let veh_ns = netem::netns::Netns::create(&format!("tdm-mv{tag}")).unwrap();
+    let twr_ns = netem::netns::Netns::create(&format!("tdm-mt{tag}")).unwrap();
+    let (va, vb) = (format!("tmv{tag}"), format!("tmt{tag}"));
+    veh_ns.ip(&["link", "add", &va, "type", "veth", "peer", "name", &vb]).unwrap();
+    veh_ns.ip(&["link", "set", &vb, "netns", twr_ns.name()]).unwrap();
+    veh_ns.ip(&["addr", "add", "10.77.0.1/24", "dev", &va]).unwrap();
+    twr_ns.ip(&["addr", "add", "10.77.0.2/24", "dev", &vb]).unwrap();
+    veh_ns.ip(&["link", "set", &va, "up"]).unwrap();
+    twr_ns.ip(&["link", "set", &vb, "up"]).unwrap();
+    // The cap: 1.2 Mbit/s, a 50 ms queue, then drops (what a weak uplink does).
+    let tc = std::process::Command::new("ip")
+        .args(["netns", "exec", veh_ns.name(), "tc", "qdisc", "add", "dev", &va, "root", "tbf"])
+        .args(["rate", &format!("{cap_kbps}kbit"), "burst", "15kb", "latency", "50ms"])
+        .output()
+        .unwrap();
+    assert!(tc.status.success(), "tc: {}", String::from_utf8_lossy(&tc.stderr));
+    let logs = log_dir("media-cap");
+    let ep = Endpoints::on("10.77.0.1", free_port());
+    let _veh = spawn_vehicle_in(&veh_ns, &ep, "veh-c", &refs(&vehicle_media_args("10.77.0.1")), &logs).unwrap();
+    let report_dir = logs.join("report");
+    let mut tower = spawn_tower_in(
+        &twr_ns,
+        &ep,
+        "rct-c",
+        &refs(&media_args("10.77.0.2", &report_dir, 30.0, false)),
+        &logs,
+    )
+    .unwrap();
+    assert!(
+        tower.wait_exit(Duration::from_secs(60)).is_some_and(|s| s.success()),
+        "tower: {}",
+        tower.stderr()
+    );
+    let r = report(&report_dir);
+    let cams = cameras(&r);
+    assert_eq!(cams.len(), 3, "{r}");
+    // Settled: the last 8 s of the run, all cameras together.
+    let total_tail_kbps: f64 = cams
+        .iter()
+        .map(|c| {
+            let t = c["timeline"].as_array().unwrap();
+            let tail = &t[t.len().saturating_sub(8)..];
+            tail.iter().map(|s| s["kbps"].as_f64().unwrap()).sum::<f64>() / tail.len().max(1) as f64
+        })
+        .sum();
+    let target_tail_kbps: f64 = cams
+        .iter()
+        .map(|c| {
+            let t = c["timeline"].as_array().unwrap();
+            t.last().map(|s| s["target_kbps"].as_f64().unwrap()).unwrap_or(0.0)
+        })
+        .sum();
+    eprintln!("received {total_tail_kbps:.0} kbit/s, encoder targets {target_tail_kbps:.0} kbit/s, cap {cap_kbps}");
+    assert!(
+        total_tail_kbps < cap_kbps as f64,
+        "received {total_tail_kbps:.0} kbit/s over a {cap_kbps} kbit/s cap: {r}"
+    );
+    assert!(
+        target_tail_kbps > 0.0 && target_tail_kbps < cap_kbps as f64,
+        "encoder targets {target_tail_kbps:.0} kbit/s against a {cap_kbps} kbit/s cap"
+    );
+    for c in &cams {
+        let gap = c["longest_gap_ms"].as_f64().unwrap();
+        assert!(c["frames_decoded"].as_u64().unwrap() > 100, "{c}");
+        assert!(gap <= 1000.0, "{}: froze for {gap:.0} ms", c["name"]);
+    }
+}
+
+/// A screenshot of the tower's video window under Xvfb shows the camera
+/// picture with its overlay.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_tower_window_shows_the_camera_image_with_its_overlay() {
+    // `make test` installs xvfb; without it this fails rather than passes.
+    let display = format!(":{}", 90 + std::process::id() % 100);
+    let mut xvfb = std::process::Command::new("Xvfb")
+        .args([display.as_str(), "-screen", "0", "1280x800x24", "-nolisten", "tcp"])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("Xvfb (Debian package xvfb, installed by make test)");
+    std::thread::sleep(Duration::from_millis(800));
+    std::env::set_var("DISPLAY", &display);
+    let (ep, logs, _veh, _client) = vehicle_with_client_args("media-window", "veh-w", &vehicle_media_args("127.0.0.1"))
+        .await
+        .unwrap();
+    let report_dir = logs.join("report");
+    // One camera, so one window at a known place (the root window's origin).
+    let mut args = media_args("127.0.0.1", &report_dir, 12.0, true);
+    args.extend(["--set".into(), "media.cameras=[\"front\"]".into()]);
+    let mut tower = spawn_tower(&ep, "rct-w", &refs(&args), &logs).unwrap();
+    assert!(
+        tower.wait_for_log("video from every camera", Duration::from_secs(20)).is_some(),
+        "no video: {}",
+        tower.stderr()
+    );
+    // Let the overlay get its first status line (1 Hz).
+    std::thread::sleep(Duration::from_secs(3));
+    let shot = logs.join("tower-window.png");
+    let (w, h, rgb) = screenshot(&display, &shot).expect("screenshot");
+    tower.kill9();
+    let _ = xvfb.kill();
+    let _ = xvfb.wait();
+    // The camera picture: many distinct colours, not a uniform window.
+    let mut colours = std::collections::HashSet::new();
+    let mut yellow = 0usize;
+    for px in rgb.chunks_exact(3) {
+        colours.insert((px[0] / 16, px[1] / 16, px[2] / 16));
+        if px[0] > 200 && px[1] > 200 && px[2] < 60 {
+            yellow += 1;
+        }
+    }
+    assert!(colours.len() > 20, "screenshot {w}x{h} has only {} colours ({})", colours.len(), shot.display());
+    // The overlay text is drawn in yellow, a colour the synthetic scene never uses.
+    assert!(yellow > 200, "only {yellow} overlay pixels in {}", shot.display());
+}
+
+/// Grabs the root window of `display` as RGB and saves it as PNG.
+fn screenshot(display: &str, png: &Path) -> anyhow::Result<(usize, usize, Vec<u8>)> {
+    use gstreamer::prelude::*;
+    let desc = format!(
+        "ximagesrc display-name={display} use-damage=false num-buffers=1 ! videoconvert ! video/x-raw,format=RGB ! tee name=t \
+         t. ! queue ! appsink name=sink sync=false t. ! queue ! pngenc ! filesink location=\"{}\"",
+        png.display()
+    );
+    let p = tandem_common::media::gst::Pipeline::parse("screenshot", &desc)?;
+    let sink = p.app_sink("sink")?;
+    p.play()?;
+    let sample = sink
+        .try_pull_sample(gstreamer::ClockTime::from_seconds(5))
+        .ok_or_else(|| anyhow::anyhow!("no screenshot: {:?}", p.take_error()))?;
+    let caps = sample.caps().ok_or_else(|| anyhow::anyhow!("no caps"))?;
+    let s = caps.structure(0).ok_or_else(|| anyhow::anyhow!("no caps structure"))?;
+    let (w, h) = (s.get::<i32>("width")? as usize, s.get::<i32>("height")? as usize);
+    let map = sample
+        .buffer()
+        .ok_or_else(|| anyhow::anyhow!("no buffer"))?
+        .map_readable()?;
+    let stride = (w * 3).div_ceil(4) * 4;
+    let mut rgb = Vec::with_capacity(w * h * 3);
+    for y in 0..h {
+        rgb.extend_from_slice(&map[y * stride..y * stride + w * 3]);
+    }
+    // Let the PNG branch finish.
+    if let Some(bus) = p.inner().bus() {
+        let _ = bus.timed_pop_filtered(gstreamer::ClockTime::from_seconds(3), &[gstreamer::MessageType::Eos]);
+    }
+    Ok((w, h, rgb))
+}

@@ -1,0 +1,77 @@
+//! The cabin audio at the tower: RTP in, Opus decoded, played on the
+//! default sound device (when wanted) or recorded to WAV, its level measured.
+use super::report::AudioReport;
+use gstreamer as gst;
+use std::sync::{Arc, Mutex};
+use tandem_common::media::gst::{GstError, Pipeline};
+use tandem_common::media::webrtc::{OPUS_CLOCK_RATE_HZ, OPUS_PAYLOAD_TYPE};
+
+/// A running audio receiver; stops when dropped.
+pub struct AudioOut {
+    pipeline: Pipeline,
+    src: gstreamer_app::AppSrc,
+}
+
+impl AudioOut {
+    /// Starts decoding; `play` opens the sound device, `record` writes WAV.
+    pub fn start(
+        jitter_buffer_ms: u32,
+        play: bool,
+        record: Option<&std::path::Path>,
+        report: Arc<Mutex<AudioReport>>,
+    ) -> Result<Self, GstError> {
+        let mut d = format!(
+            "appsrc name=src is-live=true format=time do-timestamp=true block=false max-bytes=0 \
+             caps=application/x-rtp,media=audio,clock-rate={OPUS_CLOCK_RATE_HZ},encoding-name=OPUS,payload={OPUS_PAYLOAD_TYPE} \
+             ! rtpjitterbuffer latency={jitter_buffer_ms} ! rtpopusdepay ! opusdec ! audioconvert ! audioresample \
+             ! audio/x-raw,format=S16LE,rate=48000,channels=1 ! tee name=a \
+             a. ! queue ! appsink name=level sync=false"
+        );
+        if play {
+            d += " a. ! queue ! autoaudiosink sync=false";
+        }
+        if let Some(p) = record {
+            d += &format!(" a. ! queue ! wavenc ! filesink location=\"{}\"", p.display());
+        }
+        let pipeline = Pipeline::parse("cabin audio", &d)?;
+        let src = pipeline.app_src("src")?;
+        // One RMS value per second of sound.
+        let mut acc = (0f64, 0u64);
+        pipeline.app_sink("level")?.set_callbacks(
+            gstreamer_app::AppSinkCallbacks::builder()
+                .new_sample(move |s| {
+                    let sample = s.pull_sample().map_err(|_| gst::FlowError::Eos)?;
+                    if let Some(map) = sample.buffer().and_then(|b| b.map_readable().ok()) {
+                        let mut r = report.lock().unwrap_or_else(|p| p.into_inner());
+                        for c in map.as_slice().chunks_exact(2) {
+                            let v = f64::from(i16::from_le_bytes([c[0], c[1]])) / 32768.0;
+                            acc.0 += v * v;
+                            acc.1 += 1;
+                            r.samples += 1;
+                            if acc.1 == 48_000 {
+                                let rms = (acc.0 / acc.1 as f64).sqrt().max(1e-9);
+                                r.level_dbfs.push(20.0 * rms.log10());
+                                acc = (0.0, 0);
+                            }
+                        }
+                    }
+                    Ok(gst::FlowSuccess::Ok)
+                })
+                .build(),
+        );
+        pipeline.play()?;
+        Ok(Self { pipeline, src })
+    }
+
+    /// Feeds one marshalled RTP packet.
+    pub fn push_rtp(&self, packet: Vec<u8>) -> Result<(), GstError> {
+        self.pipeline.check()?;
+        self.src
+            .push_buffer(gst::Buffer::from_mut_slice(packet))
+            .map(|_| ())
+            .map_err(|e| GstError::Runtime {
+                pipeline: self.pipeline.label().to_owned(),
+                reason: format!("push: {e:?}"),
+            })
+    }
+}

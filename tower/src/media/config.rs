@@ -1,0 +1,70 @@
+//! `[media]`: how the tower receives, shows and measures the vehicle's media.
+use serde::Deserialize;
+
+/// Media reception.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MediaConfig {
+    /// Ask the vehicle for media once it is discovered.
+    pub enabled: bool,
+    /// Local UDP addresses WebRTC binds (`0.0.0.0:0`: every interface
+    /// except loopback).
+    pub bind_addrs: Vec<String>,
+    /// Camera names wanted; empty: all the vehicle has.
+    pub cameras: Vec<String>,
+    /// Receive the cabin audio.
+    pub audio: bool,
+    /// RTP jitter buffer, ms: room for NACK retransmissions and reordering,
+    /// paid as latency on every frame.
+    pub jitter_buffer_ms: u32,
+    /// No offer this long after a request: ask again, s.
+    pub request_timeout_s: f64,
+    /// Connected but no decoded frame for this long: ask again with a fresh
+    /// session (ICE restart), s.
+    pub stall_timeout_s: f64,
+    /// Windows: `auto` (when a display exists) or `none`.
+    pub display: Display,
+    /// Audio output: `auto` (the default sound device) or `none`.
+    pub audio_output: Display,
+    /// Pango font of the overlay.
+    pub overlay_font: String,
+    /// Overlay text colour, 0xAARRGGBB.
+    pub overlay_argb: u32,
+    /// The report is rewritten this often while running, s.
+    pub report_interval_s: f64,
+}
+
+/// Whether to open an output device.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Display {
+    /// When one exists (`DISPLAY`/`WAYLAND_DISPLAY` set for windows).
+    Auto,
+    /// Never.
+    None,
+}
+
+impl MediaConfig {
+    /// Checks the fields; the error names the field.
+    pub fn validate(&self) -> Result<(), (String, String)> {
+        let f = |field: &str, msg: &str| Err((format!("media.{field}"), msg.to_owned()));
+        if self.jitter_buffer_ms > 2000 {
+            return f("jitter_buffer_ms", "must be at most 2000 ms");
+        }
+        if !(self.request_timeout_s > 0.0 && self.request_timeout_s <= 60.0) {
+            return f("request_timeout_s", "must be in (0, 60] s");
+        }
+        if !(self.stall_timeout_s > 0.0 && self.stall_timeout_s <= 60.0) {
+            return f("stall_timeout_s", "must be in (0, 60] s");
+        }
+        if !(self.report_interval_s > 0.0) {
+            return f("report_interval_s", "must be positive");
+        }
+        for c in &self.cameras {
+            if tandem_common::keys::validate_id(c).is_err() {
+                return f("cameras", "names are [A-Za-z0-9_-]{1,64}");
+            }
+        }
+        Ok(())
+    }
+}

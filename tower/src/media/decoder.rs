@@ -1,0 +1,145 @@
+//! One camera at the tower: RTP packets in, pictures measured, shown and
+//! recorded.
+//!
+//! `appsrc (RTP) → rtpjitterbuffer → depayloader → tee`
+//! - `→ decoder → RGB → tee → appsink`: every picture's pixel code is read
+//!   in the streaming thread (no copy, no queue that could drop a frame
+//!   unseen), and `→ textoverlay → ximagesink` when a display exists;
+//! - `→ matroskamux → filesink` when recording (the encoded stream as sent,
+//!   no re-encode).
+use super::report::CameraMeter;
+use gstreamer as gst;
+use gstreamer::prelude::*;
+use std::path::Path;
+use std::sync::{Arc, Mutex};
+use tandem_common::media::gst::{GstError, Pipeline};
+use tandem_common::media::pixel_code;
+use tandem_common::media::webrtc::VideoCodec;
+use tandem_common::time::wall_ns;
+
+/// How a decoder shows and keeps what it decodes.
+#[derive(Debug, Clone)]
+pub struct DecoderOptions {
+    /// RTP jitter buffer, ms.
+    pub jitter_buffer_ms: u32,
+    /// Open a window with the overlay.
+    pub window: bool,
+    /// Pango font of the overlay.
+    pub overlay_font: String,
+    /// Overlay colour, 0xAARRGGBB.
+    pub overlay_argb: u32,
+    /// Record the encoded stream to this Matroska file.
+    pub record: Option<std::path::PathBuf>,
+}
+
+/// A running camera decoder; stops when dropped.
+pub struct CameraDecoder {
+    pipeline: Pipeline,
+    src: gstreamer_app::AppSrc,
+    overlay: Option<gst::Element>,
+}
+
+fn description(codec: VideoCodec, pt: u8, o: &DecoderOptions) -> String {
+    let (depay, decode) = match codec {
+        VideoCodec::H264 => ("rtph264depay ! h264parse", "avdec_h264"),
+        VideoCodec::Vp8 => ("rtpvp8depay", "vp8dec"),
+    };
+    let mut d = format!(
+        "appsrc name=src is-live=true format=time do-timestamp=true block=false max-bytes=0 \
+         caps=application/x-rtp,media=video,clock-rate=90000,encoding-name={enc},payload={pt} \
+         ! rtpjitterbuffer latency={jb} ! {depay} ! tee name=es \
+         es. ! queue ! {decode} ! videoconvert ! video/x-raw,format=RGB ! tee name=raw \
+         raw. ! queue max-size-buffers=4 ! appsink name=measure sync=false max-buffers=4 drop=false",
+        enc = codec.encoding_name(),
+        jb = o.jitter_buffer_ms,
+    );
+    if o.window {
+        d += &format!(
+            " raw. ! queue max-size-buffers=2 leaky=downstream ! textoverlay name=overlay valignment=bottom \
+             halignment=left font-desc=\"{font}\" color={argb} ! videoconvert ! ximagesink sync=false",
+            font = o.overlay_font,
+            argb = o.overlay_argb
+        );
+    }
+    if let Some(path) = &o.record {
+        let parse = if codec == VideoCodec::H264 { "h264parse ! " } else { "" };
+        d += &format!(
+            " es. ! queue ! {parse}matroskamux streamable=true ! filesink location=\"{}\"",
+            path.display()
+        );
+    }
+    d
+}
+
+impl CameraDecoder {
+    /// Starts a decoder for camera `name`, measuring into `meter`.
+    pub fn start(
+        name: &str,
+        codec: VideoCodec,
+        pt: u8,
+        o: &DecoderOptions,
+        meter: Arc<Mutex<CameraMeter>>,
+    ) -> Result<Self, GstError> {
+        if let Some(dir) = o.record.as_deref().and_then(Path::parent) {
+            let _ = std::fs::create_dir_all(dir);
+        }
+        let pipeline = Pipeline::parse(&format!("camera {name} decoder"), &description(codec, pt, o))?;
+        let src = pipeline.app_src("src")?;
+        let overlay = if o.window { Some(pipeline.element("overlay")?) } else { None };
+        pipeline.app_sink("measure")?.set_callbacks(
+            gstreamer_app::AppSinkCallbacks::builder()
+                .new_sample(move |s| {
+                    let sample = s.pull_sample().map_err(|_| gst::FlowError::Eos)?;
+                    let now_us = wall_ns() / 1000;
+                    let size = sample.caps().and_then(|c| {
+                        let st = c.structure(0)?;
+                        Some((st.get::<i32>("width").ok()?, st.get::<i32>("height").ok()?))
+                    });
+                    let stamp = match (sample.buffer().and_then(|b| b.map_readable().ok()), size) {
+                        (Some(map), Some((w, h))) => {
+                            let (w, h) = (w as usize, h as usize);
+                            // RGB rows are padded to 4 bytes.
+                            let stride = (w * 3).div_ceil(4) * 4;
+                            pixel_code::read_rgb(map.as_slice(), w, h, stride).ok()
+                        }
+                        _ => None,
+                    };
+                    meter.lock().unwrap_or_else(|p| p.into_inner()).on_frame(stamp, now_us);
+                    Ok(gst::FlowSuccess::Ok)
+                })
+                .build(),
+        );
+        pipeline.play()?;
+        Ok(Self { pipeline, src, overlay })
+    }
+
+    /// Feeds one marshalled RTP packet.
+    pub fn push_rtp(&self, packet: Vec<u8>) -> Result<(), GstError> {
+        self.pipeline.check()?;
+        self.src
+            .push_buffer(gst::Buffer::from_mut_slice(packet))
+            .map(|_| ())
+            .map_err(|e| GstError::Runtime {
+                pipeline: self.pipeline.label().to_owned(),
+                reason: format!("push: {e:?}"),
+            })
+    }
+
+    /// Replaces the overlay text (no-op without a window).
+    pub fn set_overlay(&self, text: &str) {
+        if let Some(o) = &self.overlay {
+            o.set_property("text", text);
+        }
+    }
+
+    /// Ends the stream so a recording is finalised, waiting up to `timeout`.
+    pub fn finish(&self, timeout: std::time::Duration) {
+        let _ = self.src.end_of_stream();
+        if let Some(bus) = self.pipeline.inner().bus() {
+            let _ = bus.timed_pop_filtered(
+                gst::ClockTime::from_nseconds(timeout.as_nanos() as u64),
+                &[gst::MessageType::Eos, gst::MessageType::Error],
+            );
+        }
+    }
+}

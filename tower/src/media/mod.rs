@@ -1,0 +1,17 @@
+//! Vehicle video and cabin audio at the tower.
+//!
+//! - [`config`]: `[media]` of `tower.toml`.
+//! - [`decoder`]: one camera's RTP → GStreamer decode → latency read-out,
+//!   window with overlay, recording.
+//! - [`audio_out`]: the cabin audio track: decode, play or record, level.
+//! - [`report`]: glass-to-glass latency, frame rate, loss and bitrate per
+//!   camera over time; JSON, Markdown and a plot.
+//! - [`client`]: signalling with the vehicle over Zenoh and the peer
+//!   connection; asks again when video stalls.
+pub mod audio_out;
+pub mod client;
+pub mod config;
+pub mod decoder;
+pub mod report;
+
+pub use config::MediaConfig;

@@ -1,0 +1,199 @@
+//! `[media]`: cameras, microphone, encoder and congestion-control bounds.
+use serde::Deserialize;
+use std::path::PathBuf;
+use tandem_common::media::webrtc::VideoCodec;
+
+/// Media streaming to the towers.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MediaConfig {
+    /// Offer media to towers that ask (else media requests are refused).
+    pub enabled: bool,
+    /// Towers allowed to receive media; empty: any tower that asks.
+    pub towers: Vec<String>,
+    /// Local UDP addresses WebRTC binds (`0.0.0.0:0`: every interface
+    /// except loopback, fresh ports).
+    pub bind_addrs: Vec<String>,
+    /// Video codec.
+    pub codec: VideoCodec,
+    /// x264 `speed-preset` (ultrafast … medium).
+    pub x264_speed_preset: String,
+    /// Encoder threads per camera (x264 `threads`; 0: x264 decides).
+    pub encoder_threads: u32,
+    /// A keyframe at least this often, s (and at every new session).
+    pub keyframe_interval_s: f64,
+    /// Encoder rate-control buffer, ms: small keeps every frame near the
+    /// average size, so a capped link never sees a burst (x264 `vbv-buf-capacity`,
+    /// VP8 `buffer-size`).
+    pub encoder_vbv_ms: u32,
+    /// Congestion control: the estimate for all cameras together.
+    pub bitrate: BitrateConfig,
+    /// Cameras, in index order (the index travels in the pixel code).
+    pub cameras: Vec<CameraConfig>,
+    /// The cabin microphone.
+    pub audio: AudioConfig,
+    /// Statistics to the tower (`media/<tid>/stats`), Hz.
+    pub stats_hz: f64,
+}
+
+/// Bounds of the congestion controller and the encoders.
+#[derive(Debug, Clone, Copy, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BitrateConfig {
+    /// Estimate at session start, all cameras together, kbit/s.
+    pub start_kbps: u32,
+    /// Lowest estimate, all cameras together, kbit/s.
+    pub min_kbps: u32,
+    /// Highest estimate, all cameras together, kbit/s.
+    pub max_kbps: u32,
+    /// Lowest encoder target per camera, kbit/s: below it the quality
+    /// ladder steps down (half frame rate, then half resolution).
+    pub camera_floor_kbps: u32,
+    /// Highest encoder target per camera, kbit/s.
+    pub camera_max_kbps: u32,
+    /// A step back up needs this factor above the floor of the level above.
+    pub step_up_factor: f64,
+    /// Time the estimate must stay past a step threshold, s.
+    pub step_hold_s: f64,
+}
+
+/// One camera.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraConfig {
+    /// Name, shown at the tower (one key chunk: `[A-Za-z0-9_-]`).
+    pub name: String,
+    /// Frame width, px (a multiple of 40 keeps the pixel code exact).
+    pub width_px: u32,
+    /// Frame height, px.
+    pub height_px: u32,
+    /// Frames per second.
+    pub fps: u32,
+    /// Where the pictures come from.
+    pub source: CameraSource,
+}
+
+/// Where a camera's pictures come from.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum CameraSource {
+    /// Rendered from the simulated world; mount in the rear-axle frame
+    /// (x forward, y left, z up).
+    Synthetic {
+        /// Mount position forward of the rear axle, m.
+        x_m: f64,
+        /// Mount position to the left, m.
+        y_m: f64,
+        /// Mount height above ground, m.
+        z_m: f64,
+        /// Heading relative to the vehicle, degrees (left positive).
+        yaw_deg: f64,
+        /// Down tilt, degrees.
+        pitch_deg: f64,
+        /// Horizontal field of view, degrees.
+        hfov_deg: f64,
+    },
+    /// A V4L2 capture device.
+    V4l2 {
+        /// Device node, e.g. `/dev/video0`.
+        device: PathBuf,
+    },
+    /// Any GStreamer source description producing raw video, e.g.
+    /// `videotestsrc is-live=true pattern=ball`.
+    Gst {
+        /// gst-launch syntax, without the caps and sink (Tandem adds them).
+        pipeline: String,
+    },
+}
+
+/// The cabin microphone.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AudioConfig {
+    /// Send audio.
+    pub enabled: bool,
+    /// Where the sound comes from.
+    pub source: AudioSource,
+    /// Opus bitrate, kbit/s.
+    pub bitrate_kbps: u32,
+    /// Opus frame, ms (10, 20, 40 or 60).
+    pub frame_ms: u32,
+}
+
+/// Where the cabin sound comes from.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum AudioSource {
+    /// Engine and road noise synthesised from the vehicle's speed.
+    Synthetic,
+    /// An ALSA capture device (`default`, `hw:1,0`, …).
+    Alsa {
+        /// ALSA device name.
+        device: String,
+    },
+    /// The PulseAudio (or PipeWire-pulse) default source.
+    Pulse,
+    /// Any GStreamer source description producing raw audio.
+    Gst {
+        /// gst-launch syntax, without caps and sink.
+        pipeline: String,
+    },
+}
+
+impl MediaConfig {
+    /// Checks the fields; the error names the field.
+    pub fn validate(&self) -> Result<(), (String, String)> {
+        let f = |field: &str, msg: String| Err((format!("media.{field}"), msg));
+        let b = &self.bitrate;
+        if !(b.min_kbps > 0 && b.min_kbps <= b.start_kbps && b.start_kbps <= b.max_kbps) {
+            return f("bitrate.start_kbps", "needs 0 < min_kbps <= start_kbps <= max_kbps".into());
+        }
+        if !(b.camera_floor_kbps > 0 && b.camera_floor_kbps <= b.camera_max_kbps) {
+            return f("bitrate.camera_floor_kbps", "needs 0 < camera_floor_kbps <= camera_max_kbps".into());
+        }
+        if b.step_up_factor < 1.0 || b.step_hold_s < 0.0 {
+            return f("bitrate.step_up_factor", "needs step_up_factor >= 1 and step_hold_s >= 0".into());
+        }
+        if !(self.keyframe_interval_s > 0.0 && self.keyframe_interval_s <= 60.0) {
+            return f("keyframe_interval_s", "must be in (0, 60] s".into());
+        }
+        if !(10..=2000).contains(&self.encoder_vbv_ms) {
+            return f("encoder_vbv_ms", "must be 10 to 2000 ms".into());
+        }
+        if !(self.stats_hz > 0.0 && self.stats_hz <= 50.0) {
+            return f("stats_hz", "must be in (0, 50] Hz".into());
+        }
+        if self.cameras.len() > usize::from(u8::MAX) {
+            return f("cameras", "at most 255 cameras".into());
+        }
+        for (i, c) in self.cameras.iter().enumerate() {
+            if tandem_common::keys::validate_id(&c.name).is_err() {
+                return f(&format!("cameras[{i}].name"), format!("{:?} is not [A-Za-z0-9_-]{{1,64}}", c.name));
+            }
+            if self.cameras[..i].iter().any(|o| o.name == c.name) {
+                return f(&format!("cameras[{i}].name"), format!("{:?} is used twice", c.name));
+            }
+            if !(160..=3840).contains(&c.width_px) || !(90..=2160).contains(&c.height_px) {
+                return f(&format!("cameras[{i}].width_px"), "size must be 160x90 to 3840x2160".into());
+            }
+            if c.width_px % 4 != 0 || c.height_px % 4 != 0 {
+                return f(&format!("cameras[{i}].width_px"), "width and height must be multiples of 4 (the lowest step halves them)".into());
+            }
+            if !(1..=120).contains(&c.fps) {
+                return f(&format!("cameras[{i}].fps"), format!("{} is not in 1..=120", c.fps));
+            }
+        }
+        if ![10, 20, 40, 60].contains(&self.audio.frame_ms) {
+            return f("audio.frame_ms", format!("{} is not 10, 20, 40 or 60", self.audio.frame_ms));
+        }
+        if !(6..=510).contains(&self.audio.bitrate_kbps) {
+            return f("audio.bitrate_kbps", "Opus takes 6 to 510 kbit/s".into());
+        }
+        for t in &self.towers {
+            if tandem_common::keys::validate_id(t).is_err() {
+                return f("towers", format!("{t:?} is not a tower id"));
+            }
+        }
+        Ok(())
+    }
+}

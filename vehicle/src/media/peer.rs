@@ -1,0 +1,366 @@
+//! One WebRTC peer connection from the vehicle to one tower.
+//!
+//! The vehicle offers: one video track per camera (stream id = vehicle id,
+//! track id = camera name) and the cabin audio track. Send-side congestion
+//! control is GCC over TWCC feedback; the estimator is wrapped so the media
+//! service can read its target. NACKs are answered from the send history.
+//! Candidates are gathered before the offer leaves (host candidates on the
+//! bound interfaces are immediate), so one offer and one answer suffice.
+use super::audio_feed::AudioFeed;
+use super::config::MediaConfig;
+use super::video_feed::{EncodedFrame, FeedControl, VideoFeed};
+use rtc::interceptor::{BandwidthEstimator, EstimatorStats, Gcc, PacketReport, Registry};
+use rtc::media::Sample;
+use rtc::media_stream::MediaStreamTrack;
+use rtc::peer_connection::configuration::interceptor_registry::{
+    configure_congestion_control, register_default_interceptors, CongestionFeedback,
+};
+use rtc::peer_connection::configuration::RTCConfigurationBuilder;
+use rtc::peer_connection::sdp::RTCSessionDescription;
+use rtc::rtp_transceiver::rtp_sender::{RTCRtpCodingParameters, RTCRtpEncodingParameters, RtpCodecKind};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+use tandem_common::media::webrtc::{media_engine, opus_parameters};
+use tokio::sync::broadcast;
+use tracing::{debug, info};
+use webrtc::media_stream::track_local::static_sample::TrackLocalStaticSample;
+use webrtc::media_stream::track_local::TrackLocal;
+use webrtc::media_stream::Track;
+use webrtc::peer_connection::{
+    PeerConnection, PeerConnectionBuilder, PeerConnectionEventHandler, RTCIceGatheringState, RTCPeerConnectionState,
+};
+
+/// Why a peer connection could not be set up.
+#[derive(Debug, thiserror::Error)]
+pub enum PeerError {
+    /// webrtc-rs refused a step.
+    #[error("WebRTC {step}: {reason}")]
+    WebRtc {
+        /// The step (offer, answer, …).
+        step: &'static str,
+        /// webrtc-rs's message.
+        reason: String,
+    },
+    /// ICE gathering did not complete in time.
+    #[error("ICE gathering did not complete within {0:?}")]
+    GatheringTimeout(Duration),
+}
+
+fn webrtc_err(step: &'static str) -> impl Fn(webrtc::error::Error) -> PeerError {
+    move |e| PeerError::WebRtc {
+        step,
+        reason: e.to_string(),
+    }
+}
+
+/// Delegates to GCC and publishes its target after each update.
+struct PublishingEstimator {
+    inner: Gcc,
+    target_bps: Arc<AtomicU64>,
+}
+
+impl PublishingEstimator {
+    fn publish(&self) {
+        self.target_bps
+            .store(self.inner.target_bitrate() as u64, Ordering::Relaxed);
+    }
+}
+
+impl BandwidthEstimator for PublishingEstimator {
+    fn on_reports(&mut self, now: Instant, reports: &[PacketReport]) {
+        self.inner.on_reports(now, reports);
+        self.publish();
+    }
+    fn target_bitrate(&self) -> f64 {
+        self.inner.target_bitrate()
+    }
+    fn handle_timeout(&mut self, now: Instant) {
+        self.inner.handle_timeout(now);
+        self.publish();
+    }
+    fn poll_timeout(&self) -> Option<Instant> {
+        self.inner.poll_timeout()
+    }
+    fn stats(&self) -> EstimatorStats {
+        self.inner.stats()
+    }
+}
+
+struct Events {
+    state: Arc<Mutex<RTCPeerConnectionState>>,
+    gathered: tokio::sync::watch::Sender<bool>,
+    keyframes: Vec<Arc<FeedControl>>,
+    tower: String,
+}
+
+#[async_trait::async_trait]
+impl PeerConnectionEventHandler for Events {
+    async fn on_ice_gathering_state_change(&self, state: RTCIceGatheringState) {
+        if state == RTCIceGatheringState::Complete {
+            let _ = self.gathered.send(true);
+        }
+    }
+
+    async fn on_connection_state_change(&self, state: RTCPeerConnectionState) {
+        info!(tower = %self.tower, state = %state, "media peer connection");
+        if state == RTCPeerConnectionState::Connected {
+            // The decoder at the tower needs a keyframe with headers to start.
+            for k in &self.keyframes {
+                k.request_keyframe();
+            }
+        }
+        *self.state.lock().unwrap_or_else(|p| p.into_inner()) = state;
+    }
+}
+
+/// Sent counters of one track.
+#[derive(Debug, Default)]
+pub struct TrackCounters {
+    /// Samples handed to the packetiser.
+    pub frames: AtomicU64,
+    /// Their bytes.
+    pub bytes: AtomicU64,
+}
+
+/// One tower's peer connection.
+pub struct TowerPeer {
+    /// The tower's session id for this connection.
+    pub session_id: u64,
+    pc: Arc<dyn PeerConnection>,
+    estimate_bps: Arc<AtomicU64>,
+    state: Arc<Mutex<RTCPeerConnectionState>>,
+    /// Per camera, in feed order: (camera name, counters).
+    pub video: Vec<(String, Arc<TrackCounters>)>,
+    /// Audio packets sent.
+    pub audio: Arc<TrackCounters>,
+    tracks: Vec<(Arc<TrackLocalStaticSample>, broadcast::Receiver<Arc<EncodedFrame>>, Arc<TrackCounters>, bool)>,
+    tasks: Vec<tokio::task::JoinHandle<()>>,
+    /// When the offer was made.
+    pub created: Instant,
+}
+
+fn sample_track(
+    vid: &str,
+    id: &str,
+    kind: RtpCodecKind,
+    codec: rtc::rtp_transceiver::rtp_sender::RTCRtpCodecParameters,
+) -> Result<Arc<TrackLocalStaticSample>, PeerError> {
+    let track = MediaStreamTrack::new(
+        vid.to_owned(),
+        id.to_owned(),
+        id.to_owned(),
+        kind,
+        vec![RTCRtpEncodingParameters {
+            rtp_coding_parameters: RTCRtpCodingParameters {
+                ssrc: Some(rand::random::<u32>()),
+                ..Default::default()
+            },
+            codec: codec.rtp_codec,
+            ..Default::default()
+        }],
+    );
+    Ok(Arc::new(
+        TrackLocalStaticSample::new(Instant::now(), track).map_err(webrtc_err("track"))?,
+    ))
+}
+
+impl TowerPeer {
+    /// Builds the connection for `tower` with the tracks of `feeds` (those
+    /// named in `cameras`, all when empty) and `audio`, and returns it with
+    /// the offer SDP.
+    pub async fn offer(
+        cfg: &MediaConfig,
+        vid: &str,
+        tower: &str,
+        session_id: u64,
+        feeds: &[VideoFeed],
+        cameras: &[String],
+        audio: Option<&AudioFeed>,
+    ) -> Result<(Self, String), PeerError> {
+        let mut engine = media_engine(cfg.codec).map_err(webrtc_err("media engine"))?;
+        let estimate_bps = Arc::new(AtomicU64::new(u64::from(cfg.bitrate.start_kbps) * 1000));
+        let b = cfg.bitrate;
+        let estimator = PublishingEstimator {
+            inner: Gcc::new(
+                f64::from(b.start_kbps) * 1000.0,
+                f64::from(b.min_kbps) * 1000.0,
+                f64::from(b.max_kbps) * 1000.0,
+            ),
+            target_bps: estimate_bps.clone(),
+        };
+        let registry = configure_congestion_control(Registry::new(), estimator, CongestionFeedback::Twcc, &mut engine)
+            .map_err(webrtc_err("congestion control"))?;
+        let registry = register_default_interceptors(registry, &mut engine).map_err(webrtc_err("interceptors"))?;
+        let chosen: Vec<&VideoFeed> = feeds
+            .iter()
+            .filter(|f| cameras.is_empty() || cameras.contains(&f.name))
+            .collect();
+        let state = Arc::new(Mutex::new(RTCPeerConnectionState::New));
+        let (gathered_tx, mut gathered) = tokio::sync::watch::channel(false);
+        let events = Events {
+            state: state.clone(),
+            gathered: gathered_tx,
+            keyframes: chosen.iter().map(|f| f.control.clone()).collect(),
+            tower: tower.to_owned(),
+        };
+        let pc = PeerConnectionBuilder::new()
+            .with_configuration(RTCConfigurationBuilder::new().build())
+            .with_media_engine(engine)
+            .with_interceptor_registry(registry)
+            .with_handler(Arc::new(events))
+            .with_udp_addrs(cfg.bind_addrs.clone())
+            .build()
+            .await
+            .map_err(webrtc_err("peer connection"))?;
+        let pc: Arc<dyn PeerConnection> = Arc::new(pc);
+        let mut tracks = Vec::new();
+        let mut video = Vec::new();
+        for f in &chosen {
+            let t = sample_track(vid, &f.name, RtpCodecKind::Video, cfg.codec.parameters())?;
+            pc.add_track(t.clone() as Arc<dyn TrackLocal>)
+                .await
+                .map_err(webrtc_err("add video track"))?;
+            let counters = Arc::new(TrackCounters::default());
+            video.push((f.name.clone(), counters.clone()));
+            tracks.push((t, f.subscribe(), counters, true));
+        }
+        let audio_counters = Arc::new(TrackCounters::default());
+        if let Some(a) = audio {
+            let t = sample_track(vid, "cabin", RtpCodecKind::Audio, opus_parameters())?;
+            pc.add_track(t.clone() as Arc<dyn TrackLocal>)
+                .await
+                .map_err(webrtc_err("add audio track"))?;
+            tracks.push((t, a.subscribe(), audio_counters.clone(), false));
+        }
+        let offer = pc.create_offer(None).await.map_err(webrtc_err("create offer"))?;
+        pc.set_local_description(offer)
+            .await
+            .map_err(webrtc_err("set local description"))?;
+        let wait = Duration::from_secs(3);
+        if !*gathered.borrow() {
+            tokio::time::timeout(wait, gathered.wait_for(|g| *g))
+                .await
+                .map_err(|_| PeerError::GatheringTimeout(wait))?
+                .map_err(|_| PeerError::GatheringTimeout(wait))?;
+        }
+        let sdp = pc
+            .local_description()
+            .await
+            .map(|d| d.sdp)
+            .ok_or(PeerError::WebRtc {
+                step: "local description",
+                reason: "none after gathering".into(),
+            })?;
+        Ok((
+            Self {
+                session_id,
+                pc,
+                estimate_bps,
+                state,
+                video,
+                audio: audio_counters,
+                tracks,
+                tasks: Vec::new(),
+                created: Instant::now(),
+            },
+            sdp,
+        ))
+    }
+
+    /// Applies the tower's answer and starts sending.
+    pub async fn accept_answer(&mut self, sdp: String) -> Result<(), PeerError> {
+        let answer = RTCSessionDescription::answer(sdp).map_err(webrtc_err("parse answer"))?;
+        self.pc
+            .set_remote_description(answer)
+            .await
+            .map_err(webrtc_err("set remote description"))?;
+        // The negotiated payload types, per sender in track order.
+        let senders = self.pc.get_senders().await;
+        for (i, (track, rx, counters, is_video)) in self.tracks.drain(..).enumerate() {
+            let pt = match senders.get(i) {
+                Some(s) => s
+                    .get_parameters()
+                    .await
+                    .ok()
+                    .and_then(|p| p.rtp_parameters.codecs.first().map(|c| c.payload_type)),
+                None => None,
+            };
+            let Some(pt) = pt else {
+                debug!(track = i, "no negotiated codec: the tower did not accept this track");
+                continue;
+            };
+            self.tasks
+                .push(tokio::spawn(send_track(track, rx, counters, pt, is_video, self.state.clone())));
+        }
+        Ok(())
+    }
+
+    /// The congestion controller's current estimate, bit/s.
+    pub fn estimate_bps(&self) -> u64 {
+        self.estimate_bps.load(Ordering::Relaxed)
+    }
+
+    /// The connection state.
+    pub fn state(&self) -> RTCPeerConnectionState {
+        *self.state.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// Closes the connection.
+    pub async fn close(self) {
+        for t in &self.tasks {
+            t.abort();
+        }
+        if let Err(e) = self.pc.close().await {
+            debug!(error = %e, "closing the media peer connection");
+        }
+    }
+}
+
+/// Packetises every frame of one feed onto one track, starting at a keyframe.
+async fn send_track(
+    track: Arc<TrackLocalStaticSample>,
+    mut rx: broadcast::Receiver<Arc<EncodedFrame>>,
+    counters: Arc<TrackCounters>,
+    pt: u8,
+    is_video: bool,
+    state: Arc<Mutex<RTCPeerConnectionState>>,
+) {
+    let Some(ssrc) = track.ssrcs().await.first().copied() else {
+        return;
+    };
+    // Nothing can be protected before DTLS is up: wait for the connection.
+    while *state.lock().unwrap_or_else(|p| p.into_inner()) != RTCPeerConnectionState::Connected {
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+    // Frames queued while connecting are stale.
+    rx = rx.resubscribe();
+    let mut started = !is_video;
+    loop {
+        let frame = match rx.recv().await {
+            Ok(f) => f,
+            // Fell behind: the newest frames matter, the lost ones are gone.
+            Err(broadcast::error::RecvError::Lagged(n)) => {
+                debug!(skipped = n, "media track fell behind its feed");
+                continue;
+            }
+            Err(broadcast::error::RecvError::Closed) => return,
+        };
+        if !started && !frame.keyframe {
+            continue;
+        }
+        started = true;
+        let sample = Sample {
+            data: frame.data.clone(),
+            duration: frame.duration,
+            ..Sample::new(Instant::now())
+        };
+        match track.sample_writer(ssrc, pt).write_sample(&sample).await {
+            Ok(()) => {
+                counters.frames.fetch_add(1, Ordering::Relaxed);
+                counters.bytes.fetch_add(frame.data.len() as u64, Ordering::Relaxed);
+            }
+            Err(e) => debug!(error = %e, "write sample"),
+        }
+    }
+}
