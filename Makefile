@@ -4,7 +4,7 @@ SHELL := /bin/bash
 export CARGO_TARGET_DIR ?= /var/tmp/tandem-target
 CARGO ?= cargo
 
-.PHONY: deps demo test lint bench bench-latency bench-deadman bench-sim bench-can bench-planner experiment link
+.PHONY: deps demo test lint bench bench-latency bench-deadman bench-sim bench-can bench-planner bench-media experiment link
 
 deps:
 	@scripts/install-deps.sh
@@ -22,11 +22,17 @@ lint:
 	$(CARGO) fmt --all -- --check
 	$(CARGO) clippy --workspace --all-targets -- -D warnings
 
-bench: bench-latency bench-deadman bench-sim bench-can bench-planner
+bench: bench-latency bench-deadman bench-sim bench-can bench-planner bench-media
 
 bench-latency: deps
 	$(CARGO) build --release --bins
 	TANDEM_BIN_DIR=$(CARGO_TARGET_DIR)/release $(CARGO_TARGET_DIR)/release/tandem-bench latency --commands 5000
+
+# Glass-to-glass video latency on loopback, 1 and 3 cameras at 640x360@30,
+# with the vehicle's and tower's CPU use.
+bench-media: deps
+	$(CARGO) build --release --bins
+	TANDEM_BIN_DIR=$(CARGO_TARGET_DIR)/release $(CARGO_TARGET_DIR)/release/tandem-bench media --cameras 1,3 --seconds 30
 
 bench-deadman: deps
 	$(CARGO) build --release --bins

@@ -249,6 +249,17 @@ async fn the_tower_window_shows_the_camera_image_with_its_overlay() {
     assert!(colours.len() > 20, "screenshot {w}x{h} has only {} colours ({})", colours.len(), shot.display());
     // The overlay text is drawn in yellow, a colour the synthetic scene never uses.
     assert!(yellow > 200, "only {yellow} overlay pixels in {}", shot.display());
+    // And it is the vehicle's picture: the window (at the root's origin on a
+    // bare X server) carries the front camera's pixel code.
+    let (cw, ch) = (640usize, 360usize);
+    assert!(w >= cw && h >= ch, "screen {w}x{h}");
+    let mut window = Vec::with_capacity(cw * ch * 3);
+    for y in 0..ch {
+        window.extend_from_slice(&rgb[y * w * 3..y * w * 3 + cw * 3]);
+    }
+    let stamp = tandem_common::media::pixel_code::read_rgb(&window, cw, ch, cw * 3)
+        .unwrap_or_else(|e| panic!("no pixel code in the window ({e}): {}", shot.display()));
+    assert_eq!(stamp.camera, 0, "front camera");
 }
 
 /// Grabs the root window of `display` as RGB and saves it as PNG.

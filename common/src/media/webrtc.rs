@@ -84,6 +84,16 @@ pub fn media_engine(video: VideoCodec) -> Result<MediaEngine, webrtc::error::Err
     Ok(m)
 }
 
+/// Peer-connection settings both ends use: no mDNS. Candidates carry plain
+/// IP addresses (the vehicle and tower know each other's networks), and an
+/// mDNS socket needs a multicast route, which cellular modems and test
+/// namespaces often lack (the bind then fails with ENODEV).
+pub fn setting_engine() -> rtc::peer_connection::configuration::setting_engine::SettingEngine {
+    rtc::peer_connection::configuration::setting_engine::SettingEngineBuilder::new()
+        .with_multicast_dns_mode(rtc::ice::mdns::MulticastDnsMode::Disabled)
+        .build()
+}
+
 /// A media engine accepting every video codec Tandem sends, and Opus (the
 /// answering side: whatever the vehicle offers).
 pub fn receiving_media_engine() -> Result<MediaEngine, webrtc::error::Error> {

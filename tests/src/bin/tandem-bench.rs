@@ -2,6 +2,8 @@
 //! - `latency`: remote command latency, tower send → vehicle actuators.
 //! - `deadman`: time from the last command to SafeStop and to standstill
 //!   over repeated `kill -9` of the tower.
+//! - `media`: glass-to-glass video latency on loopback for 1 and 3 cameras,
+//!   with the vehicle's and the tower's CPU use.
 use anyhow::{anyhow, Context};
 use clap::{Parser, Subcommand};
 use hdrhistogram::Histogram;
@@ -31,6 +33,93 @@ enum Cmd {
         #[arg(long, default_value_t = 20)]
         kills: u32,
     },
+    /// Glass-to-glass latency and CPU use over loopback.
+    Media {
+        /// Camera counts to measure, one run each.
+        #[arg(long, value_delimiter = ',', default_value = "1,3")]
+        cameras: Vec<usize>,
+        /// Seconds of video per run (after set-up).
+        #[arg(long, default_value_t = 30.0)]
+        seconds: f64,
+    },
+}
+
+/// CPU time (user + system) of process `pid` so far, s.
+fn cpu_s(pid: u32) -> Option<f64> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // Fields after the command name (which may contain spaces) start after ')'.
+    let rest = stat.rsplit_once(')')?.1;
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let ticks: f64 = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
+    // SAFETY: sysconf has no preconditions.
+    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as f64;
+    Some(ticks / hz)
+}
+
+async fn media(cameras: Vec<usize>, seconds: f64) -> anyhow::Result<()> {
+    let names = ["front", "front-left", "front-right"];
+    println!("| cameras | frames decoded | decoded ratio | g2g p50 ms | p95 ms | max ms | fps per camera | vehicle CPU % | tower CPU % |");
+    println!("|---|---|---|---|---|---|---|---|---|");
+    for n in cameras {
+        let n = n.clamp(1, names.len());
+        let ep = Endpoints::new();
+        let logs = log_dir(&format!("bench-media-{n}"));
+        let list = names[..n].iter().map(|c| format!("\"{c}\"")).collect::<Vec<_>>().join(",");
+        let mut veh = spawn_vehicle(&ep, "veh-bm", &["--set", "media.bind_addrs=[\"127.0.0.1:0\"]"], &logs)?;
+        let client = Client::connect(&ep).await?;
+        client.wait_status("veh-bm", Duration::from_secs(20), |_| true).await?;
+        let report = logs.join("report");
+        let cams = format!("media.cameras=[{list}]");
+        let total = (seconds + 2.0).to_string();
+        let rep = report.display().to_string();
+        let mut tower = spawn_tower(
+            &ep,
+            "rct-bm",
+            &[
+                "--set", "media.enabled=true", "--set", "media.bind_addrs=[\"127.0.0.1:0\"]", "--set", &cams,
+                "--headless", "--media-report", &rep, "--duration-s", &total,
+            ],
+            &logs,
+        )?;
+        tower
+            .wait_for_log("video from every camera", Duration::from_secs(20))
+            .ok_or_else(|| anyhow!("no video: {}", tower.stderr()))?;
+        // CPU over the steady part only.
+        let (v0, t0) = (cpu_s(veh.pid()), cpu_s(tower.pid()));
+        let start = std::time::Instant::now();
+        let b = bar(seconds as u64, &format!("{n} camera(s)"));
+        while start.elapsed().as_secs_f64() < seconds - 0.5 {
+            tokio::time::sleep(Duration::from_secs(1)).await;
+            b.set_position(start.elapsed().as_secs());
+        }
+        let (v1, t1) = (cpu_s(veh.pid()), cpu_s(tower.pid()));
+        let wall = start.elapsed().as_secs_f64();
+        b.finish_and_clear();
+        tower.wait_exit(Duration::from_secs(30));
+        veh.terminate();
+        veh.wait_exit(Duration::from_secs(10));
+        let text = std::fs::read_to_string(report.join("media-report.json")).context("media report")?;
+        let r: serde_json::Value = serde_json::from_str(&text)?;
+        let cams = r["cameras"].as_array().cloned().unwrap_or_default();
+        let worst = |k: &str| cams.iter().map(|c| c[k].as_f64().unwrap_or(0.0)).fold(0.0, f64::max);
+        let decoded: u64 = cams.iter().map(|c| c["frames_decoded"].as_u64().unwrap_or(0)).sum();
+        let ratio = cams.iter().map(|c| c["decoded_ratio"].as_f64().unwrap_or(0.0)).fold(1.0, f64::min);
+        let fps = cams.iter().map(|c| c["fps_received"].as_f64().unwrap_or(0.0)).sum::<f64>() / cams.len().max(1) as f64;
+        let pct = |a: Option<f64>, b: Option<f64>| match (a, b) {
+            (Some(a), Some(b)) => format!("{:.0}", (b - a) / wall * 100.0),
+            _ => "n/a".into(),
+        };
+        println!(
+            "| {n} | {decoded} | {ratio:.3} | {:.1} | {:.1} | {:.1} | {fps:.1} | {} | {} |",
+            worst("latency_p50_ms"),
+            worst("latency_p95_ms"),
+            worst("latency_max_ms"),
+            pct(v0, v1),
+            pct(t0, t1)
+        );
+        eprintln!("report: {}", report.display());
+    }
+    Ok(())
 }
 
 fn bar(len: u64, msg: &str) -> ProgressBar {
@@ -180,5 +269,6 @@ fn main() -> anyhow::Result<()> {
     match Cli::parse().cmd {
         Cmd::Latency { commands } => rt.block_on(latency(commands)),
         Cmd::Deadman { kills } => rt.block_on(deadman(kills)),
+        Cmd::Media { cameras, seconds } => rt.block_on(media(cameras, seconds)),
     }
 }

@@ -56,7 +56,7 @@ fn description(codec: VideoCodec, pt: u8, o: &DecoderOptions) -> String {
     if o.window {
         d += &format!(
             " raw. ! queue max-size-buffers=2 leaky=downstream ! textoverlay name=overlay valignment=bottom \
-             halignment=left font-desc=\"{font}\" color={argb} ! videoconvert ! ximagesink sync=false",
+             halignment=left line-alignment=left font-desc=\"{font}\" color={argb} ! videoconvert ! ximagesink sync=false",
             font = o.overlay_font,
             argb = o.overlay_argb
         );

@@ -207,6 +207,7 @@ impl TowerPeer {
         let pc = PeerConnectionBuilder::new()
             .with_configuration(RTCConfigurationBuilder::new().build())
             .with_media_engine(engine)
+            .with_setting_engine(tandem_common::media::webrtc::setting_engine())
             .with_interceptor_registry(registry)
             .with_handler(Arc::new(events))
             .with_udp_addrs(cfg.bind_addrs.clone())

@@ -9,11 +9,13 @@
 //!   off-road.
 //! - [`CameraRenderer`]: a pinhole camera mounted on the vehicle. It
 //!   precomputes, per pixel, where the pixel's ray meets the ground in the
-//!   vehicle frame (pixels above the horizon get a sky gradient). A frame then
-//!   costs two multiply-adds and two table look-ups per pixel: the precomputed
-//!   ground points are moved by the ego pose into raster cells. Objects are
-//!   drawn on top as shaded prisms (boxes, and 12-sided cylinders and cones)
-//!   far to near (painter's algorithm), clipped at the near plane.
+//!   vehicle frame (pixels above the horizon get a sky gradient); pixels that
+//!   cover a long stretch of ground near the horizon get two or four sample
+//!   rays. A frame then costs two multiply-adds and three table look-ups per
+//!   sample: the precomputed ground points are moved by the ego pose into
+//!   raster cells. Objects are drawn on top as shaded prisms (boxes, and
+//!   12-sided cylinders and cones) far to near (painter's algorithm), clipped
+//!   at the near plane.
 //!
 //! Frames: the vehicle frame is the rear axle's (the ego pose), x forward,
 //! y left, z up. The camera looks along its yaw (positive left) and pitch
@@ -24,13 +26,14 @@
 //! media pipeline stamps a timestamp code over them. No colour of the scene
 //! is pure yellow (255, 255, 0): the tower draws its overlay in yellow.
 //!
-//! Known limits: flat ground; no anti-aliasing (distant dashes shimmer); the
-//! ego body is not drawn (the default mount sees the ground from 2.3 m ahead
-//! of the bumper... just past the bonnet); objects are ordered by the distance
-//! of their centres, so two long objects side by side can be drawn in the
-//! wrong order; shadows are a dark patch under each object, not cast by the
-//! sun; line types are inferred from the map's topology (the loaded map keeps
-//! no way tags), see [`GroundRaster`].
+//! Known limits: flat ground; anti-aliasing only along pixel columns near the
+//! horizon (object edges and far lines running towards the camera are
+//! point-sampled); the ego body is not drawn (the default mount's lowest ray
+//! meets the ground 3.8 m ahead of the rear axle, just past the bonnet);
+//! objects are ordered by the distance of their centres, so two long objects
+//! side by side can be drawn in the wrong order; shadows are a dark patch
+//! under each object, not cast by the sun; line types are inferred from the
+//! map's topology (the loaded map keeps no way tags), see [`GroundRaster`].
 use crate::sim::actors::{ActorClass, ObjectTruth};
 use crate::sim::collision::Footprint;
 use std::collections::{HashMap, HashSet};
@@ -692,8 +695,13 @@ const MAX_GROUND_RANGE_M: f64 = 300.0;
 const FOG_DISTANCE_M: f64 = 150.0;
 /// Fog weights are in 1/256.
 const FOG_ONE: u16 = 256;
-/// Marks a pixel whose ray misses the ground (sky or haze).
-const BACKGROUND: u16 = u16::MAX;
+/// Ground length a pixel may cover along its column before it gets 2 sample
+/// rays (4 beyond twice this), metres. Near the horizon one row spans metres
+/// of road; one sample per pixel there turns curves into staircases and makes
+/// dashes flicker (which also costs video bitrate).
+const SUPERSAMPLE_FOOTPRINT_M: f64 = 0.5;
+/// Most sample rays per pixel.
+const MAX_SAMPLES: usize = 4;
 /// Near clipping plane, metres in front of the lens.
 const NEAR_PLANE_M: f64 = 0.05;
 /// Direction towards the sun in the map frame (azimuth 225°, elevation 45°).
@@ -809,13 +817,22 @@ fn lit(colour: Rgb, brightness: f64, fog: u16) -> Rgb {
 // Renderer
 // ---------------------------------------------------------------------------
 
-/// Where one pixel's ray meets the ground, in the vehicle frame.
+/// Where one sample ray of a pixel meets the ground, in the vehicle frame.
 #[derive(Debug, Clone, Copy)]
-struct GroundRay {
+struct GroundSample {
     x_m: f32,
     y_m: f32,
-    /// Fog weight in 1/256, or [`BACKGROUND`].
+    /// Fog weight in 1/256.
     fog: u16,
+}
+
+/// The ground samples of one pixel: the next `hits` of the renderer's
+/// `samples` (stored pixel after pixel), out of `total` sample rays (the
+/// others miss the ground and show the pixel's background colour).
+#[derive(Debug, Clone, Copy)]
+struct PixelSamples {
+    hits: u8,
+    total: u8,
 }
 
 type V3 = [f64; 3];
@@ -865,8 +882,9 @@ pub struct CameraRenderer {
     forward: V3,
     right: V3,
     up: V3,
-    rays: Vec<GroundRay>,
-    /// Sky or haze colour of pixels whose ray misses the ground.
+    pixels: Vec<PixelSamples>,
+    samples: Vec<GroundSample>,
+    /// Sky or haze colour seen by the pixel's rays that miss the ground.
     background: Vec<Rgb>,
     /// Ground colour per `class << 5 | shade`.
     palette: Vec<Rgb>,
@@ -885,33 +903,54 @@ impl CameraRenderer {
         let up = cross(right, forward);
         let mount = [params.x_m, params.y_m, params.z_m];
 
-        let mut rays = Vec::with_capacity(width * height);
+        // The ray through image point (u, v) (pixels, y down) and where it
+        // meets the ground within range: (x, y, distance) in metres.
+        let ray = |u: f64, v: f64| -> V3 {
+            let (a, b) = ((u - 0.5 * width as f64) / focal_px, (v - 0.5 * height as f64) / focal_px);
+            std::array::from_fn(|k| forward[k] + a * right[k] - b * up[k])
+        };
+        let ground = |d: V3| -> Option<(f64, f64, f64)> {
+            let t = -mount[2] / d[2];
+            let distance = t * dot(d, d).sqrt();
+            (d[2] < 0.0 && distance <= MAX_GROUND_RANGE_M).then(|| (mount[0] + t * d[0], mount[1] + t * d[1], distance))
+        };
+        let mut pixels = Vec::with_capacity(width * height);
+        let mut samples = Vec::with_capacity(width * height);
         let mut background = Vec::with_capacity(width * height);
         for j in 0..height {
-            let b = (j as f64 + 0.5 - 0.5 * height as f64) / focal_px;
             for i in 0..width {
-                let a = (i as f64 + 0.5 - 0.5 * width as f64) / focal_px;
-                let d: V3 = std::array::from_fn(|k| forward[k] + a * right[k] - b * up[k]);
-                let norm = dot(d, d).sqrt();
-                let t = if d[2] < 0.0 { -mount[2] / d[2] } else { f64::INFINITY };
-                let distance = t * norm;
-                if distance <= MAX_GROUND_RANGE_M {
-                    rays.push(GroundRay {
-                        x_m: (mount[0] + t * d[0]) as f32,
-                        y_m: (mount[1] + t * d[1]) as f32,
-                        fog: fog_weight(distance),
-                    });
-                    background.push(HAZE);
+                let u = i as f64 + 0.5;
+                let centre = ray(u, j as f64 + 0.5);
+                let elevation_deg = (centre[2] / dot(centre, centre).sqrt()).asin().to_degrees().max(0.0);
+                let t = (elevation_deg / SKY_GRADIENT_DEG).min(1.0).sqrt();
+                background.push(if ground(centre).is_some() { HAZE } else { mix(HAZE, ZENITH, t) });
+                // Ground length the pixel covers along its column.
+                let footprint_m = match (ground(ray(u, j as f64)), ground(ray(u, j as f64 + 1.0))) {
+                    (Some(a), Some(b)) => (a.0 - b.0).hypot(a.1 - b.1),
+                    _ => f64::INFINITY,
+                };
+                let total = if footprint_m > 2.0 * SUPERSAMPLE_FOOTPRINT_M {
+                    MAX_SAMPLES
+                } else if footprint_m > SUPERSAMPLE_FOOTPRINT_M {
+                    2
                 } else {
-                    let elevation_deg = (d[2] / norm).asin().to_degrees().max(0.0);
-                    let t = (elevation_deg / SKY_GRADIENT_DEG).min(1.0).sqrt();
-                    rays.push(GroundRay {
-                        x_m: 0.0,
-                        y_m: 0.0,
-                        fog: BACKGROUND,
-                    });
-                    background.push(mix(HAZE, ZENITH, t));
+                    1
+                };
+                let before = samples.len();
+                for s in 0..total {
+                    let v = j as f64 + (s as f64 + 0.5) / total as f64;
+                    if let Some((x, y, distance)) = ground(ray(u, v)) {
+                        samples.push(GroundSample {
+                            x_m: x as f32,
+                            y_m: y as f32,
+                            fog: fog_weight(distance),
+                        });
+                    }
                 }
+                pixels.push(PixelSamples {
+                    hits: (samples.len() - before) as u8,
+                    total: total as u8,
+                });
             }
         }
 
@@ -932,7 +971,8 @@ impl CameraRenderer {
             forward,
             right,
             up,
-            rays,
+            pixels,
+            samples,
             background,
             palette,
         })
@@ -981,13 +1021,9 @@ impl CameraRenderer {
         let mask = TEXTURE_TILE_CELLS as i32 - 1;
         let shift = TEXTURE_TILE_CELLS.trailing_zeros();
         let haze = HAZE.map(u32::from);
-        for ((px, ray), bg) in out.chunks_exact_mut(3).zip(&self.rays).zip(&self.background) {
-            if ray.fog == BACKGROUND {
-                px.copy_from_slice(bg);
-                continue;
-            }
-            let cx = a00 * ray.x_m + a01 * ray.y_m + b0;
-            let cy = a10 * ray.x_m + a11 * ray.y_m + b1;
+        let colour = |s: &GroundSample| -> [u32; 3] {
+            let cx = a00 * s.x_m + a01 * s.y_m + b0;
+            let cy = a10 * s.x_m + a11 * s.y_m + b1;
             // Truncation, not floor: negative coordinates are outside anyway,
             // and the texture only needs to be continuous, not exact, there.
             let (ix, iy) = (cx as i32, cy as i32);
@@ -998,11 +1034,33 @@ impl CameraRenderer {
             };
             let shade = raster.texture[(((iy & mask) as usize) << shift) | (ix & mask) as usize];
             let base = self.palette[usize::from(class) << 5 | usize::from(shade)];
-            let w = u32::from(ray.fog);
+            let w = u32::from(s.fog);
             let k = u32::from(FOG_ONE) - w;
-            for ch in 0..3 {
-                px[ch] = ((u32::from(base[ch]) * k + haze[ch] * w) >> 8) as u8;
+            std::array::from_fn(|ch| (u32::from(base[ch]) * k + haze[ch] * w) >> 8)
+        };
+        // Samples are stored pixel after pixel: walk them alongside the pixels.
+        let mut samples = self.samples.iter();
+        for ((px, p), bg) in out.chunks_exact_mut(3).zip(&self.pixels).zip(&self.background) {
+            if p.total == 1 {
+                match (p.hits == 1).then(|| samples.next()).flatten() {
+                    Some(s) => {
+                        let c = colour(s);
+                        px.copy_from_slice(&[c[0] as u8, c[1] as u8, c[2] as u8]);
+                    }
+                    None => px.copy_from_slice(bg),
+                }
+                continue;
             }
+            let misses = u32::from(p.total - p.hits);
+            let mut sum: [u32; 3] = std::array::from_fn(|ch| u32::from(bg[ch]) * misses);
+            for s in samples.by_ref().take(usize::from(p.hits)) {
+                let c = colour(s);
+                for ch in 0..3 {
+                    sum[ch] += c[ch];
+                }
+            }
+            let total = u32::from(p.total);
+            px.copy_from_slice(&[(sum[0] / total) as u8, (sum[1] / total) as u8, (sum[2] / total) as u8]);
         }
     }
 
@@ -1586,6 +1644,15 @@ mod tests {
         }
         let per_frame_ms = start.elapsed().as_secs_f64() * 1e3 / f64::from(frames * cams.len() as u32);
         println!("camera render: {per_frame_ms:.2} ms per 640×360 frame with 20 objects");
+        let start = std::time::Instant::now();
+        for _ in 0..frames {
+            for c in &cams {
+                c.render(&raster, Pose2::default(), &[], &mut out).unwrap();
+            }
+        }
+        let ms = start.elapsed().as_secs_f64() * 1e3 / f64::from(frames * cams.len() as u32);
+        let ratio: Vec<f64> = cams.iter().map(|c| c.samples.len() as f64 / c.pixels.len() as f64).collect();
+        println!("TMP ground only: {ms:.2} ms; samples per pixel {ratio:?}");
     }
 }
 
