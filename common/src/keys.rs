@@ -179,11 +179,17 @@ mod tests {
         assert_eq!(diag("car1").key, "tandem/v/car1/diag");
         assert_eq!(status("car1").key, "tandem/v/car1/status");
         assert_eq!(all_vehicles_alive(), "tandem/v/*/alive");
-        assert_eq!(media_to_vehicle("car1", "rct").key, "tandem/v/car1/media/rct/to_vehicle");
+        assert_eq!(
+            media_to_vehicle("car1", "rct").key,
+            "tandem/v/car1/media/rct/to_vehicle"
+        );
         assert_eq!(media_to_tower("car1", "rct").key, "tandem/v/car1/media/rct/to_tower");
         assert_eq!(media_stats("car1", "rct").key, "tandem/v/car1/media/rct/stats");
         assert_eq!(media_to_vehicle("car1", "rct").qos.name, "InteractiveLow");
-        assert_eq!(tower_id_from_media_key("tandem/v/car1/media/rct/to_vehicle"), Some("rct"));
+        assert_eq!(
+            tower_id_from_media_key("tandem/v/car1/media/rct/to_vehicle"),
+            Some("rct")
+        );
         assert_eq!(tower_id_from_media_key("tandem/v/car1/state"), None);
     }
 

@@ -18,7 +18,6 @@ pub struct Sample {
     pub mode: i32,
 }
 
-
 fn mode_colour(mode: i32) -> RGBColor {
     match Mode::try_from(mode).unwrap_or(Mode::Unspecified) {
         Mode::Autonomous => RGBColor(31, 119, 180),

@@ -11,8 +11,8 @@ use crate::media::{
     self,
     scene::{Scene, SceneFeed},
 };
-use crate::sim::sensors::camera::{GroundRaster, GroundRasterParams};
 use crate::planning::{Plan, Planner, Reference};
+use crate::sim::sensors::camera::{GroundRaster, GroundRasterParams};
 use crate::world::{World, WorldOptions};
 use anyhow::Context;
 use std::sync::{Arc, Mutex, MutexGuard};

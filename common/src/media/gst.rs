@@ -174,9 +174,14 @@ mod tests {
 
     #[test]
     fn unknown_elements_are_named_in_the_error() {
-        let err = Pipeline::parse("t", "videotestsrc ! no_such_element_xyz ! fakesink").err().unwrap();
+        let err = Pipeline::parse("t", "videotestsrc ! no_such_element_xyz ! fakesink")
+            .err()
+            .unwrap();
         assert!(err.to_string().contains("no_such_element_xyz"), "{err}");
-        assert_eq!(missing_elements(&["fakesink", "no_such_element_xyz"]), vec!["no_such_element_xyz"]);
+        assert_eq!(
+            missing_elements(&["fakesink", "no_such_element_xyz"]),
+            vec!["no_such_element_xyz"]
+        );
     }
 
     #[test]

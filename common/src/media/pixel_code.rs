@@ -3,8 +3,9 @@
 //!
 //! The code is two rows of [`BLOCKS_PER_ROW`] square blocks across the top of
 //! the frame, each block black (0) or white (1): 80 bits carrying the capture
-//! time (microseconds since the Unix epoch, modulo 2⁴⁸), a frame sequence
-//! number, the camera index and a CRC-8. Blocks are `width / 40` pixels wide
+//! time (microseconds since the Unix epoch, modulo 2⁴⁴, about 203 days), a
+//! frame sequence number, the camera index (0–15) and a CRC-16, so a picture
+//! mangled by loss is almost never misread as a valid stamp (1 in 65 536). Blocks are `width / 40` pixels wide
 //! (16 px at 640), large enough that a starved H.264 or VP8 encoder keeps the
 //! centre of each block on the right side of mid-grey; the reader samples only
 //! the centre half of each block.
@@ -15,7 +16,9 @@ pub const BLOCKS_PER_ROW: usize = 40;
 /// Rows of blocks.
 pub const ROWS: usize = 2;
 const BITS: usize = BLOCKS_PER_ROW * ROWS;
-const TIME_BITS: u32 = 48;
+const TIME_BITS: u32 = 44;
+/// Cameras the code can name.
+pub const MAX_CAMERAS: usize = 16;
 /// Smallest block that survives encoding at the bitrate floor.
 const MIN_BLOCK_PX: usize = 4;
 /// Limited-range video black and white: what a decoder returns for the code.
@@ -25,17 +28,17 @@ const WHITE: u8 = 235;
 /// What one frame carries.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct PixelStamp {
-    /// Capture time, microseconds since the Unix epoch (only the low 48 bits
+    /// Capture time, microseconds since the Unix epoch (only the low 44 bits
     /// travel; [`PixelStamp::capture_us_near`] restores the rest).
     pub capture_us: u64,
     /// Frame sequence number of this camera, wrapping.
     pub seq: u16,
-    /// Camera index within the vehicle's rig.
+    /// Camera index within the vehicle's rig (0–15; higher bits are dropped).
     pub camera: u8,
 }
 
 impl PixelStamp {
-    /// The full capture time closest to `now_us` whose low 48 bits are those
+    /// The full capture time closest to `now_us` whose low 44 bits are those
     /// that were read.
     pub fn capture_us_near(&self, now_us: u64) -> u64 {
         let m = 1u64 << TIME_BITS;
@@ -106,25 +109,30 @@ fn check(len: usize, width: usize, height: usize, stride: usize) -> Result<usize
     Ok(b)
 }
 
-/// CRC-8 (polynomial 0x07), over the payload bytes.
-fn crc8(bytes: &[u8]) -> u8 {
-    let mut crc = 0u8;
+/// CRC-16/CCITT-FALSE (polynomial 0x1021, initial 0xFFFF) over the payload bytes.
+fn crc16(bytes: &[u8]) -> u16 {
+    let mut crc = 0xFFFFu16;
     for &b in bytes {
-        crc ^= b;
+        crc ^= u16::from(b) << 8;
         for _ in 0..8 {
-            crc = if crc & 0x80 != 0 { (crc << 1) ^ 0x07 } else { crc << 1 };
+            crc = if crc & 0x8000 != 0 {
+                (crc << 1) ^ 0x1021
+            } else {
+                crc << 1
+            };
         }
     }
     crc
 }
 
+/// 64 payload bits: time (44) | seq (16) | camera (4); then the CRC-16.
 fn payload(stamp: &PixelStamp) -> [u8; BITS / 8] {
     let mut p = [0u8; BITS / 8];
     let t = stamp.capture_us & ((1u64 << TIME_BITS) - 1);
-    p[..6].copy_from_slice(&t.to_be_bytes()[2..]);
-    p[6..8].copy_from_slice(&stamp.seq.to_be_bytes());
-    p[8] = stamp.camera;
-    p[9] = crc8(&p[..9]);
+    let word = (t << 20) | (u64::from(stamp.seq) << 4) | u64::from(stamp.camera & 0x0F);
+    p[..8].copy_from_slice(&word.to_be_bytes());
+    let crc = crc16(&p[..8]);
+    p[8..].copy_from_slice(&crc.to_be_bytes());
     p
 }
 
@@ -171,15 +179,16 @@ pub fn read_rgb(frame: &[u8], width: usize, height: usize, stride: usize) -> Res
             p[bit / 8] |= 0x80 >> (bit % 8);
         }
     }
-    if crc8(&p[..9]) != p[9] {
+    if crc16(&p[..8]).to_be_bytes() != [p[8], p[9]] {
         return Err(PixelCodeError::Checksum);
     }
-    let mut t = [0u8; 8];
-    t[2..].copy_from_slice(&p[..6]);
+    let mut w = [0u8; 8];
+    w.copy_from_slice(&p[..8]);
+    let word = u64::from_be_bytes(w);
     Ok(PixelStamp {
-        capture_us: u64::from_be_bytes(t),
-        seq: u16::from_be_bytes([p[6], p[7]]),
-        camera: p[8],
+        capture_us: word >> 20,
+        seq: ((word >> 4) & 0xFFFF) as u16,
+        camera: (word & 0x0F) as u8,
     })
 }
 
@@ -248,7 +257,7 @@ mod tests {
     #[test]
     fn garbage_and_bad_sizes_are_errors() {
         let f = frame(640, 360, 200);
-        // All-white blocks: payload 0xff.., crc8 of nine 0xff is not 0xff.
+        // All-white blocks: payload 0xff.., whose CRC-16 is not 0xffff.
         assert_eq!(read_rgb(&f, 640, 360, 640 * 3), Err(PixelCodeError::Checksum));
         assert!(matches!(
             read_rgb(&f, 100, 360, 300),
@@ -261,14 +270,14 @@ mod tests {
     }
 
     #[test]
-    fn wrap_of_48_bits_is_undone() {
-        let m = 1u64 << 48;
+    fn wrap_of_44_bits_is_undone() {
+        let m = 1u64 << 44;
         let s = PixelStamp {
             capture_us: m - 10,
             seq: 0,
             camera: 0,
         };
-        // Read just after the receiver's clock wrapped past a 2^48 boundary.
+        // Read just after the receiver's clock wrapped past a 2^44 boundary.
         assert_eq!(s.capture_us_near(3 * m + 5), 3 * m - 10);
     }
 }

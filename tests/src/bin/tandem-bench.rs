@@ -64,7 +64,11 @@ async fn media(cameras: Vec<usize>, seconds: f64) -> anyhow::Result<()> {
         let n = n.clamp(1, names.len());
         let ep = Endpoints::new();
         let logs = log_dir(&format!("bench-media-{n}"));
-        let list = names[..n].iter().map(|c| format!("\"{c}\"")).collect::<Vec<_>>().join(",");
+        let list = names[..n]
+            .iter()
+            .map(|c| format!("\"{c}\""))
+            .collect::<Vec<_>>()
+            .join(",");
         let mut veh = spawn_vehicle(&ep, "veh-bm", &["--set", "media.bind_addrs=[\"127.0.0.1:0\"]"], &logs)?;
         let client = Client::connect(&ep).await?;
         client.wait_status("veh-bm", Duration::from_secs(20), |_| true).await?;
@@ -76,8 +80,17 @@ async fn media(cameras: Vec<usize>, seconds: f64) -> anyhow::Result<()> {
             &ep,
             "rct-bm",
             &[
-                "--set", "media.enabled=true", "--set", "media.bind_addrs=[\"127.0.0.1:0\"]", "--set", &cams,
-                "--headless", "--media-report", &rep, "--duration-s", &total,
+                "--set",
+                "media.enabled=true",
+                "--set",
+                "media.bind_addrs=[\"127.0.0.1:0\"]",
+                "--set",
+                &cams,
+                "--headless",
+                "--media-report",
+                &rep,
+                "--duration-s",
+                &total,
             ],
             &logs,
         )?;
@@ -103,8 +116,15 @@ async fn media(cameras: Vec<usize>, seconds: f64) -> anyhow::Result<()> {
         let cams = r["cameras"].as_array().cloned().unwrap_or_default();
         let worst = |k: &str| cams.iter().map(|c| c[k].as_f64().unwrap_or(0.0)).fold(0.0, f64::max);
         let decoded: u64 = cams.iter().map(|c| c["frames_decoded"].as_u64().unwrap_or(0)).sum();
-        let ratio = cams.iter().map(|c| c["decoded_ratio"].as_f64().unwrap_or(0.0)).fold(1.0, f64::min);
-        let fps = cams.iter().map(|c| c["fps_received"].as_f64().unwrap_or(0.0)).sum::<f64>() / cams.len().max(1) as f64;
+        let ratio = cams
+            .iter()
+            .map(|c| c["decoded_ratio"].as_f64().unwrap_or(0.0))
+            .fold(1.0, f64::min);
+        let fps = cams
+            .iter()
+            .map(|c| c["fps_received"].as_f64().unwrap_or(0.0))
+            .sum::<f64>()
+            / cams.len().max(1) as f64;
         let pct = |a: Option<f64>, b: Option<f64>| match (a, b) {
             (Some(a), Some(b)) => format!("{:.0}", (b - a) / wall * 100.0),
             _ => "n/a".into(),

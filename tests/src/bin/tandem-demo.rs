@@ -30,11 +30,32 @@ async fn demo() -> anyhow::Result<()> {
     );
     println!("story: autonomous start → tower takes control after {ACQUIRE_AFTER_S} s → virtual operator drives {RELEASE_AFTER_S} s → back to autonomy → goal");
     println!("logs: {}\n", logs.display());
-    let mut veh = spawn_vehicle(&ep, "veh-1", &["--exit-at-goal"], &logs)?;
+    let mut veh = spawn_vehicle(
+        &ep,
+        "veh-1",
+        &["--exit-at-goal", "--set", "media.bind_addrs=[\"127.0.0.1:0\"]"],
+        &logs,
+    )?;
+    // The three cameras and the cabin audio go to the tower too: windows
+    // when a display exists, otherwise decoded and measured only.
+    let media_dir = repo_root().join("reports/demo-media");
+    let media_dir_arg = media_dir.display().to_string();
+    let headless = std::env::var_os("DISPLAY").is_none();
     let mut tower = spawn_tower(
         &ep,
         "rct-1",
         &[
+            "--set",
+            "media.enabled=true",
+            "--set",
+            "media.bind_addrs=[\"127.0.0.1:0\"]",
+            "--media-report",
+            &media_dir_arg,
+            if headless {
+                "--headless"
+            } else {
+                "--set=media.display=\"auto\""
+            },
             "--vehicle",
             "veh-1",
             "--input",
@@ -144,6 +165,20 @@ async fn demo() -> anyhow::Result<()> {
         "discovery            {:.0} ms after the tower started",
         t["discovery_ms"].as_f64().unwrap_or(0.0)
     );
+    if let Some(cams) = t["media"]["cameras"].as_array() {
+        for c in cams {
+            println!(
+                "video {:<12} {} frames, {:.1} fps, glass-to-glass p50 {:.1} ms p95 {:.1} ms, {:.0} kbit/s",
+                c["name"].as_str().unwrap_or_default(),
+                c["frames_decoded"],
+                c["fps_received"].as_f64().unwrap_or(0.0),
+                c["latency_p50_ms"].as_f64().unwrap_or(0.0),
+                c["latency_p95_ms"].as_f64().unwrap_or(0.0),
+                c["mean_kbps"].as_f64().unwrap_or(0.0)
+            );
+        }
+        println!("media report         {}", media_dir.join("media-report.md").display());
+    }
     let map = LaneletMap::load(&repo_root().join("config/maps/tandem_test_track.osm"), None)?;
     let bounds: Vec<Vec<Vec2>> = map
         .lanelets

@@ -174,10 +174,15 @@ impl MediaClient {
     /// Says goodbye to the vehicle, finalises recordings and writes the report.
     pub async fn stop(mut self) -> MediaReport {
         self.stop.store(true, Ordering::Relaxed);
-        if tokio::time::timeout(Duration::from_secs(3), &mut self.done).await.is_err() {
+        if tokio::time::timeout(Duration::from_secs(3), &mut self.done)
+            .await
+            .is_err()
+        {
             self.task.abort();
         }
-        let decoders: Vec<_> = std::mem::take(&mut *lock(&self.shared.decoders)).into_values().collect();
+        let decoders: Vec<_> = std::mem::take(&mut *lock(&self.shared.decoders))
+            .into_values()
+            .collect();
         for d in decoders {
             d.finish(Duration::from_millis(500));
         }
@@ -381,7 +386,8 @@ impl Client {
             .build()
             .await?;
         let pc: Arc<dyn PeerConnection> = Arc::new(pc);
-        pc.set_remote_description(RTCSessionDescription::offer(offer_sdp)?).await?;
+        pc.set_remote_description(RTCSessionDescription::offer(offer_sdp)?)
+            .await?;
         let answer = pc.create_answer(None).await?;
         pc.set_local_description(answer).await?;
         if !*gathered.borrow() {

@@ -57,7 +57,7 @@ impl MediaConfig {
         if !(self.stall_timeout_s > 0.0 && self.stall_timeout_s <= 60.0) {
             return f("stall_timeout_s", "must be in (0, 60] s");
         }
-        if !(self.report_interval_s > 0.0) {
+        if self.report_interval_s.is_nan() || self.report_interval_s <= 0.0 {
             return f("report_interval_s", "must be positive");
         }
         for c in &self.cameras {

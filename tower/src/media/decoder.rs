@@ -85,7 +85,11 @@ impl CameraDecoder {
         }
         let pipeline = Pipeline::parse(&format!("camera {name} decoder"), &description(codec, pt, o))?;
         let src = pipeline.app_src("src")?;
-        let overlay = if o.window { Some(pipeline.element("overlay")?) } else { None };
+        let overlay = if o.window {
+            Some(pipeline.element("overlay")?)
+        } else {
+            None
+        };
         pipeline.app_sink("measure")?.set_callbacks(
             gstreamer_app::AppSinkCallbacks::builder()
                 .new_sample(move |s| {

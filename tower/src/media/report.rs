@@ -183,7 +183,11 @@ impl CameraMeter {
             },
             frames_sent_by_vehicle: self.sent_at_stats.map(|s| s.0).unwrap_or(0),
             frames_decoded_at_vehicle_stats: self.sent_at_stats.map(|s| s.1).unwrap_or(0),
-            fps_received: if active > 0.0 { self.decoded as f64 / active } else { 0.0 },
+            fps_received: if active > 0.0 {
+                self.decoded as f64 / active
+            } else {
+                0.0
+            },
             latency_p50_ms: self.latency.quantile_ms(0.5),
             latency_p95_ms: self.latency.quantile_ms(0.95),
             latency_max_ms: self.latency.max_ms(),
@@ -320,7 +324,12 @@ impl MediaReport {
             .flat_map(|c| c.timeline.iter().map(|s| s.kbps.max(s.estimate_kbps)))
             .fold(100.0f64, f64::max)
             * 1.1;
-        let colours = [RGBColor(31, 119, 180), RGBColor(255, 127, 14), RGBColor(44, 160, 44), RGBColor(214, 39, 40)];
+        let colours = [
+            RGBColor(31, 119, 180),
+            RGBColor(255, 127, 14),
+            RGBColor(44, 160, 44),
+            RGBColor(214, 39, 40),
+        ];
         let mut lat = ChartBuilder::on(&top)
             .caption("glass-to-glass latency, median per second", ("sans-serif", 18))
             .margin(10)
@@ -331,15 +340,24 @@ impl MediaReport {
         for (i, c) in self.cameras.iter().enumerate() {
             let col = colours[i % colours.len()];
             lat.draw_series(LineSeries::new(
-                c.timeline.iter().filter(|s| s.frames > 0).map(|s| (s.t_s, s.latency_p50_ms)),
+                c.timeline
+                    .iter()
+                    .filter(|s| s.frames > 0)
+                    .map(|s| (s.t_s, s.latency_p50_ms)),
                 col.stroke_width(2),
             ))?
             .label(c.name.clone())
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], col));
         }
-        lat.configure_series_labels().background_style(WHITE).border_style(BLACK).draw()?;
+        lat.configure_series_labels()
+            .background_style(WHITE)
+            .border_style(BLACK)
+            .draw()?;
         let mut br = ChartBuilder::on(&bottom)
-            .caption("received bitrate per camera; dashed: the vehicle's congestion estimate (all cameras)", ("sans-serif", 18))
+            .caption(
+                "received bitrate per camera; dashed: the vehicle's congestion estimate (all cameras)",
+                ("sans-serif", 18),
+            )
             .margin(10)
             .x_label_area_size(30)
             .y_label_area_size(50)
@@ -347,7 +365,10 @@ impl MediaReport {
         br.configure_mesh().x_desc("t [s]").y_desc("kbit/s").draw()?;
         for (i, c) in self.cameras.iter().enumerate() {
             let col = colours[i % colours.len()];
-            br.draw_series(LineSeries::new(c.timeline.iter().map(|s| (s.t_s, s.kbps)), col.stroke_width(2)))?;
+            br.draw_series(LineSeries::new(
+                c.timeline.iter().map(|s| (s.t_s, s.kbps)),
+                col.stroke_width(2),
+            ))?;
         }
         if let Some(c) = self.cameras.first() {
             br.draw_series(DashedLineSeries::new(
@@ -408,7 +429,9 @@ mod tests {
         let j: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(dir.join("media-report.json")).unwrap()).unwrap();
         assert_eq!(j["cameras"][0]["frames_decoded"], 30);
-        assert!(std::fs::read_to_string(dir.join("media-report.md")).unwrap().contains("| front | 30 |"));
+        assert!(std::fs::read_to_string(dir.join("media-report.md"))
+            .unwrap()
+            .contains("| front | 30 |"));
         assert!(std::fs::metadata(dir.join("media-latency.png")).unwrap().len() > 1000);
         let _ = std::fs::remove_dir_all(dir);
     }

@@ -55,6 +55,14 @@ pub struct BitrateConfig {
     pub step_up_factor: f64,
     /// Time the estimate must stay past a step threshold, s.
     pub step_hold_s: f64,
+    /// Share of the estimate the video encoders aim at: the pacer sends at
+    /// exactly the estimate, so audio, retransmissions and RTP/SRTP
+    /// overhead need the rest.
+    pub video_fraction: f64,
+    /// Most the sender may be ahead of the estimate before it skips frames
+    /// (and resumes at a fresh keyframe), ms of the estimate: bounds the
+    /// pacer's queue, so video is never seconds old.
+    pub max_backlog_ms: u32,
 }
 
 /// One camera.
@@ -146,13 +154,28 @@ impl MediaConfig {
         let f = |field: &str, msg: String| Err((format!("media.{field}"), msg));
         let b = &self.bitrate;
         if !(b.min_kbps > 0 && b.min_kbps <= b.start_kbps && b.start_kbps <= b.max_kbps) {
-            return f("bitrate.start_kbps", "needs 0 < min_kbps <= start_kbps <= max_kbps".into());
+            return f(
+                "bitrate.start_kbps",
+                "needs 0 < min_kbps <= start_kbps <= max_kbps".into(),
+            );
         }
         if !(b.camera_floor_kbps > 0 && b.camera_floor_kbps <= b.camera_max_kbps) {
-            return f("bitrate.camera_floor_kbps", "needs 0 < camera_floor_kbps <= camera_max_kbps".into());
+            return f(
+                "bitrate.camera_floor_kbps",
+                "needs 0 < camera_floor_kbps <= camera_max_kbps".into(),
+            );
+        }
+        if !(b.video_fraction > 0.0 && b.video_fraction <= 1.0) {
+            return f("bitrate.video_fraction", "must be in (0, 1]".into());
+        }
+        if !(50..=5000).contains(&b.max_backlog_ms) {
+            return f("bitrate.max_backlog_ms", "must be 50 to 5000 ms".into());
         }
         if b.step_up_factor < 1.0 || b.step_hold_s < 0.0 {
-            return f("bitrate.step_up_factor", "needs step_up_factor >= 1 and step_hold_s >= 0".into());
+            return f(
+                "bitrate.step_up_factor",
+                "needs step_up_factor >= 1 and step_hold_s >= 0".into(),
+            );
         }
         if !(self.keyframe_interval_s > 0.0 && self.keyframe_interval_s <= 60.0) {
             return f("keyframe_interval_s", "must be in (0, 60] s".into());
@@ -163,28 +186,46 @@ impl MediaConfig {
         if !(self.stats_hz > 0.0 && self.stats_hz <= 50.0) {
             return f("stats_hz", "must be in (0, 50] Hz".into());
         }
-        if self.cameras.len() > usize::from(u8::MAX) {
-            return f("cameras", "at most 255 cameras".into());
+        if self.cameras.len() > tandem_common::media::pixel_code::MAX_CAMERAS {
+            return f(
+                "cameras",
+                format!(
+                    "at most {} cameras (the pixel code's camera field)",
+                    tandem_common::media::pixel_code::MAX_CAMERAS
+                ),
+            );
         }
         for (i, c) in self.cameras.iter().enumerate() {
             if tandem_common::keys::validate_id(&c.name).is_err() {
-                return f(&format!("cameras[{i}].name"), format!("{:?} is not [A-Za-z0-9_-]{{1,64}}", c.name));
+                return f(
+                    &format!("cameras[{i}].name"),
+                    format!("{:?} is not [A-Za-z0-9_-]{{1,64}}", c.name),
+                );
             }
             if self.cameras[..i].iter().any(|o| o.name == c.name) {
                 return f(&format!("cameras[{i}].name"), format!("{:?} is used twice", c.name));
             }
             if !(160..=3840).contains(&c.width_px) || !(90..=2160).contains(&c.height_px) {
-                return f(&format!("cameras[{i}].width_px"), "size must be 160x90 to 3840x2160".into());
+                return f(
+                    &format!("cameras[{i}].width_px"),
+                    "size must be 160x90 to 3840x2160".into(),
+                );
             }
             if c.width_px % 4 != 0 || c.height_px % 4 != 0 {
-                return f(&format!("cameras[{i}].width_px"), "width and height must be multiples of 4 (the lowest step halves them)".into());
+                return f(
+                    &format!("cameras[{i}].width_px"),
+                    "width and height must be multiples of 4 (the lowest step halves them)".into(),
+                );
             }
             if !(1..=120).contains(&c.fps) {
                 return f(&format!("cameras[{i}].fps"), format!("{} is not in 1..=120", c.fps));
             }
         }
         if ![10, 20, 40, 60].contains(&self.audio.frame_ms) {
-            return f("audio.frame_ms", format!("{} is not 10, 20, 40 or 60", self.audio.frame_ms));
+            return f(
+                "audio.frame_ms",
+                format!("{} is not 10, 20, 40 or 60", self.audio.frame_ms),
+            );
         }
         if !(6..=510).contains(&self.audio.bitrate_kbps) {
             return f("audio.bitrate_kbps", "Opus takes 6 to 510 kbit/s".into());

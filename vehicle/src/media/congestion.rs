@@ -67,9 +67,14 @@ impl QualityLadder {
         f64::from(self.cfg.camera_floor_kbps) * 1000.0 / f64::from(1u32 << level)
     }
 
+    /// The video budget per camera, bit/s, out of the total estimate.
+    pub fn share_bps(&self, estimate_bps: f64, cameras: usize) -> f64 {
+        estimate_bps * self.cfg.video_fraction / cameras.max(1) as f64
+    }
+
     /// Updates with the total estimate `estimate_bps` for `cameras` cameras at time `t_s`.
     pub fn update(&mut self, t_s: f64, estimate_bps: f64, cameras: usize) -> EncoderTarget {
-        let share = estimate_bps / cameras.max(1) as f64;
+        let share = self.share_bps(estimate_bps, cameras);
         let down = self.level + 1 < LEVELS.len() && share < self.floor_bps(self.level);
         let up = self.level > 0 && share > self.cfg.step_up_factor * self.floor_bps(self.level - 1);
         match (down, up) {
@@ -87,7 +92,7 @@ impl QualityLadder {
             }
             _ => self.pending = None,
         }
-        let lo = f64::from(self.cfg.min_kbps) * 1000.0 / cameras.max(1) as f64;
+        let lo = self.share_bps(f64::from(self.cfg.min_kbps) * 1000.0, cameras);
         let hi = f64::from(self.cfg.camera_max_kbps) * 1000.0;
         EncoderTarget {
             bitrate_bps: share.clamp(lo.min(hi), hi) as u64,
@@ -109,14 +114,22 @@ mod tests {
             camera_max_kbps: 2500,
             step_up_factor: 1.5,
             step_hold_s: 1.0,
+            video_fraction: 0.75,
+            max_backlog_ms: 300,
         }
     }
 
     #[test]
     fn share_is_split_and_clamped() {
         let mut l = QualityLadder::new(cfg());
-        let t = l.update(0.0, 3_000_000.0, 3);
-        assert_eq!(t, EncoderTarget { bitrate_bps: 1_000_000, level: 0 });
+        let t = l.update(0.0, 4_000_000.0, 3);
+        assert_eq!(
+            t,
+            EncoderTarget {
+                bitrate_bps: 1_000_000,
+                level: 0
+            }
+        );
         assert_eq!(l.update(0.1, 30e6, 3).bitrate_bps, 2_500_000);
     }
 
@@ -124,28 +137,28 @@ mod tests {
     fn steps_down_after_the_hold_and_back_up_with_hysteresis() {
         let mut l = QualityLadder::new(cfg());
         // 3 cameras at 600 kbit/s total: 200 kbit/s each, below the 300 floor.
-        assert_eq!(l.update(0.0, 600e3, 3).level, 0);
-        assert_eq!(l.update(0.5, 600e3, 3).level, 0);
-        assert_eq!(l.update(1.0, 600e3, 3).level, 1);
+        assert_eq!(l.update(0.0, 800e3, 3).level, 0);
+        assert_eq!(l.update(0.5, 800e3, 3).level, 0);
+        assert_eq!(l.update(1.0, 800e3, 3).level, 1);
         // 200 > 150 (floor of level 1): stays.
-        assert_eq!(l.update(5.0, 600e3, 3).level, 1);
+        assert_eq!(l.update(5.0, 800e3, 3).level, 1);
         // 100 kbit/s each: below 150, held for 1 s: half resolution.
-        l.update(6.0, 300e3, 3);
-        assert_eq!(l.update(7.1, 300e3, 3).level, 2);
+        l.update(6.0, 400e3, 3);
+        assert_eq!(l.update(7.1, 400e3, 3).level, 2);
         // Recovers to 400 each (> 1.5 × 150): level 1 after the hold, not at once.
-        assert_eq!(l.update(8.0, 1.2e6, 3).level, 2);
-        assert_eq!(l.update(9.0, 1.2e6, 3).level, 1);
+        assert_eq!(l.update(8.0, 1.6e6, 3).level, 2);
+        assert_eq!(l.update(9.0, 1.6e6, 3).level, 1);
         // 400 is not > 1.5 × 300: stays at level 1.
-        assert_eq!(l.update(20.0, 1.2e6, 3).level, 1);
-        assert_eq!(l.update(21.0, 1.5e6, 3).level, 1);
-        assert_eq!(l.update(22.0, 1.5e6, 3).level, 0);
+        assert_eq!(l.update(20.0, 1.6e6, 3).level, 1);
+        assert_eq!(l.update(21.0, 2e6, 3).level, 1);
+        assert_eq!(l.update(22.0, 2e6, 3).level, 0);
     }
 
     #[test]
     fn a_flapping_estimate_does_not_step() {
         let mut l = QualityLadder::new(cfg());
         for i in 0..40 {
-            let e = if i % 2 == 0 { 600e3 } else { 1.2e6 };
+            let e = if i % 2 == 0 { 800e3 } else { 1.6e6 };
             assert_eq!(l.update(i as f64 * 0.3, e, 3).level, 0);
         }
     }

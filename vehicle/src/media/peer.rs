@@ -121,6 +121,8 @@ pub struct TrackCounters {
     pub frames: AtomicU64,
     /// Their bytes.
     pub bytes: AtomicU64,
+    /// Frames not sent: waiting for a keyframe, or over the budget.
+    pub skipped: AtomicU64,
 }
 
 /// One tower's peer connection.
@@ -134,10 +136,37 @@ pub struct TowerPeer {
     pub video: Vec<(String, Arc<TrackCounters>)>,
     /// Audio packets sent.
     pub audio: Arc<TrackCounters>,
-    tracks: Vec<(Arc<TrackLocalStaticSample>, broadcast::Receiver<Arc<EncodedFrame>>, Arc<TrackCounters>, bool)>,
+    tracks: Vec<PendingTrack>,
+    /// The backlog guard's budget per video track, from the estimate.
+    budget: Budget,
     tasks: Vec<tokio::task::JoinHandle<()>>,
     /// When the offer was made.
     pub created: Instant,
+}
+
+/// A track added to the offer, sending once the answer is in.
+struct PendingTrack {
+    track: Arc<TrackLocalStaticSample>,
+    sender: Arc<dyn webrtc::rtp_transceiver::RtpSender>,
+    rx: broadcast::Receiver<Arc<EncodedFrame>>,
+    counters: Arc<TrackCounters>,
+    /// Video: starts at a keyframe, and is held to the budget.
+    video: Option<Arc<FeedControl>>,
+}
+
+/// What the backlog guard of each video track needs to know.
+#[derive(Clone)]
+struct Budget {
+    estimate_bps: Arc<AtomicU64>,
+    video_fraction: f64,
+    video_tracks: usize,
+    max_backlog_s: f64,
+}
+
+impl Budget {
+    fn track_bps(&self) -> f64 {
+        self.estimate_bps.load(Ordering::Relaxed) as f64 * self.video_fraction / self.video_tracks.max(1) as f64
+    }
 }
 
 fn sample_track(
@@ -219,21 +248,41 @@ impl TowerPeer {
         let mut video = Vec::new();
         for f in &chosen {
             let t = sample_track(vid, &f.name, RtpCodecKind::Video, cfg.codec.parameters())?;
-            pc.add_track(t.clone() as Arc<dyn TrackLocal>)
+            let sender = pc
+                .add_track(t.clone() as Arc<dyn TrackLocal>)
                 .await
                 .map_err(webrtc_err("add video track"))?;
             let counters = Arc::new(TrackCounters::default());
             video.push((f.name.clone(), counters.clone()));
-            tracks.push((t, f.subscribe(), counters, true));
+            tracks.push(PendingTrack {
+                track: t,
+                sender,
+                rx: f.subscribe(),
+                counters,
+                video: Some(f.control.clone()),
+            });
         }
         let audio_counters = Arc::new(TrackCounters::default());
         if let Some(a) = audio {
             let t = sample_track(vid, "cabin", RtpCodecKind::Audio, opus_parameters())?;
-            pc.add_track(t.clone() as Arc<dyn TrackLocal>)
+            let sender = pc
+                .add_track(t.clone() as Arc<dyn TrackLocal>)
                 .await
                 .map_err(webrtc_err("add audio track"))?;
-            tracks.push((t, a.subscribe(), audio_counters.clone(), false));
+            tracks.push(PendingTrack {
+                track: t,
+                sender,
+                rx: a.subscribe(),
+                counters: audio_counters.clone(),
+                video: None,
+            });
         }
+        let budget = Budget {
+            estimate_bps: estimate_bps.clone(),
+            video_fraction: b.video_fraction,
+            video_tracks: chosen.len(),
+            max_backlog_s: f64::from(b.max_backlog_ms) / 1000.0,
+        };
         let offer = pc.create_offer(None).await.map_err(webrtc_err("create offer"))?;
         pc.set_local_description(offer)
             .await
@@ -245,14 +294,10 @@ impl TowerPeer {
                 .map_err(|_| PeerError::GatheringTimeout(wait))?
                 .map_err(|_| PeerError::GatheringTimeout(wait))?;
         }
-        let sdp = pc
-            .local_description()
-            .await
-            .map(|d| d.sdp)
-            .ok_or(PeerError::WebRtc {
-                step: "local description",
-                reason: "none after gathering".into(),
-            })?;
+        let sdp = pc.local_description().await.map(|d| d.sdp).ok_or(PeerError::WebRtc {
+            step: "local description",
+            reason: "none after gathering".into(),
+        })?;
         Ok((
             Self {
                 session_id,
@@ -262,6 +307,7 @@ impl TowerPeer {
                 video,
                 audio: audio_counters,
                 tracks,
+                budget,
                 tasks: Vec::new(),
                 created: Instant::now(),
             },
@@ -276,23 +322,20 @@ impl TowerPeer {
             .set_remote_description(answer)
             .await
             .map_err(webrtc_err("set remote description"))?;
-        // The negotiated payload types, per sender in track order.
-        let senders = self.pc.get_senders().await;
-        for (i, (track, rx, counters, is_video)) in self.tracks.drain(..).enumerate() {
-            let pt = match senders.get(i) {
-                Some(s) => s
-                    .get_parameters()
-                    .await
-                    .ok()
-                    .and_then(|p| p.rtp_parameters.codecs.first().map(|c| c.payload_type)),
-                None => None,
-            };
+        for t in self.tracks.drain(..) {
+            // The payload type the answer negotiated for this track's sender.
+            let pt = t
+                .sender
+                .get_parameters()
+                .await
+                .ok()
+                .and_then(|p| p.rtp_parameters.codecs.first().map(|c| c.payload_type));
             let Some(pt) = pt else {
-                debug!(track = i, "no negotiated codec: the tower did not accept this track");
+                debug!("no negotiated codec: the tower did not accept this track");
                 continue;
             };
             self.tasks
-                .push(tokio::spawn(send_track(track, rx, counters, pt, is_video, self.state.clone())));
+                .push(tokio::spawn(send_track(t, pt, self.state.clone(), self.budget.clone())));
         }
         Ok(())
     }
@@ -318,15 +361,20 @@ impl TowerPeer {
     }
 }
 
-/// Packetises every frame of one feed onto one track, starting at a keyframe.
-async fn send_track(
-    track: Arc<TrackLocalStaticSample>,
-    mut rx: broadcast::Receiver<Arc<EncodedFrame>>,
-    counters: Arc<TrackCounters>,
-    pt: u8,
-    is_video: bool,
-    state: Arc<Mutex<RTCPeerConnectionState>>,
-) {
+/// Packetises every frame of one feed onto one track, starting at a
+/// keyframe. Video is held to its share of the estimate: the pacer sends at
+/// the estimate and queues the rest, so a sender ahead of it by more than
+/// `max_backlog_s` skips frames until the next keyframe (asked for at once)
+/// instead of letting the queue, and the latency, grow.
+async fn send_track(t: PendingTrack, pt: u8, state: Arc<Mutex<RTCPeerConnectionState>>, budget: Budget) {
+    let PendingTrack {
+        track,
+        mut rx,
+        counters,
+        video,
+        ..
+    } = t;
+    let is_video = video.is_some();
     let Some(ssrc) = track.ssrcs().await.first().copied() else {
         return;
     };
@@ -337,6 +385,10 @@ async fn send_track(
     // Frames queued while connecting are stale.
     rx = rx.resubscribe();
     let mut started = !is_video;
+    // Bits sent ahead of the budget (negative: under it), and when last updated.
+    let mut ahead_bits = 0.0f64;
+    let mut last = Instant::now();
+    let mut last_key_request: Option<Instant> = None;
     loop {
         let frame = match rx.recv().await {
             Ok(f) => f,
@@ -347,10 +399,32 @@ async fn send_track(
             }
             Err(broadcast::error::RecvError::Closed) => return,
         };
+        if is_video {
+            let now = Instant::now();
+            let rate = budget.track_bps();
+            ahead_bits = (ahead_bits - rate * now.duration_since(last).as_secs_f64()).max(-rate * budget.max_backlog_s);
+            last = now;
+            if started && !frame.keyframe && ahead_bits > rate * budget.max_backlog_s {
+                // Skipping breaks the reference chain: resume at a keyframe.
+                started = false;
+                counters.skipped.fetch_add(1, Ordering::Relaxed);
+                if last_key_request.is_none_or(|t| t.elapsed() > Duration::from_millis(500)) {
+                    if let Some(c) = &video {
+                        c.request_keyframe();
+                    }
+                    last_key_request = Some(now);
+                }
+                continue;
+            }
+        }
         if !started && !frame.keyframe {
+            if is_video {
+                counters.skipped.fetch_add(1, Ordering::Relaxed);
+            }
             continue;
         }
         started = true;
+        ahead_bits += frame.data.len() as f64 * 8.0;
         let sample = Sample {
             data: frame.data.clone(),
             duration: frame.duration,

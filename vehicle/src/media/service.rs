@@ -126,7 +126,9 @@ pub async fn spawn(
         let _sub = sub;
         let mut tick = tokio::time::interval(CONTROL_PERIOD);
         tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-        let stats_every = ((1.0 / st.cfg.stats_hz) / CONTROL_PERIOD.as_secs_f64()).round().max(1.0) as u64;
+        let stats_every = ((1.0 / st.cfg.stats_hz) / CONTROL_PERIOD.as_secs_f64())
+            .round()
+            .max(1.0) as u64;
         let mut n = 0u64;
         loop {
             tokio::select! {
@@ -279,7 +281,13 @@ impl State {
         let start = u64::from(self.cfg.bitrate.start_kbps) * 1000 / n;
         let mut video = Vec::new();
         for i in 0..self.cfg.cameras.len() {
-            video.push(VideoFeed::start(&self.cfg, i, self.raster.clone(), self.scene.clone(), start)?);
+            video.push(VideoFeed::start(
+                &self.cfg,
+                i,
+                self.raster.clone(),
+                self.scene.clone(),
+                start,
+            )?);
         }
         let audio = if self.cfg.audio.enabled {
             Some(AudioFeed::start(&self.cfg, self.scene.clone())?)
@@ -303,8 +311,10 @@ impl State {
             .peers
             .iter()
             .filter(|(_, p)| {
-                matches!(p.state(), RTCPeerConnectionState::Failed | RTCPeerConnectionState::Closed)
-                    || (p.state() != RTCPeerConnectionState::Connected && p.created.elapsed() > SETUP_TIMEOUT)
+                matches!(
+                    p.state(),
+                    RTCPeerConnectionState::Failed | RTCPeerConnectionState::Closed
+                ) || (p.state() != RTCPeerConnectionState::Connected && p.created.elapsed() > SETUP_TIMEOUT)
             })
             .map(|(t, _)| t.clone())
             .collect();
@@ -354,7 +364,8 @@ impl State {
                             width_px: c.width_px.load(Ordering::Relaxed),
                             height_px: c.height_px.load(Ordering::Relaxed),
                             fps: f64::from(c.fps.load(Ordering::Relaxed)),
-                            frames_dropped: c.dropped.load(Ordering::Relaxed),
+                            frames_dropped: c.dropped.load(Ordering::Relaxed)
+                                + sent.as_ref().map(|s| s.skipped.load(Ordering::Relaxed)).unwrap_or(0),
                         }
                     })
                     .collect();

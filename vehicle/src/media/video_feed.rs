@@ -344,7 +344,11 @@ impl FeedThread {
             self.encoder.check()?;
             let mut frame = vec![0u8; stride * h];
             let captured = match &mut self.source {
-                Source::Synthetic { renderer, raster, scene } => {
+                Source::Synthetic {
+                    renderer,
+                    raster,
+                    scene,
+                } => {
                     let now = Instant::now();
                     if now < next {
                         std::thread::sleep(next - now);
@@ -385,7 +389,7 @@ impl FeedThread {
             n += 1;
             self.apply_control(&src);
             let level = LEVELS[self.level];
-            if n % u64::from(level.fps_divisor) != 0 {
+            if !n.is_multiple_of(u64::from(level.fps_divisor)) {
                 self.counters.dropped.fetch_add(1, Ordering::Relaxed);
                 continue;
             }

@@ -283,7 +283,10 @@ mod tests {
         let p = CabinAudioParams::default();
         let whole = block(&mut CabinAudio::new(p, 5), 8.0, 4800);
         let mut split = CabinAudio::new(p, 5);
-        let parts: Vec<i16> = [480, 1000, 7, 3313].iter().flat_map(|n| block(&mut split, 8.0, *n)).collect();
+        let parts: Vec<i16> = [480, 1000, 7, 3313]
+            .iter()
+            .flat_map(|n| block(&mut split, 8.0, *n))
+            .collect();
         assert_eq!(whole, parts);
 
         // Changing speed, engine only: the step across a block boundary is no
@@ -330,7 +333,10 @@ mod tests {
     fn cabin_audio_rejects_bad_params_and_odd_speeds() {
         let ok = CabinAudioParams::default();
         for bad in [
-            CabinAudioParams { sample_rate_hz: 0, ..ok },
+            CabinAudioParams {
+                sample_rate_hz: 0,
+                ..ok
+            },
             CabinAudioParams {
                 road_noise_cutoff_hz: 24_000.0,
                 ..ok

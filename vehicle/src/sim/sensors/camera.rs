@@ -45,7 +45,9 @@ use tandem_common::lanelet2::{Lanelet, LaneletMap};
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum CameraError {
     /// Width or height is zero or above [`MAX_IMAGE_SIDE_PX`].
-    #[error("camera {name}: image size {width_px}×{height_px} px must be between 1 and {MAX_IMAGE_SIDE_PX} on each side")]
+    #[error(
+        "camera {name}: image size {width_px}×{height_px} px must be between 1 and {MAX_IMAGE_SIDE_PX} on each side"
+    )]
     ImageSize {
         /// Camera name.
         name: String,
@@ -271,7 +273,10 @@ impl GroundRasterParams {
                 return Err(CameraError::Raster(format!("{name} = {v} must be positive")));
             }
         }
-        for (name, v) in [("margin_m", self.margin_m), ("edge_line_inset_m", self.edge_line_inset_m)] {
+        for (name, v) in [
+            ("margin_m", self.margin_m),
+            ("edge_line_inset_m", self.edge_line_inset_m),
+        ] {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(CameraError::Raster(format!("{name} = {v} must not be negative")));
             }
@@ -846,7 +851,11 @@ fn sub(a: V3, b: V3) -> V3 {
 }
 
 fn cross(a: V3, b: V3) -> V3 {
-    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
 }
 
 /// How a polygon is painted.
@@ -906,7 +915,10 @@ impl CameraRenderer {
         // The ray through image point (u, v) (pixels, y down) and where it
         // meets the ground within range: (x, y, distance) in metres.
         let ray = |u: f64, v: f64| -> V3 {
-            let (a, b) = ((u - 0.5 * width as f64) / focal_px, (v - 0.5 * height as f64) / focal_px);
+            let (a, b) = (
+                (u - 0.5 * width as f64) / focal_px,
+                (v - 0.5 * height as f64) / focal_px,
+            );
             std::array::from_fn(|k| forward[k] + a * right[k] - b * up[k])
         };
         let ground = |d: V3| -> Option<(f64, f64, f64)> {
@@ -923,7 +935,11 @@ impl CameraRenderer {
                 let centre = ray(u, j as f64 + 0.5);
                 let elevation_deg = (centre[2] / dot(centre, centre).sqrt()).asin().to_degrees().max(0.0);
                 let t = (elevation_deg / SKY_GRADIENT_DEG).min(1.0).sqrt();
-                background.push(if ground(centre).is_some() { HAZE } else { mix(HAZE, ZENITH, t) });
+                background.push(if ground(centre).is_some() {
+                    HAZE
+                } else {
+                    mix(HAZE, ZENITH, t)
+                });
                 // Ground length the pixel covers along its column.
                 let footprint_m = match (ground(ray(u, j as f64)), ground(ray(u, j as f64 + 1.0))) {
                     (Some(a), Some(b)) => (a.0 - b.0).hypot(a.1 - b.1),
@@ -1226,12 +1242,12 @@ impl CameraRenderer {
     /// Paints the pixels whose centres lie inside a convex polygon (pixel
     /// coordinates, y down), below the reserved rows.
     fn fill_convex(&self, pts: &[[f64; 2]], paint: Paint, out: &mut [u8]) {
-        let (vmin, vmax) = pts
-            .iter()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| (a.min(p[1]), b.max(p[1])));
+        let (vmin, vmax) = pts.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| {
+            (a.min(p[1]), b.max(p[1]))
+        });
         let first = (vmin - 0.5).ceil().max(self.reserved_rows as f64);
         let last = (vmax - 0.5).floor().min(self.height as f64 - 1.0);
-        if !(first <= last) {
+        if first.is_nan() || last.is_nan() || first > last {
             return;
         }
         for j in first as usize..=last as usize {
@@ -1248,7 +1264,7 @@ impl CameraRenderer {
             // Pixel centres in [xl, xr).
             let i0 = (xl - 0.5).ceil().max(0.0);
             let i1 = ((xr - 0.5).ceil() - 1.0).min(self.width as f64 - 1.0);
-            if !(i0 <= i1) {
+            if i0.is_nan() || i1.is_nan() || i0 > i1 {
                 continue;
             }
             let row = &mut out[3 * (j * self.width + i0 as usize)..3 * (j * self.width + i1 as usize + 1)];
@@ -1353,7 +1369,11 @@ mod tests {
         assert_eq!(r.class_at(Vec2::new(10.0, 1.75 + 0.15)), GroundClass::Kerb);
         assert_eq!(r.class_at(Vec2::new(10.0, -1.75 - 0.15)), GroundClass::Kerb);
         assert_eq!(r.class_at(Vec2::new(10.0, 5.0)), GroundClass::OffRoad);
-        assert_eq!(r.class_at(Vec2::new(-1e4, 0.0)), GroundClass::OffRoad, "outside the raster");
+        assert_eq!(
+            r.class_at(Vec2::new(-1e4, 0.0)),
+            GroundClass::OffRoad,
+            "outside the raster"
+        );
     }
 
     #[test]
@@ -1544,20 +1564,44 @@ mod tests {
     fn camera_rejects_bad_params_and_wrong_buffers() {
         let ok = CameraParams::front();
         let bad = [
-            CameraParams { width_px: 0, ..ok.clone() },
-            CameraParams { height_px: 0, ..ok.clone() },
-            CameraParams { hfov_deg: 1.0, ..ok.clone() },
-            CameraParams { hfov_deg: 170.0, ..ok.clone() },
-            CameraParams { hfov_deg: f64::NAN, ..ok.clone() },
+            CameraParams {
+                width_px: 0,
+                ..ok.clone()
+            },
+            CameraParams {
+                height_px: 0,
+                ..ok.clone()
+            },
+            CameraParams {
+                hfov_deg: 1.0,
+                ..ok.clone()
+            },
+            CameraParams {
+                hfov_deg: 170.0,
+                ..ok.clone()
+            },
+            CameraParams {
+                hfov_deg: f64::NAN,
+                ..ok.clone()
+            },
             CameraParams { z_m: 0.0, ..ok.clone() },
-            CameraParams { pitch_deg: 90.0, ..ok.clone() },
-            CameraParams { x_m: f64::INFINITY, ..ok.clone() },
+            CameraParams {
+                pitch_deg: 90.0,
+                ..ok.clone()
+            },
+            CameraParams {
+                x_m: f64::INFINITY,
+                ..ok.clone()
+            },
         ];
         for p in bad {
             assert!(CameraRenderer::new(&p).is_err(), "{p:?}");
         }
         assert!(matches!(
-            CameraRenderer::new(&CameraParams { width_px: 0, ..ok.clone() }),
+            CameraRenderer::new(&CameraParams {
+                width_px: 0,
+                ..ok.clone()
+            }),
             Err(CameraError::ImageSize { .. })
         ));
         let r = CameraRenderer::new(&ok).unwrap();
@@ -1609,7 +1653,12 @@ mod tests {
         let objects: Vec<ObjectTruth> = (0..20)
             .map(|i| ObjectTruth {
                 id: i,
-                class: [ActorClass::Pedestrian, ActorClass::Car, ActorClass::Cone, ActorClass::Cyclist][i as usize % 4],
+                class: [
+                    ActorClass::Pedestrian,
+                    ActorClass::Car,
+                    ActorClass::Cone,
+                    ActorClass::Cyclist,
+                ][i as usize % 4],
                 pose: Pose2 {
                     p: Vec2::new(10.0 + 4.0 * f64::from(i), 2.0 * f64::from(i % 3) - 2.0),
                     yaw: 0.1 * f64::from(i),
@@ -1631,63 +1680,27 @@ mod tests {
             .map(|p| CameraRenderer::new(p).unwrap())
             .collect();
         let mut out = vec![0; cams[0].frame_len()];
-        let frames = 100;
-        let start = std::time::Instant::now();
-        for f in 0..frames {
-            let ego = Pose2 {
-                p: Vec2::new(2.0 + 0.2 * f64::from(f), -1.75),
-                yaw: 0.0,
-            };
-            for c in &cams {
-                c.render(&raster, ego, &objects, &mut out).unwrap();
-            }
-        }
-        let per_frame_ms = start.elapsed().as_secs_f64() * 1e3 / f64::from(frames * cams.len() as u32);
-        println!("camera render: {per_frame_ms:.2} ms per 640×360 frame with 20 objects");
-        let start = std::time::Instant::now();
-        for _ in 0..frames {
-            for c in &cams {
-                c.render(&raster, Pose2::default(), &[], &mut out).unwrap();
-            }
-        }
-        let ms = start.elapsed().as_secs_f64() * 1e3 / f64::from(frames * cams.len() as u32);
-        let ratio: Vec<f64> = cams.iter().map(|c| c.samples.len() as f64 / c.pixels.len() as f64).collect();
-        println!("TMP ground only: {ms:.2} ms; samples per pixel {ratio:?}");
-    }
-}
-
-#[cfg(test)]
-mod dump_tmp {
-    use super::*;
-    use std::path::Path;
-    #[test]
-    #[ignore]
-    fn camera_dump_tmp() {
-        for (mapname, ego) in [
-            ("tandem_test_track.osm", Pose2 { p: Vec2::new(5.0, 0.0), yaw: 0.0 }),
-            ("tandem_test_track.osm", Pose2 { p: Vec2::new(45.0, 0.0), yaw: 0.0 }),
-            ("tandem_town.osm", Pose2 { p: Vec2::new(5.0, -1.75), yaw: 0.0 }),
-        ] {
-            let m = LaneletMap::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/maps").join(mapname), None).unwrap();
-            let raster = GroundRaster::from_map(&m, &GroundRasterParams::default()).unwrap();
-            let mk = |id, class, x: f64, y: f64, yaw, footprint, height_m| ObjectTruth { id, class, pose: Pose2 { p: Vec2::new(ego.p.x + x, ego.p.y + y), yaw }, velocity: Vec2::default(), footprint, height_m };
-            let objects = [
-                mk(1, ActorClass::Pedestrian, 9.0, 0.5, 0.0, Footprint::Disc { radius_m: 0.3 }, 1.75),
-                mk(2, ActorClass::Car, 18.0, -3.0, 0.2, Footprint::Box { half_length_m: 2.25, half_width_m: 0.9 }, 1.5),
-                mk(3, ActorClass::Cone, 7.0, 1.2, 0.0, Footprint::Disc { radius_m: 0.2 }, 0.75),
-                mk(4, ActorClass::Barrier, 14.0, 1.5, 0.0, Footprint::Box { half_length_m: 0.1, half_width_m: 0.8 }, 1.0),
-                mk(5, ActorClass::Cyclist, 12.0, -1.0, 0.0, Footprint::Box { half_length_m: 0.9, half_width_m: 0.3 }, 1.8),
-                mk(6, ActorClass::Pedestrian, 6.0, 4.5, 0.0, Footprint::Disc { radius_m: 0.3 }, 1.75),
-            ];
-            for cam in CameraParams::default_rig() {
-                let r = CameraRenderer::new(&cam).unwrap();
-                let mut out = vec![0; r.frame_len()];
-                r.render(&raster, ego, &objects, &mut out).unwrap();
-                let name = format!("/tmp/cam_{}_{}_{}.ppm", mapname, ego.p.x, cam.name);
-                let mut f = format!("P6 {} {} 255\n", cam.width_px, cam.height_px).into_bytes();
-                f.extend_from_slice(&out);
-                std::fs::write(name, f).unwrap();
-            }
-        }
+        // Minimum and median over batches: the machine is shared.
+        let mut batch_ms: Vec<f64> = (0..20)
+            .map(|batch| {
+                let start = std::time::Instant::now();
+                for f in 0..10 {
+                    let ego = Pose2 {
+                        p: Vec2::new(2.0 + 0.2 * f64::from(batch * 10 + f), -1.75),
+                        yaw: 0.0,
+                    };
+                    for c in &cams {
+                        c.render(&raster, ego, &objects, &mut out).unwrap();
+                    }
+                }
+                start.elapsed().as_secs_f64() * 1e3 / (10 * cams.len()) as f64
+            })
+            .collect();
+        batch_ms.sort_by(f64::total_cmp);
+        println!(
+            "camera render: {:.2} ms min, {:.2} ms median per 640×360 frame with 20 objects",
+            batch_ms[0],
+            batch_ms[batch_ms.len() / 2]
+        );
     }
 }
