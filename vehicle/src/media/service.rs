@@ -226,7 +226,7 @@ impl State {
                     info!(tower = tid, old = old.session_id, new = sid, "media session replaced");
                     old.close().await;
                 }
-                if let Err(e) = self.ensure_feeds() {
+                if let Err(e) = self.ensure_feeds(&req.cameras) {
                     warn!(error = %e, "media feeds did not start");
                     let m = self.signal(sid, Body::ByeReason(format!("media feeds did not start: {e}")));
                     self.send(tid, m).await;
@@ -273,35 +273,44 @@ impl State {
         }
     }
 
-    fn ensure_feeds(&mut self) -> anyhow::Result<()> {
-        if self.feeds.is_some() {
+    /// Starts the feeds of the cameras in `wanted` (all when empty) that are
+    /// not running yet, and the microphone: only what some tower watches
+    /// costs an encoder.
+    fn ensure_feeds(&mut self, wanted: &[String]) -> anyhow::Result<()> {
+        if self.feeds.is_none() {
+            let audio = if self.cfg.audio.enabled {
+                Some(AudioFeed::start(&self.cfg, self.scene.clone())?)
+            } else {
+                None
+            };
+            self.feeds = Some(Feeds {
+                video: Vec::new(),
+                audio,
+                ladder: QualityLadder::new(self.cfg.bitrate),
+                started: Instant::now(),
+            });
+            self.scene.set_wanted(true);
+        }
+        let Some(feeds) = self.feeds.as_mut() else { return Ok(()) };
+        let missing: Vec<usize> = (0..self.cfg.cameras.len())
+            .filter(|&i| {
+                let name = &self.cfg.cameras[i].name;
+                (wanted.is_empty() || wanted.contains(name)) && !feeds.video.iter().any(|f| &f.name == name)
+            })
+            .collect();
+        if missing.is_empty() {
             return Ok(());
         }
-        let n = self.cfg.cameras.len().max(1) as u64;
-        let start = u64::from(self.cfg.bitrate.start_kbps) * 1000 / n;
-        let mut video = Vec::new();
-        for i in 0..self.cfg.cameras.len() {
-            video.push(VideoFeed::start(
-                &self.cfg,
-                i,
-                self.raster.clone(),
-                self.scene.clone(),
-                start,
-            )?);
+        let n = (feeds.video.len() + missing.len()).max(1) as f64;
+        let start = (f64::from(self.cfg.bitrate.start_kbps) * 1000.0 * self.cfg.bitrate.video_fraction / n) as u64;
+        for i in missing {
+            feeds
+                .video
+                .push(VideoFeed::start(&self.cfg, i, self.raster.clone(), self.scene.clone(), start)?);
         }
-        let audio = if self.cfg.audio.enabled {
-            Some(AudioFeed::start(&self.cfg, self.scene.clone())?)
-        } else {
-            None
-        };
-        self.scene.set_wanted(true);
-        info!(cameras = video.len(), audio = audio.is_some(), "media feeds started");
-        self.feeds = Some(Feeds {
-            video,
-            audio,
-            ladder: QualityLadder::new(self.cfg.bitrate),
-            started: Instant::now(),
-        });
+        // Camera index order, as in the config.
+        feeds.video.sort_by_key(|f| f.index);
+        info!(cameras = feeds.video.len(), audio = feeds.audio.is_some(), "media feeds running");
         Ok(())
     }
 

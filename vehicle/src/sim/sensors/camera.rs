@@ -1680,27 +1680,39 @@ mod tests {
             .map(|p| CameraRenderer::new(p).unwrap())
             .collect();
         let mut out = vec![0; cams[0].frame_len()];
-        // Minimum and median over batches: the machine is shared.
-        let mut batch_ms: Vec<f64> = (0..20)
+        // The machine is shared: minimum and median wall time over batches,
+        // and this thread's time on the CPU (Linux schedstat, nanoseconds).
+        let cpu_ns = || -> Option<f64> {
+            let stat = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+            stat.split_whitespace().next()?.parse().ok()
+        };
+        let cpu_start = cpu_ns();
+        let (batches, frames_per_batch) = (20, 10);
+        let mut batch_ms: Vec<f64> = (0..batches)
             .map(|batch| {
                 let start = std::time::Instant::now();
-                for f in 0..10 {
+                for f in 0..frames_per_batch {
                     let ego = Pose2 {
-                        p: Vec2::new(2.0 + 0.2 * f64::from(batch * 10 + f), -1.75),
+                        p: Vec2::new(2.0 + 0.2 * f64::from(batch * frames_per_batch + f), -1.75),
                         yaw: 0.0,
                     };
                     for c in &cams {
                         c.render(&raster, ego, &objects, &mut out).unwrap();
                     }
                 }
-                start.elapsed().as_secs_f64() * 1e3 / (10 * cams.len()) as f64
+                start.elapsed().as_secs_f64() * 1e3 / (frames_per_batch as usize * cams.len()) as f64
             })
             .collect();
+        let frames = (batches * frames_per_batch) as usize * cams.len();
+        let cpu_ms = cpu_start
+            .zip(cpu_ns())
+            .map(|(a, b)| format!("{:.2}", (b - a) * 1e-6 / frames as f64));
         batch_ms.sort_by(f64::total_cmp);
         println!(
-            "camera render: {:.2} ms min, {:.2} ms median per 640×360 frame with 20 objects",
+            "camera render: {:.2} ms min, {:.2} ms median wall, {} ms on the CPU per 640×360 frame with 20 objects",
             batch_ms[0],
-            batch_ms[batch_ms.len() / 2]
+            batch_ms[batch_ms.len() / 2],
+            cpu_ms.unwrap_or_else(|| "?".into())
         );
     }
 }
