@@ -291,7 +291,9 @@ impl State {
             });
             self.scene.set_wanted(true);
         }
-        let Some(feeds) = self.feeds.as_mut() else { return Ok(()) };
+        let Some(feeds) = self.feeds.as_mut() else {
+            return Ok(());
+        };
         let missing: Vec<usize> = (0..self.cfg.cameras.len())
             .filter(|&i| {
                 let name = &self.cfg.cameras[i].name;
@@ -304,13 +306,21 @@ impl State {
         let n = (feeds.video.len() + missing.len()).max(1) as f64;
         let start = (f64::from(self.cfg.bitrate.start_kbps) * 1000.0 * self.cfg.bitrate.video_fraction / n) as u64;
         for i in missing {
-            feeds
-                .video
-                .push(VideoFeed::start(&self.cfg, i, self.raster.clone(), self.scene.clone(), start)?);
+            feeds.video.push(VideoFeed::start(
+                &self.cfg,
+                i,
+                self.raster.clone(),
+                self.scene.clone(),
+                start,
+            )?);
         }
         // Camera index order, as in the config.
         feeds.video.sort_by_key(|f| f.index);
-        info!(cameras = feeds.video.len(), audio = feeds.audio.is_some(), "media feeds running");
+        info!(
+            cameras = feeds.video.len(),
+            audio = feeds.audio.is_some(),
+            "media feeds running"
+        );
         Ok(())
     }
 
