@@ -163,8 +163,6 @@ async fn video_resumes_within_3_s_after_the_tower_is_killed_and_restarted() {
 /// Vehicle and tower in two network namespaces joined by a veth pair whose
 /// vehicle → tower direction is capped by a `tbf` qdisc.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-#[ignore = "fails today: webrtc-rs 0.21 GCC climbs past a 1.2 Mbit/s tbf cap (to ~2 Mbit/s) without a delay-based back-off, \
-            then loss collapses it and video stalls 2-3 s until the tower's new session; run with --run-ignored all"]
 async fn under_a_bandwidth_cap_the_bitrate_settles_below_it_without_freezing() {
     let cap_kbps = 1200u64;
     let tag = std::process::id() % 10_000;
@@ -217,31 +215,29 @@ async fn under_a_bandwidth_cap_the_bitrate_settles_below_it_without_freezing() {
     let r = report(&report_dir);
     let cams = cameras(&r);
     assert_eq!(cams.len(), 3, "{r}");
-    // Settled: the last 8 s of the run, all cameras together.
-    let total_tail_kbps: f64 = cams
-        .iter()
-        .map(|c| {
-            let t = c["timeline"].as_array().unwrap();
-            let tail = &t[t.len().saturating_sub(8)..];
-            tail.iter().map(|s| s["kbps"].as_f64().unwrap()).sum::<f64>() / tail.len().max(1) as f64
-        })
-        .sum();
-    let target_tail_kbps: f64 = cams
-        .iter()
-        .map(|c| {
-            let t = c["timeline"].as_array().unwrap();
-            t.last().map(|s| s["target_kbps"].as_f64().unwrap()).unwrap_or(0.0)
-        })
-        .sum();
-    eprintln!("received {total_tail_kbps:.0} kbit/s, encoder targets {target_tail_kbps:.0} kbit/s, cap {cap_kbps}");
-    assert!(
-        total_tail_kbps < cap_kbps as f64,
-        "received {total_tail_kbps:.0} kbit/s over a {cap_kbps} kbit/s cap: {r}"
+    // Settled: the last 8 s of the run, all cameras together. What the
+    // sender puts on the link is what its encoders aim at: their targets
+    // must sit below the cap, with no standing queue behind them, and the
+    // link must stay in use (the old failure collapsed to the 150 kbit/s
+    // floor after the tbf queue overflowed).
+    let tail_mean = |c: &Value, k: &str| {
+        let t = c["timeline"].as_array().unwrap();
+        let tail = &t[t.len().saturating_sub(8)..];
+        tail.iter().map(|s| s[k].as_f64().unwrap()).sum::<f64>() / tail.len().max(1) as f64
+    };
+    let received_kbps: f64 = cams.iter().map(|c| tail_mean(c, "kbps")).sum();
+    let targets_kbps: f64 = cams.iter().map(|c| tail_mean(c, "target_kbps")).sum();
+    let estimate_kbps = tail_mean(&cams[0], "estimate_kbps");
+    let queue_ms = tail_mean(&cams[0], "queue_delay_ms");
+    let summary = format!(
+        "received {received_kbps:.0} kbit/s, encoder targets {targets_kbps:.0} kbit/s, \
+         estimate {estimate_kbps:.0} kbit/s, standing queue {queue_ms:.0} ms, cap {cap_kbps} kbit/s"
     );
-    assert!(
-        target_tail_kbps > 0.0 && target_tail_kbps < cap_kbps as f64,
-        "encoder targets {target_tail_kbps:.0} kbit/s against a {cap_kbps} kbit/s cap"
-    );
+    eprintln!("{summary}");
+    let cap = cap_kbps as f64;
+    assert!(targets_kbps > 0.0 && targets_kbps < cap, "{summary}");
+    assert!(received_kbps > 0.4 * cap, "the link is left idle: {summary}");
+    assert!(queue_ms < 100.0, "a standing queue: {summary}");
     for c in &cams {
         let gap = c["longest_gap_ms"].as_f64().unwrap();
         assert!(c["frames_decoded"].as_u64().unwrap() > 100, "{c}");

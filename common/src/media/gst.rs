@@ -156,6 +156,18 @@ impl Pipeline {
         }
     }
 
+    /// Pushes `data` as one buffer into `src` (an appsrc of this pipeline),
+    /// failing with the pipeline's first bus error or the push's flow error.
+    pub fn push(&self, src: &AppSrc, data: Vec<u8>) -> Result<(), GstError> {
+        self.check()?;
+        src.push_buffer(gst::Buffer::from_mut_slice(data))
+            .map(|_| ())
+            .map_err(|e| GstError::Runtime {
+                pipeline: self.label.clone(),
+                reason: format!("push: {e:?}"),
+            })
+    }
+
     /// The underlying pipeline (for properties the helpers do not cover).
     pub fn inner(&self) -> &gst::Pipeline {
         &self.pipeline

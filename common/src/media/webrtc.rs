@@ -94,6 +94,26 @@ pub fn setting_engine() -> rtc::peer_connection::configuration::setting_engine::
         .build()
 }
 
+/// The local description once ICE gathering has completed (the peer's event
+/// handler sets `gathered` on `RTCIceGatheringState::Complete`): the SDP to
+/// send, with every candidate in it.
+pub async fn gathered_local_sdp(
+    pc: &dyn webrtc::peer_connection::PeerConnection,
+    mut gathered: tokio::sync::watch::Receiver<bool>,
+    wait: std::time::Duration,
+) -> Result<String, String> {
+    if !*gathered.borrow() {
+        match tokio::time::timeout(wait, gathered.wait_for(|g| *g)).await {
+            Ok(Ok(_)) => {}
+            _ => return Err(format!("ICE gathering did not complete within {wait:?}")),
+        }
+    }
+    pc.local_description()
+        .await
+        .map(|d| d.sdp)
+        .ok_or_else(|| "no local description after gathering".to_owned())
+}
+
 /// A media engine accepting every video codec Tandem sends, and Opus (the
 /// answering side: whatever the vehicle offers).
 pub fn receiving_media_engine() -> Result<MediaEngine, webrtc::error::Error> {

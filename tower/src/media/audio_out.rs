@@ -65,13 +65,6 @@ impl AudioOut {
 
     /// Feeds one marshalled RTP packet.
     pub fn push_rtp(&self, packet: Vec<u8>) -> Result<(), GstError> {
-        self.pipeline.check()?;
-        self.src
-            .push_buffer(gst::Buffer::from_mut_slice(packet))
-            .map(|_| ())
-            .map_err(|e| GstError::Runtime {
-                pipeline: self.pipeline.label().to_owned(),
-                reason: format!("push: {e:?}"),
-            })
+        self.pipeline.push(&self.src, packet)
     }
 }

@@ -21,7 +21,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tandem_common::codec::{self, header};
-use tandem_common::media::webrtc::{receiving_media_engine, video_codec_of_mime};
+use tandem_common::media::webrtc::{gathered_local_sdp, receiving_media_engine, video_codec_of_mime};
 use tandem_common::msg::{media_signal::Body, MediaRequest, MediaSignal, MediaStats};
 use tandem_common::{keys, session, time::wall_ns};
 use tracing::{debug, info, warn};
@@ -29,6 +29,9 @@ use webrtc::media_stream::track_remote::{TrackRemote, TrackRemoteEvent};
 use webrtc::peer_connection::{
     PeerConnection, PeerConnectionBuilder, PeerConnectionEventHandler, RTCIceGatheringState, RTCPeerConnectionState,
 };
+
+/// Host candidates are immediate; this bounds a stuck gathering.
+const GATHERING_WAIT: Duration = Duration::from_secs(3);
 
 /// How the client runs.
 #[derive(Debug, Clone)]
@@ -369,7 +372,7 @@ impl Client {
         let Some(s) = self.session.as_mut() else { return Ok(()) };
         let mut engine = receiving_media_engine()?;
         let registry = register_default_interceptors(Registry::new(), &mut engine)?;
-        let (gathered_tx, mut gathered) = tokio::sync::watch::channel(false);
+        let (gathered_tx, gathered) = tokio::sync::watch::channel(false);
         let events = Events {
             shared: self.shared.clone(),
             gathered: gathered_tx,
@@ -390,16 +393,9 @@ impl Client {
             .await?;
         let answer = pc.create_answer(None).await?;
         pc.set_local_description(answer).await?;
-        if !*gathered.borrow() {
-            tokio::time::timeout(Duration::from_secs(3), gathered.wait_for(|g| *g))
-                .await
-                .map_err(|_| anyhow::anyhow!("ICE gathering did not complete within 3 s"))??;
-        }
-        let sdp = pc
-            .local_description()
+        let sdp = gathered_local_sdp(pc.as_ref(), gathered, GATHERING_WAIT)
             .await
-            .map(|d| d.sdp)
-            .ok_or_else(|| anyhow::anyhow!("no local description"))?;
+            .map_err(|e| anyhow::anyhow!(e))?;
         s.pc = Some(pc);
         s.answered = Some(Instant::now());
         let id = s.id;
@@ -510,7 +506,7 @@ impl Client {
         }
         for c in &st.cameras {
             if let Some(m) = lock(&self.shared.meters).get(&c.name) {
-                lock(m).on_sender_stats(c.frames_sent, c.target_bitrate_bps, st.estimate_bps);
+                lock(m).on_sender_stats(c.frames_sent, c.target_bitrate_bps, st.estimate_bps, st.queue_delay_ms);
             }
         }
     }

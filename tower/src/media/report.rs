@@ -28,6 +28,8 @@ pub struct Second {
     pub target_kbps: f64,
     /// The vehicle's congestion estimate, all cameras, kbit/s (last stats).
     pub estimate_kbps: f64,
+    /// The standing queue the vehicle measures on the path, ms (last stats).
+    pub queue_delay_ms: f64,
 }
 
 /// Measurements of one camera.
@@ -46,12 +48,14 @@ pub struct CameraMeter {
     rtp_packets: u64,
     last_frame: Option<Instant>,
     longest_gap_s: f64,
+    longest_gap_end_s: f64,
     second: (u64, LatencyRecorder, u64),
     timeline: Vec<Second>,
     /// Latest sender statistics: frames sent and our decoded count then.
     sent_at_stats: Option<(u64, u64)>,
     last_target_kbps: f64,
     last_estimate_kbps: f64,
+    last_queue_delay_ms: f64,
     /// Median of the last completed second, for the overlay, ms.
     pub recent_latency_ms: f64,
 }
@@ -72,11 +76,13 @@ impl CameraMeter {
             rtp_packets: 0,
             last_frame: None,
             longest_gap_s: 0.0,
+            longest_gap_end_s: 0.0,
             second: (0, LatencyRecorder::default(), 0),
             timeline: Vec::new(),
             sent_at_stats: None,
             last_target_kbps: 0.0,
             last_estimate_kbps: 0.0,
+            last_queue_delay_ms: 0.0,
             recent_latency_ms: 0.0,
         }
     }
@@ -96,6 +102,7 @@ impl CameraMeter {
                 kbps: bytes as f64 * 8.0 / 1000.0,
                 target_kbps: self.last_target_kbps,
                 estimate_kbps: self.last_estimate_kbps,
+                queue_delay_ms: self.last_queue_delay_ms,
             });
         }
     }
@@ -113,7 +120,11 @@ impl CameraMeter {
         let now = Instant::now();
         self.roll(now);
         if let Some(prev) = self.last_frame {
-            self.longest_gap_s = self.longest_gap_s.max(now.duration_since(prev).as_secs_f64());
+            let gap = now.duration_since(prev).as_secs_f64();
+            if gap > self.longest_gap_s {
+                self.longest_gap_s = gap;
+                self.longest_gap_end_s = now.duration_since(self.start).as_secs_f64();
+            }
         }
         self.last_frame = Some(now);
         let Some(s) = stamp else {
@@ -145,10 +156,12 @@ impl CameraMeter {
     }
 
     /// The vehicle's statistics for this camera arrived.
-    pub fn on_sender_stats(&mut self, frames_sent: u64, target_bps: u64, estimate_bps: u64) {
+    /// `queue_delay_ms` is the standing queue the vehicle measures.
+    pub fn on_sender_stats(&mut self, frames_sent: u64, target_bps: u64, estimate_bps: u64, queue_delay_ms: f64) {
         self.sent_at_stats = Some((frames_sent, self.decoded + self.unreadable));
         self.last_target_kbps = target_bps as f64 / 1000.0;
         self.last_estimate_kbps = estimate_bps as f64 / 1000.0;
+        self.last_queue_delay_ms = queue_delay_ms;
     }
 
     /// Time since the last decoded picture (None: none yet).
@@ -192,6 +205,7 @@ impl CameraMeter {
             latency_p95_ms: self.latency.quantile_ms(0.95),
             latency_max_ms: self.latency.max_ms(),
             longest_gap_ms: self.longest_gap_s * 1000.0,
+            longest_gap_end_s: self.longest_gap_end_s,
             rtp_packets: self.rtp_packets,
             mean_kbps: if elapsed > 0.0 {
                 self.rtp_bytes as f64 * 8.0 / 1000.0 / elapsed
@@ -232,6 +246,8 @@ pub struct CameraReport {
     pub latency_max_ms: f64,
     /// Longest time between two decoded pictures (a freeze), ms.
     pub longest_gap_ms: f64,
+    /// When that freeze ended, s since the camera's meter started.
+    pub longest_gap_end_s: f64,
     /// RTP packets received.
     pub rtp_packets: u64,
     /// Mean received bitrate, kbit/s.

@@ -1,4 +1,5 @@
 //! `[media]`: cameras, microphone, encoder and congestion-control bounds.
+use super::queue_delay::QueueDelayConfig;
 use serde::Deserialize;
 use std::path::PathBuf;
 use tandem_common::media::webrtc::VideoCodec;
@@ -28,6 +29,8 @@ pub struct MediaConfig {
     pub encoder_vbv_ms: u32,
     /// Congestion control: the estimate for all cameras together.
     pub bitrate: BitrateConfig,
+    /// The delay half of congestion control (GCC's own reads no gradual queue).
+    pub queue_delay: QueueDelayConfig,
     /// Cameras, in index order (the index travels in the pixel code).
     pub cameras: Vec<CameraConfig>,
     /// The cabin microphone.
@@ -175,6 +178,31 @@ impl MediaConfig {
             return f(
                 "bitrate.step_up_factor",
                 "needs step_up_factor >= 1 and step_hold_s >= 0".into(),
+            );
+        }
+        let q = &self.queue_delay;
+        if !(q.low_ms > 0.0 && q.low_ms < q.high_ms && q.high_ms <= 2000.0) {
+            return f("queue_delay.high_ms", "needs 0 < low_ms < high_ms <= 2000".into());
+        }
+        if !(q.decrease_factor > 0.0 && q.decrease_factor < 1.0) {
+            return f("queue_delay.decrease_factor", "must be in (0, 1)".into());
+        }
+        if !(q.increase_per_s > 0.0 && q.increase_per_s <= 1.0) {
+            return f("queue_delay.increase_per_s", "must be in (0, 1]".into());
+        }
+        if !(q.near_ceiling_increase_per_s > 0.0 && q.near_ceiling_increase_per_s <= 1.0 && q.ceiling_margin >= 0.0) {
+            return f(
+                "queue_delay.near_ceiling_increase_per_s",
+                "needs near_ceiling_increase_per_s in (0, 1] and ceiling_margin >= 0".into(),
+            );
+        }
+        if !(q.smoothing > 0.0 && q.smoothing <= 1.0) {
+            return f("queue_delay.smoothing", "must be in (0, 1]".into());
+        }
+        if !(q.hold_ms >= 0.0 && q.base_window_s >= 1.0 && q.rate_window_ms >= 50.0) {
+            return f(
+                "queue_delay.base_window_s",
+                "needs hold_ms >= 0, base_window_s >= 1 and rate_window_ms >= 50".into(),
             );
         }
         if !(self.keyframe_interval_s > 0.0 && self.keyframe_interval_s <= 60.0) {

@@ -9,6 +9,8 @@
 //!   ALSA/PulseAudio, Opus.
 //! - [`congestion`]: the GCC estimate split into per-camera encoder targets,
 //!   with frame-rate and resolution steps below the bitrate floor.
+//! - [`queue_delay`]: the delay half of congestion control, from the
+//!   standing queue the path adds (webrtc-rs GCC's does not react to it).
 //! - [`peer`]: one WebRTC peer connection to one tower.
 //! - [`service`]: Zenoh signalling, peer lifetimes and statistics.
 //!
@@ -17,6 +19,7 @@ pub mod audio_feed;
 pub mod config;
 pub mod congestion;
 pub mod peer;
+pub mod queue_delay;
 pub mod scene;
 pub mod service;
 pub mod video_feed;

@@ -8,6 +8,7 @@
 //! bound interfaces are immediate), so one offer and one answer suffice.
 use super::audio_feed::AudioFeed;
 use super::config::MediaConfig;
+use super::queue_delay::QueueDelayController;
 use super::video_feed::{EncodedFrame, FeedControl, VideoFeed};
 use rtc::interceptor::{BandwidthEstimator, EstimatorStats, Gcc, PacketReport, Registry};
 use rtc::media::Sample;
@@ -21,7 +22,7 @@ use rtc::rtp_transceiver::rtp_sender::{RTCRtpCodingParameters, RTCRtpEncodingPar
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
-use tandem_common::media::webrtc::{media_engine, opus_parameters};
+use tandem_common::media::webrtc::{gathered_local_sdp, media_engine, opus_parameters};
 use tokio::sync::broadcast;
 use tracing::{debug, info};
 use webrtc::media_stream::track_local::static_sample::TrackLocalStaticSample;
@@ -30,6 +31,9 @@ use webrtc::media_stream::Track;
 use webrtc::peer_connection::{
     PeerConnection, PeerConnectionBuilder, PeerConnectionEventHandler, RTCIceGatheringState, RTCPeerConnectionState,
 };
+
+/// Host candidates are immediate; this bounds a stuck gathering.
+const GATHERING_WAIT: Duration = Duration::from_secs(3);
 
 /// Why a peer connection could not be set up.
 #[derive(Debug, thiserror::Error)]
@@ -42,9 +46,9 @@ pub enum PeerError {
         /// webrtc-rs's message.
         reason: String,
     },
-    /// ICE gathering did not complete in time.
-    #[error("ICE gathering did not complete within {0:?}")]
-    GatheringTimeout(Duration),
+    /// ICE gathering did not complete in time, or left no description.
+    #[error("{0}")]
+    Gathering(String),
 }
 
 fn webrtc_err(step: &'static str) -> impl Fn(webrtc::error::Error) -> PeerError {
@@ -54,36 +58,75 @@ fn webrtc_err(step: &'static str) -> impl Fn(webrtc::error::Error) -> PeerError 
     }
 }
 
-/// Delegates to GCC and publishes its target after each update.
+/// GCC's loss half and our queueing-delay half (see `queue_delay`), the
+/// lower of the two, published after each update for the media service.
 struct PublishingEstimator {
-    inner: Gcc,
+    gcc: Gcc,
+    queue: QueueDelayController,
+    min_bps: f64,
+    max_bps: f64,
     target_bps: Arc<AtomicU64>,
+    queue_delay_us: Arc<AtomicU64>,
+    /// Packets reported and lost since the last debug line, and when it was.
+    reported: (u64, u64, Option<Instant>),
 }
 
 impl PublishingEstimator {
     fn publish(&self) {
-        self.target_bps
-            .store(self.inner.target_bitrate() as u64, Ordering::Relaxed);
+        self.target_bps.store(self.target_bitrate() as u64, Ordering::Relaxed);
+        self.queue_delay_us
+            .store((self.queue.queue_delay_ms() * 1e3) as u64, Ordering::Relaxed);
     }
 }
 
 impl BandwidthEstimator for PublishingEstimator {
     fn on_reports(&mut self, now: Instant, reports: &[PacketReport]) {
-        self.inner.on_reports(now, reports);
+        self.gcc.on_reports(now, reports);
+        let cuts = self.queue.cuts();
+        self.queue.on_reports(now, reports);
+        if self.queue.cuts() > cuts {
+            debug!(
+                queue_ms = format!("{:.0}", self.queue.queue_delay_ms()),
+                cap_kbps = format!("{:.0}", self.queue.cap_bps() / 1e3),
+                "queueing delay: rate cut"
+            );
+        }
+        self.reported.0 += reports.len() as u64;
+        self.reported.1 += reports.iter().filter(|r| !r.arrived).count() as u64;
+        let (n, lost, since) = self.reported;
+        if since.is_none_or(|t| now.saturating_duration_since(t) >= Duration::from_secs(1)) {
+            if since.is_some() {
+                debug!(
+                    target_kbps = format!("{:.0}", self.target_bitrate() / 1e3),
+                    loss_half_kbps = format!("{:.0}", self.gcc.loss_based_bitrate() / 1e3),
+                    queue_ms = format!("{:.0}", self.queue.queue_delay_ms()),
+                    delivered_kbps = format!("{:.0}", self.queue.delivered_bps().unwrap_or(0.0) / 1e3),
+                    reported = n,
+                    lost = lost,
+                    "congestion control"
+                );
+            }
+            self.reported = (0, 0, Some(now));
+        }
         self.publish();
     }
     fn target_bitrate(&self) -> f64 {
-        self.inner.target_bitrate()
+        self.gcc
+            .target_bitrate()
+            .min(self.queue.cap_bps())
+            .clamp(self.min_bps, self.max_bps)
     }
     fn handle_timeout(&mut self, now: Instant) {
-        self.inner.handle_timeout(now);
+        self.gcc.handle_timeout(now);
         self.publish();
     }
     fn poll_timeout(&self) -> Option<Instant> {
-        self.inner.poll_timeout()
+        self.gcc.poll_timeout()
     }
     fn stats(&self) -> EstimatorStats {
-        self.inner.stats()
+        let mut stats = self.gcc.stats();
+        stats.delay_based_bitrate = Some(self.queue.cap_bps().min(self.max_bps));
+        stats
     }
 }
 
@@ -131,6 +174,7 @@ pub struct TowerPeer {
     pub session_id: u64,
     pc: Arc<dyn PeerConnection>,
     estimate_bps: Arc<AtomicU64>,
+    queue_delay_us: Arc<AtomicU64>,
     state: Arc<Mutex<RTCPeerConnectionState>>,
     /// Per camera, in feed order: (camera name, counters).
     pub video: Vec<(String, Arc<TrackCounters>)>,
@@ -158,14 +202,20 @@ struct PendingTrack {
 #[derive(Clone)]
 struct Budget {
     estimate_bps: Arc<AtomicU64>,
-    video_fraction: f64,
+    audio_bps: f64,
     video_tracks: usize,
     max_backlog_s: f64,
 }
 
 impl Budget {
+    /// How fast the pacer drains this track: it releases at the whole
+    /// estimate, which the video tracks share once audio has its part.
+    /// (The encoders aim lower, at `video_fraction`, and that headroom is
+    /// what absorbs a keyframe; modelling the drain at the encoders' own
+    /// target left none, and a keyframe then chained skips into freezes.)
     fn track_bps(&self) -> f64 {
-        self.estimate_bps.load(Ordering::Relaxed) as f64 * self.video_fraction / self.video_tracks.max(1) as f64
+        let estimate = self.estimate_bps.load(Ordering::Relaxed) as f64;
+        (estimate - self.audio_bps).max(0.5 * estimate) / self.video_tracks.max(1) as f64
     }
 }
 
@@ -210,13 +260,16 @@ impl TowerPeer {
         let mut engine = media_engine(cfg.codec).map_err(webrtc_err("media engine"))?;
         let estimate_bps = Arc::new(AtomicU64::new(u64::from(cfg.bitrate.start_kbps) * 1000));
         let b = cfg.bitrate;
+        let queue_delay_us = Arc::new(AtomicU64::new(0));
+        let (min_bps, max_bps) = (f64::from(b.min_kbps) * 1000.0, f64::from(b.max_kbps) * 1000.0);
         let estimator = PublishingEstimator {
-            inner: Gcc::new(
-                f64::from(b.start_kbps) * 1000.0,
-                f64::from(b.min_kbps) * 1000.0,
-                f64::from(b.max_kbps) * 1000.0,
-            ),
+            gcc: Gcc::new(f64::from(b.start_kbps) * 1000.0, min_bps, max_bps),
+            queue: QueueDelayController::new(cfg.queue_delay),
+            min_bps,
+            max_bps,
             target_bps: estimate_bps.clone(),
+            queue_delay_us: queue_delay_us.clone(),
+            reported: (0, 0, None),
         };
         let registry = configure_congestion_control(Registry::new(), estimator, CongestionFeedback::Twcc, &mut engine)
             .map_err(webrtc_err("congestion control"))?;
@@ -226,7 +279,7 @@ impl TowerPeer {
             .filter(|f| cameras.is_empty() || cameras.contains(&f.name))
             .collect();
         let state = Arc::new(Mutex::new(RTCPeerConnectionState::New));
-        let (gathered_tx, mut gathered) = tokio::sync::watch::channel(false);
+        let (gathered_tx, gathered) = tokio::sync::watch::channel(false);
         let events = Events {
             state: state.clone(),
             gathered: gathered_tx,
@@ -279,7 +332,11 @@ impl TowerPeer {
         }
         let budget = Budget {
             estimate_bps: estimate_bps.clone(),
-            video_fraction: b.video_fraction,
+            audio_bps: if audio.is_some() {
+                f64::from(cfg.audio.bitrate_kbps) * 1000.0
+            } else {
+                0.0
+            },
             video_tracks: chosen.len(),
             max_backlog_s: f64::from(b.max_backlog_ms) / 1000.0,
         };
@@ -287,22 +344,15 @@ impl TowerPeer {
         pc.set_local_description(offer)
             .await
             .map_err(webrtc_err("set local description"))?;
-        let wait = Duration::from_secs(3);
-        if !*gathered.borrow() {
-            tokio::time::timeout(wait, gathered.wait_for(|g| *g))
-                .await
-                .map_err(|_| PeerError::GatheringTimeout(wait))?
-                .map_err(|_| PeerError::GatheringTimeout(wait))?;
-        }
-        let sdp = pc.local_description().await.map(|d| d.sdp).ok_or(PeerError::WebRtc {
-            step: "local description",
-            reason: "none after gathering".into(),
-        })?;
+        let sdp = gathered_local_sdp(pc.as_ref(), gathered, GATHERING_WAIT)
+            .await
+            .map_err(PeerError::Gathering)?;
         Ok((
             Self {
                 session_id,
                 pc,
                 estimate_bps,
+                queue_delay_us,
                 state,
                 video,
                 audio: audio_counters,
@@ -343,6 +393,11 @@ impl TowerPeer {
     /// The congestion controller's current estimate, bit/s.
     pub fn estimate_bps(&self) -> u64 {
         self.estimate_bps.load(Ordering::Relaxed)
+    }
+
+    /// The standing queue the path adds, ms (smoothed, from TWCC).
+    pub fn queue_delay_ms(&self) -> f64 {
+        self.queue_delay_us.load(Ordering::Relaxed) as f64 / 1e3
     }
 
     /// The connection state.
@@ -404,24 +459,32 @@ async fn send_track(t: PendingTrack, pt: u8, state: Arc<Mutex<RTCPeerConnectionS
             let rate = budget.track_bps();
             ahead_bits = (ahead_bits - rate * now.duration_since(last).as_secs_f64()).max(-rate * budget.max_backlog_s);
             last = now;
-            if started && !frame.keyframe && ahead_bits > rate * budget.max_backlog_s {
+            let limit = rate * budget.max_backlog_s;
+            if started && !frame.keyframe && ahead_bits > limit {
                 // Skipping breaks the reference chain: resume at a keyframe.
                 started = false;
-                counters.skipped.fetch_add(1, Ordering::Relaxed);
-                if last_key_request.is_none_or(|t| t.elapsed() > Duration::from_millis(500)) {
-                    if let Some(c) = &video {
-                        c.request_keyframe();
+                debug!(
+                    ahead_ms = format!("{:.0}", ahead_bits / rate.max(1.0) * 1e3),
+                    "sender ahead of the estimate: skipping to a keyframe"
+                );
+            }
+            if !started {
+                // Resume once the pacer's queue has drained to half the
+                // limit, so the keyframe does not at once push it over again
+                // (which chained skips into a 1 s freeze); ask for that
+                // keyframe only then, for the same reason.
+                let drained = ahead_bits <= 0.5 * limit;
+                if !(frame.keyframe && drained) {
+                    counters.skipped.fetch_add(1, Ordering::Relaxed);
+                    if drained && last_key_request.is_none_or(|t| t.elapsed() > Duration::from_millis(300)) {
+                        if let Some(c) = &video {
+                            c.request_keyframe();
+                        }
+                        last_key_request = Some(now);
                     }
-                    last_key_request = Some(now);
+                    continue;
                 }
-                continue;
             }
-        }
-        if !started && !frame.keyframe {
-            if is_video {
-                counters.skipped.fetch_add(1, Ordering::Relaxed);
-            }
-            continue;
         }
         started = true;
         ahead_bits += frame.data.len() as f64 * 8.0;

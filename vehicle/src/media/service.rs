@@ -397,6 +397,7 @@ impl State {
                         cameras,
                         audio_packets_sent: p.audio.frames.load(Ordering::Relaxed),
                         connection_state: p.state().to_string(),
+                        queue_delay_ms: p.queue_delay_ms(),
                     },
                 )
             })

@@ -341,7 +341,6 @@ impl FeedThread {
         let mut next = Instant::now();
         let mut n: u64 = 0;
         while !self.stop.load(Ordering::Relaxed) {
-            self.encoder.check()?;
             let mut frame = vec![0u8; stride * h];
             let captured = match &mut self.source {
                 Source::Synthetic {
@@ -402,12 +401,7 @@ impl FeedThread {
             if let Err(e) = pixel_code::stamp_rgb(&mut frame, w, h, stride, &stamp) {
                 debug!(error = %e, "pixel code");
             }
-            if src.push_buffer(gst::Buffer::from_mut_slice(frame)).is_err() {
-                return Err(GstError::Runtime {
-                    pipeline: self.encoder.label().to_owned(),
-                    reason: "the encoder refused a frame".into(),
-                });
-            }
+            self.encoder.push(&src, frame)?;
         }
         let _ = src.end_of_stream();
         Ok(())
