@@ -148,3 +148,66 @@ fn chance_constraint_matches_monte_carlo() {
     assert!((p_half - eps).abs() < 0.003, "half-plane {p_half}");
     assert!(p_coll <= eps + 0.002 && p_coll > 0.3 * eps, "collision {p_coll}");
 }
+
+/// Steps until a trajectory's body discs first touch a prediction's mean
+/// (None: never), with the body as one 1.2 m disc per metre of length.
+fn first_contact(states: &[[f64; 6]], o: &Prediction) -> Option<usize> {
+    states.iter().enumerate().skip(1).find_map(|(k, x)| {
+        let (c, s) = (x[ix::PSI].cos(), x[ix::PSI].sin());
+        let hit = (0..=4).any(|i| {
+            let off = -0.9 + i as f64 * (4.54 / 4.0);
+            let p = Vec2::new(x[0] + c * off, x[1] + s * off);
+            p.dist(o.mean[k.min(o.mean.len() - 1)]) < 0.3 + 1.0
+        });
+        hit.then_some(k)
+    })
+}
+
+#[test]
+fn the_braking_trajectory_does_not_stop_where_a_pedestrian_is_walking() {
+    let reference = straight();
+    let mpc = Mpc::new(params(), H, ego());
+    let x0 = [0.0, 0.0, 0.0, 4.0, 0.0, 0.0];
+    let plain = mpc.braking(&x0);
+    // Where full braking comes to rest, a pedestrian arrives after 5 s at
+    // 1.2 m/s from the right, walking straight on (not yielding); a gentler
+    // stop is past their path by then.
+    let rest = plain.0.last().unwrap();
+    let front = Vec2::new(rest[0] + 3.0, rest[1]);
+    let mean: Vec<Vec2> = (0..=H.steps)
+        .map(|k| Vec2::new(front.x, front.y - 6.0 + 1.2 * k as f64 * H.dt_s))
+        .collect();
+    let walker = Prediction {
+        id: 1,
+        radius_m: 0.3,
+        dynamic: true,
+        mean,
+        cov: vec![Cov2::isotropic(0.1); H.steps + 1],
+    };
+    assert!(
+        first_contact(&plain.0, &walker).is_some(),
+        "the setup must put full braking in the path"
+    );
+    let pb = MpcProblem {
+        x0,
+        reference: &reference,
+        reference_speed_mps: 4.0,
+        stop_s_m: None,
+        obstacles: std::slice::from_ref(&walker),
+        guidance: None,
+        reinitialise: false,
+    };
+    let (states, inputs) = mpc.safest_braking(&pb);
+    assert_eq!(first_contact(&states, &walker), None, "{states:?}");
+    // Still braking: speed never rises and ends at standstill, on the road.
+    let v: Vec<f64> = states.iter().map(|x| x[ix::V]).collect();
+    assert!(
+        v.windows(2).all(|w| w[1] <= w[0] + 1e-9) && v.last().unwrap().abs() < 1e-9,
+        "{v:?}"
+    );
+    assert!(inputs.iter().all(|u| u[0] <= 0.0));
+    assert!(states.iter().all(|x| x[1] > -1.75 && x[1] < 5.25), "{states:?}");
+    // With nothing around, it is plain full braking.
+    let empty = MpcProblem { obstacles: &[], ..pb };
+    assert_eq!(mpc.safest_braking(&empty).0, plain.0);
+}

@@ -303,7 +303,7 @@ impl Planner for TmpcPlanner {
                     .map(|s| &s.mpc)
                     .or(self.fallback.as_ref())
                     .expect("a planner slot");
-                let (states, inputs) = m.braking(&x0);
+                let (states, inputs) = m.safest_braking(&problem(input, None, false));
                 Plan {
                     trajectory: Trajectory {
                         t0_s: input.t_s,

@@ -75,6 +75,11 @@ pub struct MpcParams {
     pub stop_decel_mps2: f64,
     /// Deceleration of the braking trajectory, m/s².
     pub brake_decel_mps2: f64,
+    /// Decelerations tried when nothing is feasible, as fractions of
+    /// `brake_decel_mps2` (the safest braking trajectory is driven).
+    pub braking_decel_fractions: [f64; 3],
+    /// Steering rate of the turning braking trajectories, rad/s.
+    pub braking_steering_rate_radps: f64,
 }
 
 /// The ego body the planner protects.
@@ -613,20 +618,90 @@ impl Mpc {
     /// A braking trajectory from `x0`: full deceleration to standstill,
     /// steering held straight at its current angle.
     pub fn braking(&self, x0: &State) -> (Vec<State>, Vec<Input>) {
+        self.braking_with(x0, self.params.brake_decel_mps2, 0.0)
+    }
+
+    /// Braking to standstill at `decel_mps2` while turning the wheel at
+    /// `steering_rate_radps` (held within its bound).
+    fn braking_with(&self, x0: &State, decel_mps2: f64, steering_rate_radps: f64) -> (Vec<State>, Vec<Input>) {
         let dt = self.horizon.dt_s;
         let mut us = Vec::with_capacity(self.horizon.steps);
-        let mut v = x0[ix::V];
+        let (mut v, mut delta) = (x0[ix::V], x0[ix::DELTA]);
         for _ in 0..self.horizon.steps {
-            let a = if v > 0.0 {
-                -(self.params.brake_decel_mps2).min(v / dt)
+            let a = if v > 0.0 { -decel_mps2.min(v / dt) } else { 0.0 };
+            v = (v + a * dt).max(0.0);
+            let max = self.params.max_steering_rad;
+            let rate = if v > 0.0 {
+                ((delta + steering_rate_radps * dt).clamp(-max, max) - delta) / dt
             } else {
                 0.0
             };
-            v = (v + a * dt).max(0.0);
-            us.push([a, 0.0]);
+            delta += rate * dt;
+            us.push([a, rate]);
         }
         (self.model.rollout(x0, &us, dt), us)
     }
+
+    /// Of the braking trajectories (`brake_decel_mps2` times each of
+    /// `braking_decel_fractions`, the wheel held or turned either way at
+    /// `braking_steering_rate_radps`), the one that stays clear of the
+    /// obstacles' mean predictions longest, then by the widest clearance;
+    /// a trajectory leaving the road loses to one that stays on it. Every
+    /// one ends at standstill: when nothing is feasible the vehicle still
+    /// stops, but not where a walking pedestrian's path is about to be
+    /// (their constant-velocity paths are not assumed to yield).
+    pub fn safest_braking(&self, pb: &MpcProblem) -> (Vec<State>, Vec<Input>) {
+        let obs = self.select_obstacles(pb);
+        let p = &self.params;
+        let mut best = self.braking(&pb.x0);
+        let mut best_score = self.braking_score(pb, &obs, &best.0);
+        for &f in &p.braking_decel_fractions {
+            for rate in [0.0, p.braking_steering_rate_radps, -p.braking_steering_rate_radps] {
+                let t = self.braking_with(&pb.x0, p.brake_decel_mps2 * f, rate);
+                let score = self.braking_score(pb, &obs, &t.0);
+                if better(score, best_score) {
+                    (best, best_score) = (t, score);
+                }
+            }
+        }
+        best
+    }
+
+    /// (stays on the road, steps before the first contact with a mean
+    /// prediction, least clearance in m) of a trajectory.
+    fn braking_score(&self, pb: &MpcProblem, obs: &[&Prediction], xs: &[State]) -> (bool, usize, f64) {
+        let mut on_road = true;
+        let mut first_contact = xs.len();
+        let mut least = f64::INFINITY;
+        for (k, x) in xs.iter().enumerate().skip(1) {
+            let (right, left) = pb.reference.bounds_at(x[ix::S]);
+            let r = pb.reference.path.point_at(x[ix::S]);
+            let (_, nrm) = heading_vec(pb.reference.path.heading_at(x[ix::S]));
+            for &off in &self.disc_offsets {
+                let c = self.disc(x, off).0;
+                let lat = nrm.dot(c.minus(r));
+                if lat + self.disc_radius_m > left || lat - self.disc_radius_m < right {
+                    on_road = false;
+                }
+                for o in obs {
+                    let mu = o.mean[k.min(o.mean.len() - 1)];
+                    let d = c.dist(mu) - o.radius_m - self.disc_radius_m;
+                    least = least.min(d);
+                    if d < 0.0 {
+                        first_contact = first_contact.min(k);
+                    }
+                }
+            }
+        }
+        (on_road, first_contact, least)
+    }
+}
+
+/// Whether braking score `a` beats `b`: on the road first, then later
+/// contact, then wider clearance (1 cm steps, so noise keeps the order).
+fn better(a: (bool, usize, f64), b: (bool, usize, f64)) -> bool {
+    let q = |x: f64| (x * 100.0).floor();
+    (a.0, a.1, q(a.2)) > (b.0, b.1, q(b.2))
 }
 
 /// `a` shifted by whole turns to lie within π of `near`.
