@@ -60,4 +60,4 @@ bench-can: deps
 PROFILE ?= 5g-good
 link: deps
 	$(CARGO) build --release --bins
-	TANDEM_BIN_DIR=$(CARGO_TARGET_DIR)/release $(CARGO_TARGET_DIR)/release/tandem-link --profile $(PROFILE)
+	TANDEM_BIN_DIR=$(CARGO_TARGET_DIR)/release $(CARGO_TARGET_DIR)/release/tandem-link --profile $(PROFILE) $(if $(VIDEO),--video)

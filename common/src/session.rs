@@ -27,31 +27,70 @@ pub enum SessionError {
     },
 }
 
+/// Zenoh priorities (numeric, 1 = RealTime … 4 = DataHigh) the best-effort
+/// UDP link carries when the tower has both links: drive commands, motion
+/// data and vehicle state, the streams in [`crate::qos`] that are
+/// best-effort. Everything reliable (grants, signalling, plans, diagnostics)
+/// rides the TCP link, which takes every priority.
+pub const UDP_LINK_PRIORITIES: &str = "1-4";
+
 /// Orders connect endpoints so that reliable links (TCP) are established
-/// before best-effort ones (UDP), and marks the reliable ones
+/// before best-effort ones (UDP), marks the reliable ones
 /// `exit_on_failure=true`, which makes Zenoh open them one after the other
-/// instead of concurrently.
+/// instead of concurrently, and, with both kinds present, gives each its
+/// link-selection metadata (`?prio=0-7;rel=1` on TCP,
+/// `?prio=`[`UDP_LINK_PRIORITIES`]`;rel=0` on UDP) unless it has its own.
 ///
-/// Why: the peer sends its initial declarations (subscribers, queryables,
-/// liveliness tokens) on the first link of the new transport. If that is the
-/// UDP link and a datagram is lost, the declarations are lost for good and
-/// discovery never completes (seen under load on 2 cores).
+/// Why the order: the peer sends its initial declarations (subscribers,
+/// queryables, liveliness tokens) on the first link of the new transport. If
+/// that is the UDP link and a datagram is lost, the declarations are lost for
+/// good and discovery never completes (seen under load on 2 cores).
+///
+/// Why the metadata: Zenoh picks, per message, the link whose reliability
+/// and priority range both match, so control provably rides UDP and bulk
+/// TCP (without it the choice falls back to reliability alone, and a
+/// reliable control stream added later would silently take TCP).
 pub fn order_connect_endpoints(endpoints: &[String]) -> Vec<String> {
     let has_best_effort = endpoints.iter().any(|e| e.starts_with("udp/"));
+    let has_reliable = endpoints.iter().any(|e| !e.starts_with("udp/"));
+    let both = has_best_effort && has_reliable;
     let (reliable, other): (Vec<&String>, Vec<&String>) = endpoints.iter().partition(|e| !e.starts_with("udp/"));
     reliable
         .into_iter()
         .map(|e| {
-            if !has_best_effort || e.contains("exit_on_failure") {
+            let e = if both {
+                with_metadata(e, "prio=0-7;rel=1")
+            } else {
                 e.clone()
+            };
+            if !has_best_effort || e.contains("exit_on_failure") {
+                e
             } else if e.contains('#') {
                 format!("{e};exit_on_failure=true")
             } else {
                 format!("{e}#exit_on_failure=true")
             }
         })
-        .chain(other.into_iter().cloned())
+        .chain(other.into_iter().map(|e| {
+            if both {
+                with_metadata(e, &format!("prio={UDP_LINK_PRIORITIES};rel=0"))
+            } else {
+                e.clone()
+            }
+        }))
         .collect()
+}
+
+/// `endpoint` with `metadata` (`?…`, before any `#config`) unless it has
+/// metadata already.
+fn with_metadata(endpoint: &str, metadata: &str) -> String {
+    if endpoint.contains('?') {
+        return endpoint.to_owned();
+    }
+    match endpoint.split_once('#') {
+        Some((locator, config)) => format!("{locator}?{metadata}#{config}"),
+        None => format!("{endpoint}?{metadata}"),
+    }
 }
 
 /// Loads a Zenoh JSON5 configuration and replaces the listen and connect
@@ -125,15 +164,24 @@ mod tests {
         let eps = ["udp/10.0.0.1:7447".to_string(), "tcp/10.0.0.1:7447".to_string()];
         assert_eq!(
             order_connect_endpoints(&eps),
-            ["tcp/10.0.0.1:7447#exit_on_failure=true", "udp/10.0.0.1:7447"]
+            [
+                "tcp/10.0.0.1:7447?prio=0-7;rel=1#exit_on_failure=true",
+                "udp/10.0.0.1:7447?prio=1-4;rel=0"
+            ]
         );
         let only_tcp = ["tcp/a:1".to_string()];
         assert_eq!(order_connect_endpoints(&only_tcp), ["tcp/a:1"]);
-        let with_cfg = ["tcp/a:1#so_sndbuf=1".to_string(), "udp/a:1".to_string()];
+        let with_cfg = ["tcp/a:1#so_sndbuf=1".to_string(), "udp/a:1?prio=1;rel=0".to_string()];
         assert_eq!(
-            order_connect_endpoints(&with_cfg)[0],
-            "tcp/a:1#so_sndbuf=1;exit_on_failure=true"
+            order_connect_endpoints(&with_cfg),
+            [
+                "tcp/a:1?prio=0-7;rel=1#so_sndbuf=1;exit_on_failure=true",
+                "udp/a:1?prio=1;rel=0"
+            ]
         );
+        for e in order_connect_endpoints(&eps) {
+            e.parse::<zenoh::config::EndPoint>().expect("a valid Zenoh endpoint");
+        }
     }
 
     #[test]
@@ -149,5 +197,13 @@ mod tests {
                 "{f}: multicast scouting"
             );
         }
+        // The tower's own endpoints split the streams by link too.
+        let c = zenoh_config(&dir.join("tower.json5"), &[], &[]).unwrap();
+        let eps = c.get_json("connect/endpoints").unwrap();
+        assert!(
+            eps.contains(&format!("udp/127.0.0.1:7447?prio={UDP_LINK_PRIORITIES};rel=0")),
+            "{eps}"
+        );
+        assert!(eps.contains("tcp/127.0.0.1:7447?prio=0-7;rel=1"), "{eps}");
     }
 }

@@ -1,26 +1,131 @@
-//! The network-degradation suite (first cases): the real `vehicle` and
-//! `tower` in their own namespaces over an emulated link, the virtual
-//! operator driving; each case writes `reports/netem/<profile>.json`.
+//! The network-degradation suite: the real `vehicle` and `tower` in their
+//! own namespaces over an emulated link, the virtual operator driving and
+//! the vehicle's three cameras streaming to the tower; each case writes
+//! `reports/netem/<profile>.json`.
 use tandem_tests::netem::profile::LinkProfile;
-use tandem_tests::netem::run::{run_case, CaseReport};
+use tandem_tests::netem::run::{run_case, CaseReport, Streams};
 use tandem_tests::{log_dir, repo_root};
+
+/// Resident memory either process may gain between the end of its start-up
+/// (`WARM_UP_S`) and the end of a case, MiB. A leak of one 640×360 frame
+/// per frame sent would add ~60 MiB/s at three cameras; the jitter buffers,
+/// encoder queues and Zenoh's buffers are bounded well below this.
+const MEMORY_GROWTH_BOUND_MIB: f64 = 48.0;
+/// Start-up excluded from the memory bound (sessions, encoders, first
+/// keyframes), s.
+const WARM_UP_S: usize = 6;
 
 fn case(name: &str, secs: f64, tag: &str) -> CaseReport {
     let p = LinkProfile::load(&repo_root(), name).unwrap();
     let logs = log_dir(&format!("netem-{name}"));
-    let r = run_case(&p, secs, tag, &logs, |_, _, _| {}).unwrap();
+    let r = run_case(&p, secs, tag, Streams::Video(Vec::new()), &logs, |_| {}).unwrap();
     let dir = repo_root().join("reports/netem");
-    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::create_dir_all(dir.join("rows")).unwrap();
     std::fs::write(
         dir.join(format!("{name}.json")),
         serde_json::to_string_pretty(&r).unwrap(),
     )
     .unwrap();
+    std::fs::write(dir.join("rows").join(format!("{name}.md")), matrix_row(&r)).unwrap();
+    write_matrix();
     eprintln!(
-        "{name}: vehicle {}\ntower {}\nup {} down {}",
-        r.vehicle, r.tower, r.up, r.down
+        "{name}: vehicle {}\ntower {}\nup {} down {}\nRSS MiB vehicle {:?}\ntower {:?}\nCPU % vehicle {:.0} tower {:.0}",
+        r.vehicle, r.tower, r.up, r.down, r.vehicle_rss_mib, r.tower_rss_mib, r.vehicle_cpu_pct, r.tower_cpu_pct
     );
     r
+}
+
+/// Growth of resident memory after the warm-up, MiB (vehicle, tower).
+fn memory_growth(r: &CaseReport) -> (f64, f64) {
+    let growth = |v: &[f64]| {
+        let v: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
+        match v.get(WARM_UP_S) {
+            Some(&base) => v[WARM_UP_S..].iter().fold(0.0f64, |m, &x| m.max(x - base)),
+            None => f64::NAN,
+        }
+    };
+    (growth(&r.vehicle_rss_mib), growth(&r.tower_rss_mib))
+}
+
+/// The memory bound, as failures.
+fn memory_checks(r: &CaseReport) -> Vec<String> {
+    let (v, t) = memory_growth(r);
+    let mut bad = Vec::new();
+    for (who, g) in [("vehicle", v), ("tower", t)] {
+        if g.is_nan() || g > MEMORY_GROWTH_BOUND_MIB {
+            bad.push(format!(
+                "{who} memory grew {g:.1} MiB after the warm-up (bound {MEMORY_GROWTH_BOUND_MIB} MiB)"
+            ));
+        }
+    }
+    bad
+}
+
+/// Per camera: (name, frames per second over each whole second after the
+/// first frame's second, encoder targets in kbit/s).
+fn video_seconds(r: &CaseReport) -> Vec<(String, Vec<f64>, Vec<f64>)> {
+    r.media["cameras"]
+        .as_array()
+        .map(|cams| {
+            cams.iter()
+                .map(|c| {
+                    let tl = c["timeline"].as_array().cloned().unwrap_or_default();
+                    let first = tl.iter().position(|s| s["frames"].as_u64().unwrap_or(0) > 0);
+                    let tl = first.map(|i| tl[i + 1..].to_vec()).unwrap_or_default();
+                    (
+                        c["name"].as_str().unwrap_or("?").to_owned(),
+                        tl.iter().map(|s| f(s, "frames")).collect(),
+                        tl.iter().map(|s| f(s, "target_kbps")).collect(),
+                    )
+                })
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// Under a narrow or swinging link the video keeps at least 10 fps on
+/// every camera (mean over the case after its first frame, and in at least
+/// 90 % of its seconds), with the encoders' bitrate adapted: their targets
+/// moved below the configured start and no queue overflowed for long.
+fn video_rate_checks(r: &CaseReport) -> Vec<String> {
+    let mut bad = Vec::new();
+    let cams = video_seconds(r);
+    if cams.len() != 3 {
+        bad.push(format!("video from {} of 3 cameras", cams.len()));
+    }
+    for (name, fps, targets) in &cams {
+        if fps.len() < 5 {
+            bad.push(format!("{name}: {} seconds of video", fps.len()));
+            continue;
+        }
+        let mean = fps.iter().sum::<f64>() / fps.len() as f64;
+        let good = fps.iter().filter(|&&x| x >= 10.0).count() as f64 / fps.len() as f64;
+        if mean < 10.0 || good < 0.9 {
+            bad.push(format!(
+                "{name}: {mean:.1} fps mean, {:.0} % of seconds at 10 fps or more: {fps:?}",
+                good * 100.0
+            ));
+        }
+        let (lo, hi) = targets
+            .iter()
+            .fold((f64::INFINITY, 0.0f64), |(l, h), &t| (l.min(t), h.max(t)));
+        if lo >= hi {
+            bad.push(format!("{name}: encoder target never changed ({lo} kbit/s)"));
+        }
+    }
+    bad
+}
+
+/// Longest freeze of each camera, ms.
+fn longest_freezes(r: &CaseReport) -> Vec<(String, f64)> {
+    r.media["cameras"]
+        .as_array()
+        .map(|cams| {
+            cams.iter()
+                .map(|c| (c["name"].as_str().unwrap_or("?").to_owned(), f(c, "longest_gap_ms")))
+                .collect()
+        })
+        .unwrap_or_default()
 }
 
 fn f(v: &serde_json::Value, k: &str) -> f64 {
@@ -73,6 +178,29 @@ fn five_g_good_drives_without_safe_stop() {
         "p50 {p50} ms: the link's 10 ms, little more"
     );
     assert!(p99 <= 100.0, "p99 {p99} ms");
+    // Control rides Zenoh's UDP link, bulk its TCP link, video its own UDP
+    // flows: counted per packet by the emulator. Every applied command
+    // crossed as its own datagram (express), so the UDP link carried at least
+    // as many packets down as were applied.
+    let (down_udp, down_tcp) = (f(&r.down, "zenoh_udp"), f(&r.down, "zenoh_tcp"));
+    assert!(
+        down_udp >= applied as f64,
+        "{down_udp} Zenoh UDP packets down for {applied} commands applied: {}",
+        r.down
+    );
+    assert!(
+        down_tcp > 0.0 && f(&r.up, "zenoh_tcp") > 0.0,
+        "no reliable traffic on TCP: {} {}",
+        r.up,
+        r.down
+    );
+    assert!(
+        f(&r.up, "other_udp") > 10.0 * f(&r.up, "zenoh_tcp"),
+        "video is the bulk of the uplink: {}",
+        r.up
+    );
+    let bad = memory_checks(&r);
+    assert!(bad.is_empty(), "{bad:?}");
 }
 
 #[test]
@@ -117,6 +245,20 @@ fn outages_end_in_safe_stop_and_control_resumes() {
         );
     }
     assert!(f(&r.up, "lost_outage") > 0.0);
+    // Video is back within 3 s of the link: the longest freeze of each
+    // camera is the 10 s outage plus its resumption (one frame interval of
+    // slack at 30 fps).
+    let freezes = longest_freezes(&r);
+    assert_eq!(freezes.len(), 3, "video from every camera: {}", r.media);
+    for (name, gap_ms) in &freezes {
+        assert!(
+            *gap_ms <= 10_000.0 + 3_000.0 + 34.0,
+            "{name}: video back {:.2} s after the 10 s outage ended",
+            gap_ms / 1e3 - 10.0
+        );
+    }
+    let bad = memory_checks(&r);
+    assert!(bad.is_empty(), "{bad:?}");
 }
 
 /// What every case must show, whatever the profile: the vehicle applied
@@ -160,8 +302,18 @@ fn invariants(r: &CaseReport) -> Vec<String> {
 fn matrix_row(r: &CaseReport) -> String {
     let v = &r.vehicle;
     let deadman = safe_stops(v).iter().filter(|s| s["reason"] == "deadman").count();
+    let cams = video_seconds(r);
+    let all_fps: Vec<f64> = cams.iter().flat_map(|c| c.1.iter().copied()).collect();
+    let mean_fps = all_fps.iter().sum::<f64>() / all_fps.len().max(1) as f64;
+    let min_fps = all_fps.iter().copied().fold(f64::INFINITY, f64::min);
+    let targets: Vec<f64> = cams.iter().flat_map(|c| c.2.iter().copied()).collect();
+    let (tlo, thi) = targets
+        .iter()
+        .fold((f64::INFINITY, 0.0f64), |(l, h), &t| (l.min(t), h.max(t)));
+    let freeze = longest_freezes(r).iter().map(|c| c.1).fold(0.0, f64::max);
+    let (mv, mt) = memory_growth(r);
     format!(
-        "| {} | {} / {} | {:.2} | {:.2} | {:.1} | {} | {} / {} / {} |",
+        "| {} | {} / {} | {:.2} | {:.2} | {:.1} | {} | {} / {} / {} | {mean_fps:.1} / {min_fps:.0} | {tlo:.0}–{thi:.0} | {freeze:.0} | {mv:.1} / {mt:.1} |",
         r.profile,
         v["commands_applied"],
         r.tower["commands_sent"],
@@ -190,7 +342,7 @@ fn degraded_profiles_keep_the_safety_invariants() {
             continue;
         }
         let r = case(name, 20.0, &format!("m{k}{}", std::process::id() % 1000));
-        for b in invariants(&r) {
+        for b in invariants(&r).into_iter().chain(memory_checks(&r)) {
             failures.push(format!("{name}: {b}"));
         }
         // Short outages (handover) stay under the deadman: no SafeStop.
@@ -199,11 +351,47 @@ fn degraded_profiles_keep_the_safety_invariants() {
         }
         rows.push(matrix_row(&r));
     }
-    let table = format!(
-        "| profile | applied / sent | p50 ms | p99 ms | max ms | deadman SafeStops | up lost outage / random / queue |\n|---|---|---|---|---|---|---|\n{}\n",
-        rows.join("\n")
-    );
+    let table = matrix_table(&rows);
     eprintln!("{table}");
-    std::fs::write(repo_root().join("reports/netem/matrix.md"), &table).unwrap();
     assert!(failures.is_empty(), "{failures:#?}\n{table}");
+}
+
+/// Profiles in the matrix's order.
+const PROFILES: [&str; 6] = ["5g-good", "5g-edge", "lte-driving", "congested", "handover", "outage"];
+
+/// Rewrites `reports/netem/matrix.md` from every case's row so far (each
+/// test is its own process; the last one to finish leaves the full matrix).
+fn write_matrix() {
+    let dir = repo_root().join("reports/netem");
+    let rows: Vec<String> = PROFILES
+        .iter()
+        .filter_map(|p| std::fs::read_to_string(dir.join("rows").join(format!("{p}.md"))).ok())
+        .collect();
+    std::fs::write(dir.join("matrix.md"), matrix_table(&rows)).unwrap();
+}
+
+fn matrix_table(rows: &[String]) -> String {
+    format!(
+        "| profile | applied / sent | p50 ms | p99 ms | max ms | deadman SafeStops | up lost outage / random / queue | video fps mean / min per camera-second | encoder target kbit/s | longest freeze ms | RSS growth MiB vehicle / tower |\n|---|---|---|---|---|---|---|---|---|---|---|\n{}\n",
+        rows.join("\n")
+    )
+}
+
+/// The video-rate requirement, on its own because it fails today:
+/// under `5g-edge` the three cameras average 13–20 fps but freeze for whole
+/// seconds after losses, and under `lte-driving` (0.83 Mbit/s mean uplink)
+/// the video collapses to ~2 fps with the bottleneck queue overflowing
+/// (BENCHMARKS.md, "Degradation matrix"). Run it by hand with `--ignored`.
+#[test]
+#[ignore = "fails today: video freezes under 5g-edge and collapses under lte-driving (BENCHMARKS.md)"]
+fn video_keeps_ten_fps_under_5g_edge_and_lte_driving() {
+    if let Some(why) = tandem_tests::netem::netns::unavailable() {
+        panic!("link emulation unavailable: {why}");
+    }
+    let mut failures = Vec::new();
+    for (k, name) in ["5g-edge", "lte-driving"].into_iter().enumerate() {
+        let r = case(name, 20.0, &format!("v{k}{}", std::process::id() % 1000));
+        failures.extend(video_rate_checks(&r).into_iter().map(|b| format!("{name}: {b}")));
+    }
+    assert!(failures.is_empty(), "{failures:#?}");
 }

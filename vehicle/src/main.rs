@@ -71,6 +71,11 @@ enum Cmd {
         /// MPC worker threads (default: the cores).
         #[arg(long)]
         workers: Option<usize>,
+        /// Drive every run this many times (it is deterministic) and keep
+        /// each cycle's fastest wall time: host stalls rarely hit the same
+        /// cycle twice, so the timing shows the planner, not the machine.
+        #[arg(long, default_value_t = 1)]
+        timing_repeats: usize,
         /// Results folder (default: reports/experiments/SCENARIO).
         #[arg(long)]
         out: Option<PathBuf>,
@@ -302,6 +307,7 @@ fn main() -> anyhow::Result<()> {
             first_seed,
             planners,
             workers,
+            timing_repeats,
             out,
         } => {
             let path = common.config_path("config/vehicle.toml");
@@ -313,6 +319,7 @@ fn main() -> anyhow::Result<()> {
                 first_seed,
                 planners,
                 workers: workers.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)),
+                timing_repeats: timing_repeats.max(1),
                 progress: true,
             };
             let results = experiment::run_matrix(&cfg, &spec)?;

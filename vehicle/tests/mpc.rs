@@ -211,3 +211,51 @@ fn the_braking_trajectory_does_not_stop_where_a_pedestrian_is_walking() {
     let empty = MpcProblem { obstacles: &[], ..pb };
     assert_eq!(mpc.safest_braking(&empty).0, plain.0);
 }
+
+#[test]
+fn obstacle_screening_is_exact() {
+    // Leaving every obstacle row out at first forces the re-solves that add
+    // the violated ones; the plan must match the one with every row in.
+    let reference = straight();
+    let obs = [
+        standing(1, Vec2::new(10.0, 0.0), 0.1),
+        standing(2, Vec2::new(25.0, 1.5), 0.1),
+    ];
+    let pb = MpcProblem {
+        x0: [0.0, 0.0, 0.0, 2.0, 0.0, 0.0],
+        reference: &reference,
+        reference_speed_mps: 2.0,
+        stop_s_m: None,
+        obstacles: &obs,
+        guidance: None,
+        reinitialise: false,
+    };
+    let with = |screen: f64| {
+        let mut p = params();
+        p.obstacle_screen_m = screen;
+        Mpc::new(p, H, ego()).solve(&pb)
+    };
+    let all_rows = with(f64::INFINITY);
+    let generated = with(f64::NEG_INFINITY);
+    let configured = with(params().obstacle_screen_m);
+    assert!(all_rows.feasible && generated.feasible && configured.feasible);
+    assert_eq!(
+        all_rows.qp_times_s.len(),
+        all_rows.sqp_iterations,
+        "no re-solve with every row in"
+    );
+    assert!(
+        generated.qp_times_s.len() > generated.sqp_iterations,
+        "rows left out and violated must be added and the QP solved again"
+    );
+    for sol in [&generated, &configured] {
+        let gap = sol
+            .states
+            .iter()
+            .zip(&all_rows.states)
+            .flat_map(|(a, b)| a.iter().zip(b).map(|(x, y)| (x - y).abs()))
+            .fold(0.0, f64::max);
+        assert!(gap < 1e-3, "screened plan differs from the full one by {gap}");
+        assert!(sol.min_margin_m > -0.05, "margin {}", sol.min_margin_m);
+    }
+}

@@ -10,6 +10,7 @@ use hdrhistogram::Histogram;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::time::Duration;
 use tandem_common::msg::Mode;
+use tandem_tests::netem::run::cpu_s;
 use tandem_tests::{log_dir, spawn_tower, spawn_vehicle, Client, Endpoints};
 
 #[derive(Parser)]
@@ -42,18 +43,14 @@ enum Cmd {
         #[arg(long, default_value_t = 30.0)]
         seconds: f64,
     },
-}
-
-/// CPU time (user + system) of process `pid` so far, s.
-fn cpu_s(pid: u32) -> Option<f64> {
-    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
-    // Fields after the command name (which may contain spaces) start after ')'.
-    let rest = stat.rsplit_once(')')?.1;
-    let f: Vec<&str> = rest.split_whitespace().collect();
-    let ticks: f64 = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
-    // SAFETY: sysconf has no preconditions.
-    let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as f64;
-    Some(ticks / hz)
+    /// How long this machine takes the CPU from a busy thread: a spin loop
+    /// on each core records every gap between two clock reads over 1 ms
+    /// (the floor under any compute-bound figure, e.g. the planner cycle).
+    Stalls {
+        /// Seconds to spin.
+        #[arg(long, default_value_t = 30.0)]
+        seconds: f64,
+    },
 }
 
 async fn media(cameras: Vec<usize>, seconds: f64) -> anyhow::Result<()> {
@@ -162,6 +159,46 @@ fn start_stall_probe(stop: std::sync::Arc<std::sync::atomic::AtomicBool>) -> std
         }
         h
     })
+}
+
+/// Spins `seconds` on every core, recording each gap over 1 ms between two
+/// consecutive clock reads; prints the gap rate per threshold and the maximum.
+fn spin_stalls(seconds: f64) {
+    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    let gaps: Vec<Vec<f64>> = std::thread::scope(|s| {
+        let hs: Vec<_> = (0..cores)
+            .map(|_| {
+                s.spawn(move || {
+                    let start = std::time::Instant::now();
+                    let (mut last, mut gaps) = (start, Vec::new());
+                    while last.duration_since(start).as_secs_f64() < seconds {
+                        let now = std::time::Instant::now();
+                        let g = now.duration_since(last).as_secs_f64() * 1e3;
+                        if g > 1.0 {
+                            gaps.push(g);
+                        }
+                        last = now;
+                    }
+                    gaps
+                })
+            })
+            .collect();
+        hs.into_iter().map(|h| h.join().expect("spin thread")).collect()
+    });
+    println!("| thread | gaps > 2 ms [1/s] | > 5 ms | > 10 ms | > 20 ms | > 40 ms | max [ms] |");
+    println!("|---|---|---|---|---|---|---|");
+    for (i, g) in gaps.iter().enumerate() {
+        let rate = |ms: f64| g.iter().filter(|&&x| x > ms).count() as f64 / seconds;
+        println!(
+            "| {i} | {:.2} | {:.2} | {:.2} | {:.2} | {:.2} | {:.1} |",
+            rate(2.0),
+            rate(5.0),
+            rate(10.0),
+            rate(20.0),
+            rate(40.0),
+            g.iter().copied().fold(0.0, f64::max)
+        );
+    }
 }
 
 fn report_stalls(h: &Histogram<u64>) {
@@ -290,5 +327,9 @@ fn main() -> anyhow::Result<()> {
         Cmd::Latency { commands } => rt.block_on(latency(commands)),
         Cmd::Deadman { kills } => rt.block_on(deadman(kills)),
         Cmd::Media { cameras, seconds } => rt.block_on(media(cameras, seconds)),
+        Cmd::Stalls { seconds } => {
+            spin_stalls(seconds);
+            Ok(())
+        }
     }
 }

@@ -1,10 +1,12 @@
 //! `tandem-link --profile NAME`: the vehicle and the tower, each in its own
 //! network namespace, over an emulated link (`config/links/NAME.toml`), the
-//! virtual operator driving; prints the link counters every second and the
-//! run's report at the end. Needs root, /dev/net/tun and `ip netns`.
+//! virtual operator driving and (with `--video`) the cameras streaming;
+//! prints the link counters, the tower's status line and both processes'
+//! memory every second, and the run's report at the end. Needs root,
+//! /dev/net/tun and `ip netns`.
 use clap::Parser;
 use tandem_tests::netem::profile::LinkProfile;
-use tandem_tests::netem::run::run_case;
+use tandem_tests::netem::run::{run_case, Streams};
 use tandem_tests::{log_dir, repo_root};
 
 #[derive(Parser)]
@@ -16,6 +18,9 @@ struct Cli {
     /// Run length, s.
     #[arg(long, default_value_t = 30.0)]
     duration_s: f64,
+    /// Also stream the vehicle's cameras and cabin audio to the tower.
+    #[arg(long)]
+    video: bool,
 }
 
 fn main() -> anyhow::Result<()> {
@@ -26,9 +31,16 @@ fn main() -> anyhow::Result<()> {
     let p = LinkProfile::load(&repo_root(), &cli.profile)?;
     println!("{}: {}", p.name, p.description);
     let logs = log_dir("tandem-link");
-    let r = run_case(&p, cli.duration_s, "run", &logs, |t, up, down| {
+    let streams = if cli.video {
+        Streams::Video(Vec::new())
+    } else {
+        Streams::Control
+    };
+    let r = run_case(&p, cli.duration_s, "run", streams, &logs, |k| {
+        let (up, down) = (k.up, k.down);
         println!(
-            "t {t:5.1} s  up: {} delivered, lost {}/{}/{} (outage/random/queue)  down: {} delivered, lost {}/{}/{}",
+            "t {:5.1} s  link up: {} delivered, lost {}/{}/{} (outage/random/queue)  down: {} delivered, lost {}/{}/{}  RSS vehicle {:.0} MiB, tower {:.0} MiB",
+            k.t_s,
             up["delivered"],
             up["lost_outage"],
             up["lost_random"],
@@ -36,8 +48,13 @@ fn main() -> anyhow::Result<()> {
             down["delivered"],
             down["lost_outage"],
             down["lost_random"],
-            down["lost_queue"]
+            down["lost_queue"],
+            k.rss_mib.0,
+            k.rss_mib.1
         );
+        if let Some(s) = k.tower_status {
+            println!("          {}", s.trim());
+        }
     })?;
     let v = &r.vehicle;
     println!(
@@ -49,6 +66,19 @@ fn main() -> anyhow::Result<()> {
         v["safe_stops"].as_array().map(|a| a.len()).unwrap_or(0),
         v["mode_changes"]
     );
+    if let Some(cams) = r.media["cameras"].as_array() {
+        for c in cams {
+            println!(
+                "video {}: {} frames decoded at {:.1} fps, {:.0} kbit/s mean, longest freeze {:.0} ms, latency p50 {} ms",
+                c["name"].as_str().unwrap_or("?"),
+                c["frames_decoded"],
+                c["fps_received"].as_f64().unwrap_or(f64::NAN),
+                c["mean_kbps"].as_f64().unwrap_or(f64::NAN),
+                c["longest_gap_ms"].as_f64().unwrap_or(f64::NAN),
+                c["latency_p50_ms"]
+            );
+        }
+    }
     println!("REPORT {}", serde_json::to_string(&r)?);
     Ok(())
 }

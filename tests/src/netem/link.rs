@@ -35,6 +35,48 @@ pub struct DirectionStats {
     pub lost_queue: AtomicU64,
     /// Bytes delivered.
     pub bytes: AtomicU64,
+    /// Delivered packets of Zenoh's UDP link (port [`ZENOH_PORT`]): the
+    /// best-effort, high-priority streams (commands, state).
+    pub zenoh_udp: AtomicU64,
+    /// Delivered packets of Zenoh's TCP link: the reliable and bulk streams.
+    pub zenoh_tcp: AtomicU64,
+    /// Delivered packets of any other UDP flow (WebRTC media).
+    pub other_udp: AtomicU64,
+}
+
+/// The port the vehicle's Zenoh listens on, TCP and UDP.
+pub const ZENOH_PORT: u16 = 7447;
+
+/// What an IPv4 packet carries, by protocol and port.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Flow {
+    /// Zenoh over UDP.
+    ZenohUdp,
+    /// Zenoh over TCP.
+    ZenohTcp,
+    /// Other UDP.
+    OtherUdp,
+    /// Anything else (ICMP, other TCP, not IPv4).
+    Other,
+}
+
+/// Classifies a raw IPv4 packet as read from the TUN device.
+pub fn classify(packet: &[u8]) -> Flow {
+    if packet.len() < 20 || packet[0] >> 4 != 4 {
+        return Flow::Other;
+    }
+    let ihl = usize::from(packet[0] & 0x0f) * 4;
+    if packet.len() < ihl + 4 {
+        return Flow::Other;
+    }
+    let port = |i: usize| u16::from_be_bytes([packet[ihl + i], packet[ihl + i + 1]]);
+    let zenoh = port(0) == ZENOH_PORT || port(2) == ZENOH_PORT;
+    match (packet[9], zenoh) {
+        (17, true) => Flow::ZenohUdp,
+        (6, true) => Flow::ZenohTcp,
+        (17, false) => Flow::OtherUdp,
+        _ => Flow::Other,
+    }
 }
 
 impl DirectionStats {
@@ -45,6 +87,8 @@ impl DirectionStats {
             "offered": g(&self.offered), "delivered": g(&self.delivered),
             "lost_outage": g(&self.lost_outage), "lost_random": g(&self.lost_random),
             "lost_queue": g(&self.lost_queue), "bytes": g(&self.bytes),
+            "zenoh_udp": g(&self.zenoh_udp), "zenoh_tcp": g(&self.zenoh_tcp),
+            "other_udp": g(&self.other_udp),
         })
     }
 }
@@ -163,6 +207,13 @@ fn pump(
                 if dst.write_all(&d.packet).is_ok() {
                     st2.delivered.fetch_add(1, Ordering::Relaxed);
                     st2.bytes.fetch_add(d.packet.len() as u64, Ordering::Relaxed);
+                    match classify(&d.packet) {
+                        Flow::ZenohUdp => &st2.zenoh_udp,
+                        Flow::ZenohTcp => &st2.zenoh_tcp,
+                        Flow::OtherUdp => &st2.other_udp,
+                        Flow::Other => continue,
+                    }
+                    .fetch_add(1, Ordering::Relaxed);
                 }
             }
         }
@@ -209,5 +260,30 @@ impl Drop for EmulatedLink {
         for t in self.threads.drain(..) {
             let _ = t.join();
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn packet(proto: u8, sport: u16, dport: u16) -> Vec<u8> {
+        let mut p = vec![0u8; 28];
+        p[0] = 0x45;
+        p[9] = proto;
+        p[20..22].copy_from_slice(&sport.to_be_bytes());
+        p[22..24].copy_from_slice(&dport.to_be_bytes());
+        p
+    }
+
+    #[test]
+    fn packets_are_told_apart_by_protocol_and_port() {
+        assert_eq!(classify(&packet(17, 40000, ZENOH_PORT)), Flow::ZenohUdp);
+        assert_eq!(classify(&packet(17, ZENOH_PORT, 40000)), Flow::ZenohUdp);
+        assert_eq!(classify(&packet(6, ZENOH_PORT, 40000)), Flow::ZenohTcp);
+        assert_eq!(classify(&packet(17, 50000, 50001)), Flow::OtherUdp);
+        assert_eq!(classify(&packet(1, 0, 0)), Flow::Other);
+        assert_eq!(classify(&[0x60; 40]), Flow::Other, "IPv6");
+        assert_eq!(classify(&[0x45; 10]), Flow::Other, "truncated");
     }
 }

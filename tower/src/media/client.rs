@@ -125,6 +125,22 @@ impl MediaClient {
                 .await
                 .map_err(|e| anyhow::anyhow!("declaring the media signal subscriber: {e}"))?
         };
+        // The vehicle's 50 Hz state tells when the link is back after an
+        // outage, seconds before a request or stall timeout would.
+        let heard = {
+            let silence = Duration::from_secs_f64(shared.opts.config.rejoin_after_silence_s);
+            let last: Mutex<Option<Instant>> = Mutex::new(None);
+            let tx = tx.clone();
+            z.declare_subscriber(keys::state(&vid).key)
+                .callback(move |_| {
+                    let now = Instant::now();
+                    if lock(&last).replace(now).is_some_and(|t| now - t >= silence) {
+                        let _ = tx.try_send(Incoming::VehicleBack);
+                    }
+                })
+                .await
+                .map_err(|e| anyhow::anyhow!("declaring the vehicle state subscriber: {e}"))?
+        };
         let stats = z
             .declare_subscriber(keys::media_stats(&vid, &tid).key)
             .callback(move |s| {
@@ -143,7 +159,7 @@ impl MediaClient {
         let task = {
             let (shared, stop) = (shared.clone(), stop.clone());
             tokio::spawn(async move {
-                let _keep = (signals, stats);
+                let _keep = (signals, stats, heard);
                 let mut c = Client {
                     shared,
                     publisher,
@@ -202,6 +218,9 @@ impl MediaClient {
 enum Incoming {
     Signal(MediaSignal),
     Stats(MediaStats),
+    /// The vehicle's state came back after `rejoin_after_silence_s` of
+    /// silence: the link is back.
+    VehicleBack,
 }
 
 struct Session {
@@ -414,6 +433,7 @@ impl Client {
                 m = self.rx.recv() => match m {
                     Some(Incoming::Signal(m)) => self.on_signal(m).await,
                     Some(Incoming::Stats(st)) => self.on_stats(&st),
+                    Some(Incoming::VehicleBack) => self.request("link back").await,
                     None => break,
                 },
                 _ = tick.tick() => {}

@@ -22,6 +22,10 @@ pub struct MediaConfig {
     /// Connected but no decoded frame for this long: ask again with a fresh
     /// session (ICE restart), s.
     pub stall_timeout_s: f64,
+    /// The vehicle's state silent this long, then heard again (the link is
+    /// back after an outage): ask for media at once instead of waiting for
+    /// the next request or stall timeout, s.
+    pub rejoin_after_silence_s: f64,
     /// Windows: `auto` (when a display exists) or `none`.
     pub display: Display,
     /// Audio output: `auto` (the default sound device) or `none`.
@@ -56,6 +60,9 @@ impl MediaConfig {
         }
         if !(self.stall_timeout_s > 0.0 && self.stall_timeout_s <= 60.0) {
             return f("stall_timeout_s", "must be in (0, 60] s");
+        }
+        if !(self.rejoin_after_silence_s > 0.0 && self.rejoin_after_silence_s <= 60.0) {
+            return f("rejoin_after_silence_s", "must be in (0, 60] s");
         }
         if self.report_interval_s.is_nan() || self.report_interval_s <= 0.0 {
             return f("report_interval_s", "must be positive");

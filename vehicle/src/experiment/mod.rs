@@ -33,6 +33,9 @@ pub struct ExperimentSpec {
     pub planners: Vec<PlannerKind>,
     /// MPC worker threads.
     pub workers: usize,
+    /// Times each run is driven; every cycle keeps its fastest wall time
+    /// (see [`RunResult::keep_fastest`]). 1: a single, raw measurement.
+    pub timing_repeats: usize,
     /// Show a progress bar.
     pub progress: bool,
 }
@@ -40,7 +43,8 @@ pub struct ExperimentSpec {
 /// Runs the whole matrix; the first seed of every (planner, pedestrians)
 /// keeps its trajectory for the plots.
 pub fn run_matrix(cfg: &VehicleConfig, spec: &ExperimentSpec) -> Result<Vec<RunResult>, ExperimentError> {
-    let total = (spec.pedestrians.len() * spec.planners.len() * spec.runs) as u64;
+    let repeats = spec.timing_repeats.max(1);
+    let total = (spec.pedestrians.len() * spec.planners.len() * spec.runs * repeats) as u64;
     let bar = if spec.progress {
         ProgressBar::new(total)
     } else {
@@ -57,18 +61,21 @@ pub fn run_matrix(cfg: &VehicleConfig, spec: &ExperimentSpec) -> Result<Vec<RunR
             for i in 0..spec.runs {
                 let seed = spec.first_seed + i as u64;
                 bar.set_message(format!("{} with {n} pedestrians, seed {seed}", planner.name()));
-                out.push(run_one(
-                    cfg,
-                    &RunOptions {
-                        scenario: spec.scenario.clone(),
-                        pedestrians: n,
-                        seed,
-                        planner,
-                        workers: spec.workers,
-                        keep_trajectories: i == 0,
-                    },
-                )?);
+                let opts = RunOptions {
+                    scenario: spec.scenario.clone(),
+                    pedestrians: n,
+                    seed,
+                    planner,
+                    workers: spec.workers,
+                    keep_trajectories: i == 0,
+                };
+                let mut run = run_one(cfg, &opts)?;
                 bar.inc(1);
+                for _ in 1..repeats {
+                    run.keep_fastest(&run_one(cfg, &opts)?)?;
+                    bar.inc(1);
+                }
+                out.push(run);
             }
         }
     }
@@ -92,8 +99,13 @@ pub fn write_results(
     };
     write("runs.csv", &report::runs_csv(runs))?;
     let table = format!(
-        "{}\nPlanner timing (wall time of whole cycles on this machine; clarabel's own QP solve time):\n\n{}",
+        "{}\nPlanner timing (wall time of whole cycles on this machine; clarabel's own QP solve time{}):\n\n{}",
         report::markdown(&summarise(runs)),
+        if spec.timing_repeats > 1 {
+            format!("; each the fastest of {} identical repeats", spec.timing_repeats)
+        } else {
+            String::new()
+        },
         report::timing_markdown(runs)
     );
     let header = format!(

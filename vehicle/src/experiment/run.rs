@@ -13,6 +13,18 @@ pub enum ExperimentError {
     /// The scenario or its map.
     #[error(transparent)]
     World(#[from] WorldError),
+    /// A repeat of a run did not reproduce it.
+    #[error("{planner} with {pedestrians} pedestrians, seed {seed}: a repeat differs ({what}); the run is not deterministic")]
+    NotRepeatable {
+        /// Planner name.
+        planner: String,
+        /// Pedestrians.
+        pedestrians: usize,
+        /// Seed.
+        seed: u64,
+        /// What differed.
+        what: &'static str,
+    },
     /// `tracker` is not a planner.
     #[error("the experiment compares planners; `tracker` is the path tracker without obstacle handling")]
     NoPlanner,
@@ -95,6 +107,44 @@ pub struct RunResult {
     /// Trace for the plots (not in the CSV).
     #[serde(skip)]
     pub trace: Vec<TraceSample>,
+}
+
+impl RunResult {
+    /// Folds in a repeat of the same run: it must have driven identically
+    /// (same cycles, QPs, duration and closest approach, bit for bit), and
+    /// every cycle and QP keeps the faster of the two wall times.
+    pub fn keep_fastest(&mut self, again: &RunResult) -> Result<(), ExperimentError> {
+        let differs = |what| ExperimentError::NotRepeatable {
+            planner: self.planner.clone(),
+            pedestrians: self.pedestrians,
+            seed: self.seed,
+            what,
+        };
+        if again.cycles != self.cycles || again.planner_ms.len() != self.planner_ms.len() {
+            return Err(differs("planning cycles"));
+        }
+        if again.qp_ms.len() != self.qp_ms.len() {
+            return Err(differs("QPs solved"));
+        }
+        if again.duration_s.to_bits() != self.duration_s.to_bits()
+            || again.min_pedestrian_distance_m.to_bits() != self.min_pedestrian_distance_m.to_bits()
+            || again.collisions != self.collisions
+        {
+            return Err(differs("outcome"));
+        }
+        for (a, b) in self.planner_ms.iter_mut().zip(&again.planner_ms) {
+            *a = a.min(*b);
+        }
+        for (a, b) in self.qp_ms.iter_mut().zip(&again.qp_ms) {
+            *a = a.min(*b);
+        }
+        let mut sorted = self.planner_ms.clone();
+        sorted.sort_by(f64::total_cmp);
+        self.planner_p50_ms = quantile(&sorted, 0.5);
+        self.planner_p99_ms = quantile(&sorted, 0.99);
+        self.planner_max_ms = sorted.last().copied().unwrap_or(f64::NAN);
+        Ok(())
+    }
 }
 
 /// Quantile `q` of sorted `v` (nearest rank), NaN when empty.
@@ -212,4 +262,53 @@ pub fn run_one(cfg: &VehicleConfig, opts: &RunOptions) -> Result<RunResult, Expe
         qp_ms,
         trace,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn run(cycle_ms: &[f64], duration_s: f64) -> RunResult {
+        RunResult {
+            planner: "tmpc".into(),
+            pedestrians: 4,
+            seed: 1,
+            duration_s,
+            reached: true,
+            collisions: 0,
+            first_collision_ego_speed_mps: f64::NAN,
+            first_collision_t_s: f64::NAN,
+            avg_speed_mps: 1.9,
+            min_pedestrian_distance_m: 0.5,
+            planner_p50_ms: f64::NAN,
+            planner_p99_ms: f64::NAN,
+            planner_max_ms: f64::NAN,
+            cycles: cycle_ms.len(),
+            braking_cycles: 0,
+            fallback_cycles: 0,
+            max_chosen_slack_m: 0.0,
+            planner_ms: cycle_ms.to_vec(),
+            qp_ms: cycle_ms.iter().map(|c| c / 2.0).collect(),
+            trace: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn repeats_keep_each_cycles_fastest_time() {
+        let mut a = run(&[10.0, 80.0, 12.0], 19.5);
+        a.keep_fastest(&run(&[11.0, 9.0, 60.0], 19.5)).expect("identical runs");
+        assert_eq!(a.planner_ms, vec![10.0, 9.0, 12.0]);
+        assert_eq!(a.qp_ms, vec![5.0, 4.5, 6.0]);
+        assert_eq!(a.planner_max_ms, 12.0);
+        assert_eq!(a.planner_p50_ms, 10.0);
+    }
+
+    #[test]
+    fn a_repeat_that_drove_differently_is_an_error() {
+        let mut a = run(&[10.0, 11.0], 19.5);
+        let e = a.keep_fastest(&run(&[10.0, 11.0, 12.0], 19.5)).unwrap_err();
+        assert!(e.to_string().contains("planning cycles"), "{e}");
+        let e = a.keep_fastest(&run(&[10.0, 11.0], 19.6)).unwrap_err();
+        assert!(e.to_string().contains("outcome"), "{e}");
+    }
 }

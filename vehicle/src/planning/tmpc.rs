@@ -101,25 +101,28 @@ struct Job<'a, 'b> {
     problem: MpcProblem<'b>,
 }
 
-/// Solves `jobs` on `workers` scoped threads, results in job order.
+/// Solves `jobs` on `workers` scoped threads, results in job order. Each
+/// worker takes the next unsolved job when it is free, so five MPCs on two
+/// cores finish in about the time of the slowest half, not of a fixed
+/// three-job share.
 fn solve_parallel(jobs: Vec<Job>, workers: usize) -> Vec<(usize, MpcSolution)> {
     let n = jobs.len();
     if workers <= 1 || n <= 1 {
         return jobs.into_iter().map(|j| (j.index, j.mpc.solve(&j.problem))).collect();
     }
-    let mut buckets: Vec<Vec<Job>> = (0..workers.min(n)).map(|_| Vec::new()).collect();
-    let nb = buckets.len();
-    for (i, j) in jobs.into_iter().enumerate() {
-        buckets[i % nb].push(j);
-    }
+    let queue = std::sync::Mutex::new(jobs.into_iter());
     let mut out: Vec<(usize, MpcSolution)> = std::thread::scope(|s| {
-        let handles: Vec<_> = buckets
-            .into_iter()
-            .map(|b| {
-                s.spawn(move || {
-                    b.into_iter()
-                        .map(|j| (j.index, j.mpc.solve(&j.problem)))
-                        .collect::<Vec<_>>()
+        let handles: Vec<_> = (0..workers.min(n))
+            .map(|_| {
+                s.spawn(|| {
+                    let mut done = Vec::new();
+                    loop {
+                        let next = queue.lock().expect("job queue").next();
+                        match next {
+                            Some(j) => done.push((j.index, j.mpc.solve(&j.problem))),
+                            None => return done,
+                        }
+                    }
                 })
             })
             .collect();

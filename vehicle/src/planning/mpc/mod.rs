@@ -65,6 +65,9 @@ pub struct MpcParams {
     pub max_obstacles: usize,
     /// Obstacles further than this from the ego now are ignored, m.
     pub obstacle_range_m: f64,
+    /// Obstacle rows the iterate clears by more than this are left out of
+    /// the QP unless its solution violates them (exact screening), m.
+    pub obstacle_screen_m: f64,
     /// SQP iterations per cycle.
     pub sqp_iterations: usize,
     /// SQP stops early when no state moves more than this, (SI units).
@@ -171,6 +174,17 @@ pub struct Mpc {
     centre_offset_m: f64,
     kappa: f64,
     last: Option<MpcSolution>,
+}
+
+/// One inequality row gᵀx ≤ b, sparse.
+type Row = (Vec<(usize, f64)>, f64);
+
+/// How far a left-out obstacle row may be exceeded before it is added
+/// (solver tolerance), m.
+const SCREEN_TOLERANCE: f64 = 1e-6;
+
+fn dot(g: &[(usize, f64)], x: &[f64]) -> f64 {
+    g.iter().map(|&(i, v)| v * x[i]).sum()
 }
 
 /// Variable layout: states, inputs, slacks.
@@ -357,14 +371,19 @@ impl Mpc {
         let mut qp_states = xs.clone();
         for _ in 0..self.params.sqp_iterations.max(1) {
             iters += 1;
-            let (qp, lay) = self.build(pb, &obstacles, &xs, &us);
-            let sol = qp.solve(DefaultSettings::<f64> {
-                verbose: false,
-                max_iter: self.params.qp_max_iterations,
-                presolve_enable: false,
-                ..Default::default()
-            });
-            qp_times.push(sol.solve_time_s);
+            let (qp, lay, rows) = self.build(pb, &obstacles, &xs, &us);
+            let mut iterate = vec![0.0; lay.len()];
+            for (k, x) in xs.iter().enumerate() {
+                for (i, xi) in x.iter().enumerate() {
+                    iterate[lay.x(k, i)] = *xi;
+                }
+            }
+            for (k, u) in us.iter().enumerate() {
+                for (j, uj) in u.iter().enumerate() {
+                    iterate[lay.u(k, j)] = *uj;
+                }
+            }
+            let sol = self.solve_screened(qp, rows, &iterate, &mut qp_times);
             if !sol.ok() {
                 failure = Some(format!("QP {:?}", sol.status));
                 break;
@@ -464,12 +483,15 @@ impl Mpc {
         }
     }
 
-    fn build(&self, pb: &MpcProblem, obs: &[&Prediction], xs: &[State], us: &[Input]) -> (QpBuilder, Layout) {
+    /// The QP of one SQP iteration about (`xs`, `us`), without its obstacle
+    /// rows, and the obstacle rows (gᵀx ≤ b) apart, for screening.
+    fn build(&self, pb: &MpcProblem, obs: &[&Prediction], xs: &[State], us: &[Input]) -> (QpBuilder, Layout, Vec<Row>) {
         let n = self.horizon.steps;
         let dt = self.horizon.dt_s;
         let p = &self.params;
         let lay = Layout { n };
         let mut qp = QpBuilder::new(lay.len());
+        let mut obstacle_rows = Vec::with_capacity(n * self.disc_offsets.len() * obs.len());
         // Initial state.
         for i in 0..NX {
             qp.eq(vec![(lay.x(0, i), 1.0)], pb.x0[i]);
@@ -562,14 +584,60 @@ impl Mpc {
                     let need = chance::margin(a, cov, rr, self.kappa);
                     let cc = c.minus(Vec2::new(x[0], x[1])).minus(dc.scale(x[ix::PSI]));
                     // −aᵀ(p + cc + dc ψ) − σ ≤ −aᵀμ − need
-                    qp.le(
+                    obstacle_rows.push((
                         vec![(ixx, -a.x), (iy, -a.y), (ipsi, -a.dot(dc)), (sl, -1.0)],
                         a.dot(cc) - a.dot(mu) - need,
-                    );
+                    ));
                 }
             }
         }
-        (qp, lay)
+        (qp, lay, obstacle_rows)
+    }
+
+    /// Solves the QP of one SQP iteration by constraint generation: obstacle
+    /// rows the iterate clears by more than `obstacle_screen_m` are left out;
+    /// any the solution then violates are added and the QP solved again. A
+    /// convex QP's optimum that satisfies the left-out rows is the optimum
+    /// with them, so this is exact, only faster (most rows are far away).
+    fn solve_screened(
+        &self,
+        mut qp: QpBuilder,
+        rows: Vec<Row>,
+        iterate: &[f64],
+        qp_times: &mut Vec<f64>,
+    ) -> qp::QpSolution {
+        let screen = self.params.obstacle_screen_m;
+        let mut left_out: Vec<Row> = Vec::new();
+        for (g, b) in rows {
+            if b - dot(&g, iterate) > screen {
+                left_out.push((g, b));
+            } else {
+                qp.le(g, b);
+            }
+        }
+        loop {
+            let sol = qp.clone().solve(DefaultSettings::<f64> {
+                verbose: false,
+                max_iter: self.params.qp_max_iterations,
+                presolve_enable: false,
+                ..Default::default()
+            });
+            qp_times.push(sol.solve_time_s);
+            if !sol.ok() || left_out.is_empty() {
+                return sol;
+            }
+            let before = left_out.len();
+            left_out.retain(|(g, b)| {
+                let violated = dot(g, &sol.x) > b + SCREEN_TOLERANCE;
+                if violated {
+                    qp.le(g.clone(), *b);
+                }
+                !violated
+            });
+            if left_out.len() == before {
+                return sol;
+            }
+        }
     }
 
     /// Smallest chance-constraint margin along `states` (normals from the

@@ -4,7 +4,7 @@ use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
 
 /// A QP under construction: minimise ½xᵀPx + qᵀx subject to rows.
-#[derive(Debug, Default)]
+#[derive(Debug, Default, Clone)]
 pub struct QpBuilder {
     n: usize,
     p: Vec<(usize, usize, f64)>,
