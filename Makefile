@@ -46,7 +46,9 @@ bench-sim: deps
 # 4 crossing pedestrians, same seeds.
 bench-planner: deps
 	$(CARGO) build --release --bins
+	$(CARGO_TARGET_DIR)/release/tandem-bench stalls --seconds 30
 	$(CARGO_TARGET_DIR)/release/vehicle experiment --scenario crossing --pedestrians 4 --runs 10 --planners lmpcc,tmpc --out reports/bench-planner
+	$(CARGO_TARGET_DIR)/release/vehicle experiment --scenario crossing --pedestrians 4 --runs 10 --planners lmpcc,tmpc --timing-repeats 3 --out reports/bench-planner-fastest
 
 # The paper's Table I: 4 planners x 0, 2, 4 pedestrians x 25 seeds.
 experiment: deps
