@@ -378,12 +378,13 @@ fn matrix_table(rows: &[String]) -> String {
 }
 
 /// The video-rate requirement, on its own because it fails today:
-/// under `5g-edge` the three cameras average 13–20 fps but freeze for whole
-/// seconds after losses, and under `lte-driving` (0.83 Mbit/s mean uplink)
-/// the video collapses to ~2 fps with the bottleneck queue overflowing
+/// under `5g-edge` the three cameras keep ~30 fps with the round-trip-sized
+/// jitter buffer but can still drop below 10 fps for a few seconds, and
+/// under `lte-driving` (0.83 Mbit/s mean uplink for three cameras) the video
+/// collapses, freezing for ~7 s with the bottleneck queue overflowing
 /// (BENCHMARKS.md, "Degradation matrix"). Run it by hand with `--ignored`.
 #[test]
-#[ignore = "fails today: video freezes under 5g-edge and collapses under lte-driving (BENCHMARKS.md)"]
+#[ignore = "fails today: video collapses under lte-driving and dips under 5g-edge (BENCHMARKS.md)"]
 fn video_keeps_ten_fps_under_5g_edge_and_lte_driving() {
     if let Some(why) = tandem_tests::netem::netns::unavailable() {
         panic!("link emulation unavailable: {why}");

@@ -327,6 +327,9 @@ pub async fn run(mut opts: StationOptions) -> anyhow::Result<StationSummary> {
                     let probe = probe_status(&z, &v, Duration::from_millis(500)).await;
                     if let Some((_, d)) = &probe {
                         lock(&rtt).record_s(d.as_secs_f64());
+                        if let Some(m) = &media {
+                            m.set_rtt(*d);
+                        }
                     }
                     if let (Some(m), Some((s, _))) = (&media, lock(&seen).states.get(&v)) {
                         m.set_overlay(overlay_text(s, probe.as_ref().map(|(_, d)| *d)));

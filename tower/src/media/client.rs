@@ -63,6 +63,10 @@ struct Shared {
     audio: Arc<Mutex<AudioReport>>,
     overlay: Mutex<String>,
     report: Mutex<MediaReport>,
+    /// Smoothed round trip to the vehicle, ms (None until measured).
+    rtt_ms: Mutex<Option<f64>>,
+    /// The decoders' jitter buffer now, ms.
+    jitter_buffer_ms: std::sync::atomic::AtomicU32,
 }
 
 impl Shared {
@@ -101,6 +105,8 @@ impl MediaClient {
             decoders: Mutex::new(BTreeMap::new()),
             audio: Arc::new(Mutex::new(AudioReport::default())),
             overlay: Mutex::new(String::new()),
+            rtt_ms: Mutex::new(None),
+            jitter_buffer_ms: std::sync::atomic::AtomicU32::new(opts.config.jitter_buffer_for_rtt(None)),
             report: Mutex::new(MediaReport {
                 vehicle: opts.vehicle.clone(),
                 tower: opts.tower.clone(),
@@ -177,6 +183,15 @@ impl MediaClient {
             stop,
             done,
         })
+    }
+
+    /// A round trip measured to the vehicle: sizes the decoders' jitter
+    /// buffers (`jitter_buffer_rtt_factor`).
+    pub fn set_rtt(&self, rtt: Duration) {
+        let ms = rtt.as_secs_f64() * 1e3;
+        let mut r = lock(&self.shared.rtt_ms);
+        // Smoothed: one slow probe should not resize every decoder.
+        *r = Some(r.map_or(ms, |old| 0.7 * old + 0.3 * ms));
     }
 
     /// Replaces the overlay's text (speed, mode, round-trip time, …); the
@@ -312,7 +327,7 @@ async fn pump(shared: Arc<Shared>, track: Arc<dyn TrackRemote>, requested: Insta
         lock(&meter).on_packet(p.payload.len());
         if decoder.is_none() {
             let opts = DecoderOptions {
-                jitter_buffer_ms: o.config.jitter_buffer_ms,
+                jitter_buffer_ms: shared.jitter_buffer_ms.load(Ordering::Relaxed),
                 window: shared.window,
                 overlay_font: o.config.overlay_font.clone(),
                 overlay_argb: o.config.overlay_argb,
@@ -482,6 +497,7 @@ impl Client {
                 }
             }
             self.update_overlays();
+            self.size_jitter_buffers(&cfg);
             if let Some(dir) = &self.shared.opts.report_dir {
                 if last_report.elapsed().as_secs_f64() >= cfg.report_interval_s {
                     last_report = Instant::now();
@@ -528,6 +544,19 @@ impl Client {
             if let Some(m) = lock(&self.shared.meters).get(&c.name) {
                 lock(m).on_sender_stats(c.frames_sent, c.target_bitrate_bps, st.estimate_bps, st.queue_delay_ms);
             }
+        }
+    }
+
+    /// Resizes every decoder's jitter buffer when the round trip moved it.
+    fn size_jitter_buffers(&self, cfg: &MediaConfig) {
+        let want = cfg.jitter_buffer_for_rtt(*lock(&self.shared.rtt_ms));
+        let was = self.shared.jitter_buffer_ms.swap(want, Ordering::Relaxed);
+        if want != was {
+            info!(from_ms = was, to_ms = want, "jitter buffer resized to the round trip");
+            for d in lock(&self.shared.decoders).values() {
+                d.set_jitter_buffer_ms(want);
+            }
+            lock(&self.shared.report).jitter_buffer_ms = want;
         }
     }
 

@@ -14,9 +14,16 @@ pub struct MediaConfig {
     pub cameras: Vec<String>,
     /// Receive the cabin audio.
     pub audio: bool,
-    /// RTP jitter buffer, ms: room for NACK retransmissions and reordering,
-    /// paid as latency on every frame.
+    /// RTP jitter buffer with no round trip measured yet, and its floor, ms:
+    /// room for NACK retransmissions and reordering. In-order packets pass
+    /// at once; a gap waits this long for its resend.
     pub jitter_buffer_ms: u32,
+    /// The jitter buffer grows by this many times the measured round trip
+    /// to the vehicle (a resend arrives one round trip plus the NACK
+    /// interval and the jitter after the gap).
+    pub jitter_buffer_rtt_factor: f64,
+    /// Ceiling of the round-trip-sized jitter buffer, ms.
+    pub jitter_buffer_max_ms: u32,
     /// No offer this long after a request: ask again, s.
     pub request_timeout_s: f64,
     /// Connected but no decoded frame for this long: ask again with a fresh
@@ -49,11 +56,26 @@ pub enum Display {
 }
 
 impl MediaConfig {
+    /// The jitter buffer for a smoothed round trip of `rtt_ms` (none yet:
+    /// the floor), rounded to 10 ms so small RTT changes do not reconfigure
+    /// the decoders, ms.
+    pub fn jitter_buffer_for_rtt(&self, rtt_ms: Option<f64>) -> u32 {
+        let extra = rtt_ms.filter(|r| r.is_finite() && *r > 0.0).unwrap_or(0.0) * self.jitter_buffer_rtt_factor;
+        let ms = (f64::from(self.jitter_buffer_ms) + extra).min(f64::from(self.jitter_buffer_max_ms));
+        ((ms / 10.0).round() * 10.0) as u32
+    }
+
     /// Checks the fields; the error names the field.
     pub fn validate(&self) -> Result<(), (String, String)> {
         let f = |field: &str, msg: &str| Err((format!("media.{field}"), msg.to_owned()));
         if self.jitter_buffer_ms > 2000 {
             return f("jitter_buffer_ms", "must be at most 2000 ms");
+        }
+        if !(self.jitter_buffer_rtt_factor >= 0.0 && self.jitter_buffer_rtt_factor <= 10.0) {
+            return f("jitter_buffer_rtt_factor", "must be in [0, 10]");
+        }
+        if self.jitter_buffer_max_ms < self.jitter_buffer_ms || self.jitter_buffer_max_ms > 5000 {
+            return f("jitter_buffer_max_ms", "must be in [jitter_buffer_ms, 5000] ms");
         }
         if !(self.request_timeout_s > 0.0 && self.request_timeout_s <= 60.0) {
             return f("request_timeout_s", "must be in (0, 60] s");
@@ -73,5 +95,28 @@ impl MediaConfig {
             }
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    fn shipped() -> super::MediaConfig {
+        let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/tower.toml");
+        crate::config::TowerConfig::load(&p, &[]).expect("config").media
+    }
+
+    #[test]
+    fn the_jitter_buffer_follows_the_round_trip_within_its_bounds() {
+        let c = shipped();
+        let base = c.jitter_buffer_ms;
+        assert_eq!(c.jitter_buffer_for_rtt(None), base, "no round trip yet: the floor");
+        assert_eq!(c.jitter_buffer_for_rtt(Some(f64::NAN)), base);
+        let edge = c.jitter_buffer_for_rtt(Some(95.0));
+        assert_eq!(
+            f64::from(edge),
+            ((f64::from(base) + c.jitter_buffer_rtt_factor * 95.0) / 10.0).round() * 10.0
+        );
+        assert!(edge > base && edge.is_multiple_of(10), "{edge}");
+        assert_eq!(c.jitter_buffer_for_rtt(Some(1e6)), c.jitter_buffer_max_ms, "capped");
     }
 }

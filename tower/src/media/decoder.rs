@@ -36,6 +36,7 @@ pub struct DecoderOptions {
 pub struct CameraDecoder {
     pipeline: Pipeline,
     src: gstreamer_app::AppSrc,
+    jitter_buffer: gst::Element,
     overlay: Option<gst::Element>,
 }
 
@@ -47,7 +48,7 @@ fn description(codec: VideoCodec, pt: u8, o: &DecoderOptions) -> String {
     let mut d = format!(
         "appsrc name=src is-live=true format=time do-timestamp=true block=false max-bytes=0 \
          caps=application/x-rtp,media=video,clock-rate=90000,encoding-name={enc},payload={pt} \
-         ! rtpjitterbuffer latency={jb} ! {depay} ! tee name=es \
+         ! rtpjitterbuffer name=jb latency={jb} ! {depay} ! tee name=es \
          es. ! queue ! {decode} ! videoconvert ! video/x-raw,format=RGB ! tee name=raw \
          raw. ! queue max-size-buffers=4 ! appsink name=measure sync=false max-buffers=4 drop=false",
         enc = codec.encoding_name(),
@@ -113,13 +114,25 @@ impl CameraDecoder {
                 })
                 .build(),
         );
+        let jitter_buffer = pipeline.element("jb")?;
         pipeline.play()?;
-        Ok(Self { pipeline, src, overlay })
+        Ok(Self {
+            pipeline,
+            src,
+            jitter_buffer,
+            overlay,
+        })
     }
 
     /// Feeds one marshalled RTP packet.
     pub fn push_rtp(&self, packet: Vec<u8>) -> Result<(), GstError> {
         self.pipeline.push(&self.src, packet)
+    }
+
+    /// Resizes the RTP jitter buffer while playing (how long a gap waits for
+    /// its resend), ms.
+    pub fn set_jitter_buffer_ms(&self, ms: u32) {
+        self.jitter_buffer.set_property("latency", ms);
     }
 
     /// Replaces the overlay text (no-op without a window).

@@ -283,6 +283,9 @@ pub struct MediaReport {
     pub cameras: Vec<CameraReport>,
     /// Cabin audio.
     pub audio: AudioReport,
+    /// The decoders' jitter buffer at the end, sized to the round trip, ms
+    /// (0: never resized from the floor).
+    pub jitter_buffer_ms: u32,
 }
 
 impl MediaReport {
