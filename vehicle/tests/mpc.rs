@@ -42,6 +42,19 @@ fn standing(id: u32, at: Vec2, sigma: f64) -> Prediction {
     }
 }
 
+/// An unguided problem at 2 m/s reference speed, no stop point.
+fn unguided<'a>(x0: [f64; 6], reference: &'a Reference, obstacles: &'a [Prediction]) -> MpcProblem<'a> {
+    MpcProblem {
+        x0,
+        reference,
+        reference_speed_mps: 2.0,
+        stop_s_m: None,
+        obstacles,
+        guidance: None,
+        reinitialise: false,
+    }
+}
+
 fn check_bounds_and_dynamics(mpc: &Mpc, x0: [f64; 6], sol: &tandem_vehicle::planning::mpc::MpcSolution) {
     let p = mpc.params();
     assert_eq!(sol.states.len(), H.steps + 1);
@@ -68,15 +81,7 @@ fn accelerates_to_the_reference_speed_on_an_empty_road() {
     let reference = straight();
     let mut mpc = Mpc::new(params(), H, ego());
     let x0 = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
-    let pb = MpcProblem {
-        x0,
-        reference: &reference,
-        reference_speed_mps: 2.0,
-        stop_s_m: None,
-        obstacles: &[],
-        guidance: None,
-        reinitialise: false,
-    };
+    let pb = unguided(x0, &reference, &[]);
     let sol = mpc.solve(&pb);
     assert!(sol.feasible, "{:?}", sol.failure);
     check_bounds_and_dynamics(&mpc, x0, &sol);
@@ -95,15 +100,7 @@ fn passes_a_pedestrian_standing_in_the_lane_and_keeps_the_chance_margin() {
     // Closed loop for 8 s: replan each 0.2 s from the plan's next state.
     let mut min_clear = f64::INFINITY;
     for _ in 0..40 {
-        let pb = MpcProblem {
-            x0,
-            reference: &reference,
-            reference_speed_mps: 2.0,
-            stop_s_m: None,
-            obstacles: &obs,
-            guidance: None,
-            reinitialise: false,
-        };
+        let pb = unguided(x0, &reference, &obs);
         let sol = mpc.solve(&pb);
         assert!(sol.feasible, "{:?}", sol.failure);
         check_bounds_and_dynamics(&mpc, x0, &sol);
@@ -221,15 +218,7 @@ fn obstacle_screening_is_exact() {
         standing(1, Vec2::new(10.0, 0.0), 0.1),
         standing(2, Vec2::new(25.0, 1.5), 0.1),
     ];
-    let pb = MpcProblem {
-        x0: [0.0, 0.0, 0.0, 2.0, 0.0, 0.0],
-        reference: &reference,
-        reference_speed_mps: 2.0,
-        stop_s_m: None,
-        obstacles: &obs,
-        guidance: None,
-        reinitialise: false,
-    };
+    let pb = unguided([0.0, 0.0, 0.0, 2.0, 0.0, 0.0], &reference, &obs);
     let with = |screen: f64| {
         let mut p = params();
         p.obstacle_screen_m = screen;
