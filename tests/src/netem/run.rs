@@ -163,11 +163,11 @@ pub fn run_case(
             if let Some(c) = cpu_s(veh.pid()) {
                 vehicle_cpu = (c, t);
             }
-            if let Some(c) = cpu_s(tower.pid()).filter(|_| tower.try_wait().is_none()) {
-                tower_cpu = (c, t);
-            }
             vehicle_rss_mib.push(rss.0);
             if tower.try_wait().is_none() {
+                if let Some(c) = cpu_s(tower.pid()) {
+                    tower_cpu = (c, t);
+                }
                 tower_rss_mib.push(rss.1);
             }
             let out = tower.stdout();

@@ -206,6 +206,21 @@ impl Layout {
     fn len(&self) -> usize {
         NX * (self.n + 1) + NU * self.n + self.n
     }
+    /// The variable vector of states `xs` and inputs `us`, slacks at zero.
+    fn pack(&self, xs: &[State], us: &[Input]) -> Vec<f64> {
+        let mut v = vec![0.0; self.len()];
+        for (k, x) in xs.iter().enumerate() {
+            for (i, xi) in x.iter().enumerate() {
+                v[self.x(k, i)] = *xi;
+            }
+        }
+        for (k, u) in us.iter().enumerate() {
+            for (j, uj) in u.iter().enumerate() {
+                v[self.u(k, j)] = *uj;
+            }
+        }
+        v
+    }
 }
 
 fn heading_vec(psi: f64) -> (Vec2, Vec2) {
@@ -372,18 +387,7 @@ impl Mpc {
         for _ in 0..self.params.sqp_iterations.max(1) {
             iters += 1;
             let (qp, lay, rows) = self.build(pb, &obstacles, &xs, &us);
-            let mut iterate = vec![0.0; lay.len()];
-            for (k, x) in xs.iter().enumerate() {
-                for (i, xi) in x.iter().enumerate() {
-                    iterate[lay.x(k, i)] = *xi;
-                }
-            }
-            for (k, u) in us.iter().enumerate() {
-                for (j, uj) in u.iter().enumerate() {
-                    iterate[lay.u(k, j)] = *uj;
-                }
-            }
-            let sol = self.solve_screened(qp, rows, &iterate, &mut qp_times);
+            let sol = self.solve_screened(qp, rows, &lay.pack(&xs, &us), &mut qp_times);
             if !sol.ok() {
                 failure = Some(format!("QP {:?}", sol.status));
                 break;
@@ -616,7 +620,7 @@ impl Mpc {
             }
         }
         loop {
-            let sol = qp.clone().solve(DefaultSettings::<f64> {
+            let sol = qp.solve(DefaultSettings::<f64> {
                 verbose: false,
                 max_iter: self.params.qp_max_iterations,
                 presolve_enable: false,

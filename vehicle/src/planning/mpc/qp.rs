@@ -4,7 +4,7 @@ use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
 
 /// A QP under construction: minimise ½xᵀPx + qᵀx subject to rows.
-#[derive(Debug, Default, Clone)]
+#[derive(Debug, Default)]
 pub struct QpBuilder {
     n: usize,
     p: Vec<(usize, usize, f64)>,
@@ -98,8 +98,9 @@ impl QpBuilder {
         (self.eq.len(), self.ineq.len())
     }
 
-    /// Solves with clarabel.
-    pub fn solve(self, settings: DefaultSettings<f64>) -> QpSolution {
+    /// Solves with clarabel (the builder stays, so rows can be added and
+    /// the QP solved again).
+    pub fn solve(&self, settings: DefaultSettings<f64>) -> QpSolution {
         let (ne, ni) = (self.eq.len(), self.ineq.len());
         let mut a = Vec::new();
         let mut b = Vec::with_capacity(ne + ni);
@@ -109,7 +110,7 @@ impl QpBuilder {
             }
             b.push(*rhs);
         }
-        let p = csc(self.n, self.n, self.p);
+        let p = csc(self.n, self.n, self.p.clone());
         let a = csc(ne + ni, self.n, a);
         let cones = [SupportedConeT::ZeroConeT(ne), SupportedConeT::NonnegativeConeT(ni)];
         match DefaultSolver::new(&p, &self.q, &a, &b, &cones, settings) {
