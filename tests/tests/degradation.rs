@@ -85,8 +85,9 @@ fn video_seconds(r: &CaseReport) -> Vec<(String, Vec<f64>, Vec<f64>)> {
 
 /// Under a narrow or swinging link the video keeps at least 10 fps on
 /// every camera (mean over the case after its first frame, and in at least
-/// 90 % of its seconds), with the encoders' bitrate adapted: their targets
-/// moved below the configured start and no queue overflowed for long.
+/// 90 % of its seconds), with the encoders' bitrate adapted (each camera's
+/// target changed during the case; the queue drops are in the matrix, not
+/// asserted here).
 fn video_rate_checks(r: &CaseReport) -> Vec<String> {
     let mut bad = Vec::new();
     let cams = video_seconds(r);
