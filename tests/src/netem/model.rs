@@ -59,8 +59,9 @@ pub enum Rate {
         /// Bucket depth, bytes.
         burst_bytes: f64,
     },
-    /// mahimahi trace: each line a millisecond at which one 1500-byte
-    /// packet may cross; the trace repeats.
+    /// mahimahi trace: each line a millisecond at which 1500 bytes may
+    /// cross (one full packet, or several smaller ones, as in mahimahi's
+    /// link queue); the trace repeats.
     Trace {
         /// Trace file (resolved by the profile loader).
         file: std::path::PathBuf,
@@ -146,9 +147,14 @@ pub struct Direction {
     last_refill_s: f64,
     bottleneck_free_s: f64,
     trace_next: usize,
+    /// Bytes the opportunity `trace_next` can still carry.
+    trace_left: usize,
     trace_backlog: Vec<f64>,
     last_delivery_s: f64,
 }
+
+/// What one trace opportunity carries, bytes (mahimahi's `PACKET_SIZE`).
+const TRACE_OPPORTUNITY_BYTES: usize = 1500;
 
 impl Direction {
     /// A direction with `outages`, `trace_ms` (the trace's opportunities,
@@ -168,6 +174,7 @@ impl Direction {
             last_refill_s: 0.0,
             bottleneck_free_s: 0.0,
             trace_next: 0,
+            trace_left: TRACE_OPPORTUNITY_BYTES,
             trace_backlog: Vec::new(),
             last_delivery_s: 0.0,
         }
@@ -214,7 +221,7 @@ impl Direction {
                 let f = (t_s / over_s.max(1e-9)).clamp(0.0, 1.0);
                 (start_mbps + (end_mbps - start_mbps) * f, *burst_bytes)
             }
-            Rate::Trace { .. } => return self.trace_slot(t_s),
+            Rate::Trace { .. } => return self.trace_slot(t_s, bytes),
         };
         let rate_bps = mbps * 1e6 / 8.0;
         // Serialisation behind what is already queued, with burst credit.
@@ -238,8 +245,12 @@ impl Direction {
         Some(leave)
     }
 
-    /// The next trace opportunity at or after `t_s` (one packet each).
-    fn trace_slot(&mut self, t_s: f64) -> Option<f64> {
+    /// When a `bytes` long packet arriving at `t_s` has crossed: the trace
+    /// opportunity that carries its last byte. Each opportunity carries
+    /// 1500 bytes, shared by small packets and split across a large one's
+    /// opportunities (mahimahi's byte accounting); one that passes with
+    /// nothing queued is lost.
+    fn trace_slot(&mut self, t_s: f64, bytes: usize) -> Option<f64> {
         if self.trace_ms.is_empty() {
             return Some(t_s);
         }
@@ -254,13 +265,27 @@ impl Direction {
         if self.trace_backlog.len() >= self.p.queue_packets {
             return None;
         }
-        while at(self.trace_next) < t_s {
-            self.trace_next += 1;
+        if at(self.trace_next) < t_s {
+            while at(self.trace_next) < t_s {
+                self.trace_next += 1;
+            }
+            self.trace_left = TRACE_OPPORTUNITY_BYTES;
         }
-        let leave = at(self.trace_next);
-        self.trace_next += 1;
-        self.trace_backlog.push(leave);
-        Some(leave)
+        let mut need = bytes.max(1);
+        loop {
+            let take = need.min(self.trace_left);
+            need -= take;
+            self.trace_left -= take;
+            let here = at(self.trace_next);
+            if self.trace_left == 0 {
+                self.trace_next += 1;
+                self.trace_left = TRACE_OPPORTUNITY_BYTES;
+            }
+            if need == 0 {
+                self.trace_backlog.push(here);
+                return Some(here);
+            }
+        }
     }
 
     /// The fate of a `bytes` long packet arriving at `t_s`.
@@ -473,6 +498,13 @@ mod tests {
         let t: Vec<f64> = (0..5).map(|_| deliver(d.on_packet(0.0, 1500))).collect();
         // Opportunities at 1, 1, 5, 10 ms, then the trace repeats: 11, 11 ms.
         assert_eq!(t, vec![0.001, 0.001, 0.005, 0.010, 0.011]);
+        // 1500 bytes per opportunity, shared and split: at 0.2005 s the passed
+        // opportunities are gone; the next ones are at 0.201, 0.201, 0.205.
+        let t: Vec<f64> = [100, 1000, 1000, 1000, 200]
+            .into_iter()
+            .map(|b| deliver(d.on_packet(0.2005, b)))
+            .collect();
+        assert_eq!(t, vec![0.201, 0.201, 0.201, 0.205, 0.205]);
         assert_eq!(d.on_packet(0.55, 100), Verdict::Lost(Drop::Outage));
         assert_eq!(d.on_packet(1.55, 100), Verdict::Lost(Drop::Outage));
         assert!(matches!(d.on_packet(0.65, 100), Verdict::Deliver(_)));
