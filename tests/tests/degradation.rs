@@ -85,11 +85,19 @@ fn video_seconds(r: &CaseReport) -> Vec<(String, Vec<f64>, Vec<f64>)> {
 
 /// Under a narrow or swinging link the video keeps at least 10 fps on
 /// every camera (mean over the case after its first frame, and in at least
-/// 90 % of its seconds), with the encoders' bitrate adapted (each camera's
-/// target changed during the case; the queue drops are in the matrix, not
-/// asserted here).
+/// 90 % of its seconds), with the encoders' bitrate adapted: each camera's
+/// target changed during the case, and the sender stayed within what the
+/// link carries (at most 1 % of the uplink's packets dropped at the
+/// bottleneck queue).
 fn video_rate_checks(r: &CaseReport) -> Vec<String> {
     let mut bad = Vec::new();
+    let (queued, offered) = (f(&r.up, "lost_queue"), f(&r.up, "offered"));
+    // NaN (counters absent) fails too.
+    if !(queued.is_finite() && offered.is_finite()) || queued > 0.01 * offered {
+        bad.push(format!(
+            "{queued} of {offered} uplink packets dropped at the bottleneck queue"
+        ));
+    }
     let cams = video_seconds(r);
     if cams.len() != 3 {
         bad.push(format!("video from {} of 3 cameras", cams.len()));
@@ -328,6 +336,9 @@ fn matrix_row(r: &CaseReport) -> String {
     )
 }
 
+/// The degraded profiles, 20 s each: the safety invariants and the memory
+/// bound on all, no SafeStop under handover, and the video rate under
+/// 5g-edge and lte-driving.
 #[test]
 #[cfg_attr(not(netem), ignore = "needs root, /dev/net/tun and ip netns at build time")]
 fn degraded_profiles_keep_the_safety_invariants() {
@@ -345,6 +356,12 @@ fn degraded_profiles_keep_the_safety_invariants() {
         let r = case(name, 20.0, &format!("m{k}{}", std::process::id() % 1000));
         for b in invariants(&r).into_iter().chain(memory_checks(&r)) {
             failures.push(format!("{name}: {b}"));
+        }
+        // The video-rate requirement: 5g-edge (2 % loss, 15 ms jitter,
+        // 5 Mbit/s) and lte-driving (the trace's first 20 s: 1.0–1.2 Mbit/s
+        // up for three cameras, so the ladder halves the frame rate).
+        if matches!(name, "5g-edge" | "lte-driving") {
+            failures.extend(video_rate_checks(&r).into_iter().map(|b| format!("{name}: video: {b}")));
         }
         // Short outages (handover) stay under the deadman: no SafeStop.
         if name == "handover" && !safe_stops(&r.vehicle).is_empty() {
@@ -376,24 +393,4 @@ fn matrix_table(rows: &[String]) -> String {
         "| profile | applied / sent | p50 ms | p99 ms | max ms | deadman SafeStops | up lost outage / random / queue | video fps mean / min per camera-second | encoder target kbit/s | longest freeze ms | RSS growth MiB vehicle / tower |\n|---|---|---|---|---|---|---|---|---|---|---|\n{}\n",
         rows.join("\n")
     )
-}
-
-/// The video-rate requirement, on its own because it fails today:
-/// under `5g-edge` the three cameras keep ~30 fps with the round-trip-sized
-/// jitter buffer but can still drop below 10 fps for a few seconds, and
-/// under `lte-driving` (0.83 Mbit/s mean uplink for three cameras) the video
-/// collapses, freezing for ~7 s with the bottleneck queue overflowing
-/// (BENCHMARKS.md, "Degradation matrix"). Run it by hand with `--ignored`.
-#[test]
-#[ignore = "fails today: video collapses under lte-driving and dips under 5g-edge (BENCHMARKS.md)"]
-fn video_keeps_ten_fps_under_5g_edge_and_lte_driving() {
-    if let Some(why) = tandem_tests::netem::netns::unavailable() {
-        panic!("link emulation unavailable: {why}");
-    }
-    let mut failures = Vec::new();
-    for (k, name) in ["5g-edge", "lte-driving"].into_iter().enumerate() {
-        let r = case(name, 20.0, &format!("v{k}{}", std::process::id() % 1000));
-        failures.extend(video_rate_checks(&r).into_iter().map(|b| format!("{name}: {b}")));
-    }
-    assert!(failures.is_empty(), "{failures:#?}");
 }

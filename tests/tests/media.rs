@@ -4,6 +4,9 @@
 use serde_json::Value;
 use std::path::Path;
 use std::time::{Duration, Instant};
+use tandem_common::codec::{self, header};
+use tandem_common::msg::{media_signal::Body, MediaSignal};
+use tandem_common::{keys, session};
 use tandem_tests::*;
 
 /// Tower arguments that turn media on, bound to `addr`, headless unless `window`.
@@ -46,10 +49,27 @@ fn cameras(r: &Value) -> Vec<Value> {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn every_camera_reaches_the_tower_with_its_latency_measured() {
-    let (ep, logs, mut veh, _client) =
+    let (ep, logs, mut veh, client) =
         vehicle_with_client_args("media-loopback", "veh-m", &vehicle_media_args("127.0.0.1"))
             .await
             .unwrap();
+    // The offer carries the session id the keyframe requests below need.
+    let offered = std::sync::Arc::new(std::sync::Mutex::new(None::<u64>));
+    let _offers = {
+        let offered = offered.clone();
+        client
+            .session
+            .declare_subscriber(keys::media_to_tower("veh-m", "rct-m").key)
+            .callback(move |s| {
+                if let Ok(m) = codec::decode::<MediaSignal>(&s.payload().to_bytes(), None) {
+                    if matches!(m.body, Some(Body::OfferSdp(_))) {
+                        *offered.lock().unwrap() = Some(m.session_id);
+                    }
+                }
+            })
+            .await
+            .unwrap()
+    };
     let report_dir = logs.join("report");
     // 10 s of video after set-up (set-up takes well under 2 s).
     let mut tower = spawn_tower(
@@ -59,6 +79,32 @@ async fn every_camera_reaches_the_tower_with_its_latency_measured() {
         &logs,
     )
     .unwrap();
+    // Keyframe requests as the tower's decoder sends them after a loss NACK
+    // did not repair: two at once for one camera (the second falls within
+    // keyframe_request_min_interval_ms), one for a camera that does not
+    // exist and one of another session.
+    assert!(
+        tower
+            .wait_for_log("video from every camera", Duration::from_secs(20))
+            .is_some(),
+        "no video: {}",
+        tower.stderr()
+    );
+    let sid = offered.lock().unwrap().expect("the vehicle's offer was seen");
+    let key = keys::media_to_vehicle("veh-m", "rct-m").key;
+    for (session_id, camera) in [(sid, "front"), (sid, "front"), (sid, "rear-nope"), (sid ^ 1, "front")] {
+        let m = MediaSignal {
+            header: Some(header("rct-m", tandem_common::time::wall_ns())),
+            session_id,
+            body: Some(Body::KeyframeCamera(camera.into())),
+        };
+        client
+            .session
+            .put(&key, codec::encode(&m))
+            .encoding(session::encoding::<MediaSignal>())
+            .await
+            .unwrap();
+    }
     assert!(
         tower.wait_exit(Duration::from_secs(40)).is_some_and(|s| s.success()),
         "tower: {}\nvehicle: {}",
@@ -111,6 +157,14 @@ async fn every_camera_reaches_the_tower_with_its_latency_measured() {
     assert!(vs.is_some(), "vehicle did not stop");
     let vsum = veh.summary().expect("vehicle summary");
     assert!(vsum["media_sessions"].as_u64().unwrap() >= 1, "{vsum}");
+    // Ours, plus any the tower's decoders sent (loopback rarely loses one).
+    let (asked, forced) = (
+        vsum["media_keyframe_requests"].as_u64().unwrap(),
+        vsum["media_keyframes_forced"].as_u64().unwrap(),
+    );
+    assert!(asked >= 2 && forced >= 1 && forced < asked, "{vsum}");
+    assert!(vsum["media_rejected"]["unknown_camera"].as_u64() >= Some(1), "{vsum}");
+    assert!(vsum["media_rejected"]["stale_session"].as_u64() >= Some(1), "{vsum}");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -89,6 +89,10 @@ pub struct RunSummary {
     pub media_sessions: u64,
     /// Media signalling samples rejected, by reason.
     pub media_rejected: std::collections::BTreeMap<String, u64>,
+    /// Keyframe requests from the towers (a loss NACK did not repair).
+    pub media_keyframe_requests: u64,
+    /// Keyframes those requests forced.
+    pub media_keyframes_forced: u64,
 }
 
 type Shared = Arc<Mutex<VehicleCore>>;
@@ -421,6 +425,8 @@ pub async fn run(opts: AgentOptions) -> anyhow::Result<RunSummary> {
         let c = m.counters();
         summary.media_sessions = c.sessions;
         summary.media_rejected = c.rejected;
+        summary.media_keyframe_requests = c.keyframe_requests;
+        summary.media_keyframes_forced = c.keyframes_forced;
     }
     summary.scenario = scenario_name;
     summary.sim_seed = sim_seed;
@@ -475,6 +481,8 @@ fn summarise(c: &VehicleCore, vid: &str, duration_s: f64) -> RunSummary {
         deadline_misses: d.deadline_misses,
         media_sessions: 0,
         media_rejected: Default::default(),
+        media_keyframe_requests: 0,
+        media_keyframes_forced: 0,
     }
 }
 

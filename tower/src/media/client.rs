@@ -67,6 +67,8 @@ struct Shared {
     rtt_ms: Mutex<Option<f64>>,
     /// The decoders' jitter buffer now, ms.
     jitter_buffer_ms: std::sync::atomic::AtomicU32,
+    /// Into the client's loop (decoders asking for keyframes).
+    incoming: tokio::sync::mpsc::Sender<Incoming>,
 }
 
 impl Shared {
@@ -99,7 +101,9 @@ impl MediaClient {
         let window = !opts.headless
             && opts.config.display == Display::Auto
             && (std::env::var_os("DISPLAY").is_some() || std::env::var_os("WAYLAND_DISPLAY").is_some());
+        let (tx, rx) = tokio::sync::mpsc::channel::<Incoming>(64);
         let shared = Arc::new(Shared {
+            incoming: tx.clone(),
             window,
             meters: Mutex::new(BTreeMap::new()),
             decoders: Mutex::new(BTreeMap::new()),
@@ -115,7 +119,6 @@ impl MediaClient {
             opts,
         });
         let (vid, tid) = (shared.opts.vehicle.clone(), shared.opts.tower.clone());
-        let (tx, rx) = tokio::sync::mpsc::channel::<Incoming>(64);
         let signals = {
             let tx = tx.clone();
             z.declare_subscriber(keys::media_to_tower(&vid, &tid).key)
@@ -172,6 +175,7 @@ impl MediaClient {
                     rx,
                     session: None,
                     first_request: None,
+                    keyframe_asked: BTreeMap::new(),
                 };
                 c.run(&stop).await;
                 let _ = done_tx.send(());
@@ -236,6 +240,8 @@ enum Incoming {
     /// The vehicle's state came back after `rejoin_after_silence_s` of
     /// silence: the link is back.
     VehicleBack,
+    /// This camera's decoder waits for a keyframe.
+    KeyframeWanted(String),
 }
 
 struct Session {
@@ -252,6 +258,8 @@ struct Client {
     rx: tokio::sync::mpsc::Receiver<Incoming>,
     session: Option<Session>,
     first_request: Option<Instant>,
+    /// When each camera's last keyframe request went out.
+    keyframe_asked: BTreeMap<String, Instant>,
 }
 
 struct Events {
@@ -333,7 +341,11 @@ async fn pump(shared: Arc<Shared>, track: Arc<dyn TrackRemote>, requested: Insta
                 overlay_argb: o.config.overlay_argb,
                 record: o.record_dir.as_ref().map(|d| d.join(format!("{name}.mkv"))),
             };
-            match CameraDecoder::start(&name, codec, p.header.payload_type, &opts, meter.clone()) {
+            let (tx, camera) = (shared.incoming.clone(), name.clone());
+            let wanted = move || {
+                let _ = tx.try_send(Incoming::KeyframeWanted(camera.clone()));
+            };
+            match CameraDecoder::start(&name, codec, p.header.payload_type, &opts, meter.clone(), wanted) {
                 Ok(d) => {
                     let d = Arc::new(d);
                     lock(&shared.decoders).insert(name.clone(), d.clone());
@@ -449,6 +461,7 @@ impl Client {
                     Some(Incoming::Signal(m)) => self.on_signal(m).await,
                     Some(Incoming::Stats(st)) => self.on_stats(&st),
                     Some(Incoming::VehicleBack) => self.request("link back").await,
+                    Some(Incoming::KeyframeWanted(camera)) => self.ask_keyframe(camera).await,
                     None => break,
                 },
                 _ = tick.tick() => {}
@@ -534,6 +547,24 @@ impl Client {
             }
             _ => {}
         }
+    }
+
+    /// Passes a decoder's keyframe request to the vehicle, at most one per
+    /// camera every `keyframe_request_interval_ms` (a keyframe needs a round
+    /// trip to arrive; the depayloader asks at every gap meanwhile).
+    async fn ask_keyframe(&mut self, camera: String) {
+        let Some(id) = self.session.as_ref().filter(|s| s.pc.is_some()).map(|s| s.id) else {
+            return;
+        };
+        let every = Duration::from_millis(u64::from(self.shared.opts.config.keyframe_request_interval_ms));
+        let now = Instant::now();
+        if self.keyframe_asked.get(&camera).is_some_and(|&t| now - t < every) {
+            return;
+        }
+        self.keyframe_asked.insert(camera.clone(), now);
+        lock(&self.shared.meter(&camera)).keyframe_requests += 1;
+        debug!(camera = %camera, "asking the vehicle for a keyframe");
+        self.send(id, Body::KeyframeCamera(camera)).await;
     }
 
     fn on_stats(&mut self, st: &MediaStats) {

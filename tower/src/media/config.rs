@@ -33,6 +33,9 @@ pub struct MediaConfig {
     /// back after an outage): ask for media at once instead of waiting for
     /// the next request or stall timeout, s.
     pub rejoin_after_silence_s: f64,
+    /// At most one keyframe request per camera this often, ms (a decoder
+    /// asks at every gap until the keyframe, a round trip later, arrives).
+    pub keyframe_request_interval_ms: u32,
     /// Windows: `auto` (when a display exists) or `none`.
     pub display: Display,
     /// Audio output: `auto` (the default sound device) or `none`.
@@ -85,6 +88,9 @@ impl MediaConfig {
         }
         if !(self.rejoin_after_silence_s > 0.0 && self.rejoin_after_silence_s <= 60.0) {
             return f("rejoin_after_silence_s", "must be in (0, 60] s");
+        }
+        if !(10..=10_000).contains(&self.keyframe_request_interval_ms) {
+            return f("keyframe_request_interval_ms", "must be 10 to 10000 ms");
         }
         if self.report_interval_s.is_nan() || self.report_interval_s <= 0.0 {
             return f("report_interval_s", "must be positive");

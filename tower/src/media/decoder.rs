@@ -1,7 +1,9 @@
 //! One camera at the tower: RTP packets in, pictures measured, shown and
 //! recorded.
 //!
-//! `appsrc (RTP) → rtpjitterbuffer → depayloader → tee`
+//! `appsrc (RTP) → rtpjitterbuffer → depayloader → tee`; the depayloader
+//! asks upstream for a keyframe when a gap survives the jitter buffer (a
+//! loss NACK did not repair), and that request goes to the vehicle.
 //! - `→ decoder → RGB → tee → appsink`: every picture's pixel code is read
 //!   in the streaming thread (no copy, no queue that could drop a frame
 //!   unseen), and `→ textoverlay → ximagesink` when a display exists;
@@ -42,8 +44,8 @@ pub struct CameraDecoder {
 
 fn description(codec: VideoCodec, pt: u8, o: &DecoderOptions) -> String {
     let (depay, decode) = match codec {
-        VideoCodec::H264 => ("rtph264depay ! h264parse", "avdec_h264"),
-        VideoCodec::Vp8 => ("rtpvp8depay", "vp8dec"),
+        VideoCodec::H264 => ("rtph264depay request-keyframe=true ! h264parse", "avdec_h264"),
+        VideoCodec::Vp8 => ("rtpvp8depay request-keyframe=true", "vp8dec"),
     };
     let mut d = format!(
         "appsrc name=src is-live=true format=time do-timestamp=true block=false max-bytes=0 \
@@ -73,13 +75,16 @@ fn description(codec: VideoCodec, pt: u8, o: &DecoderOptions) -> String {
 }
 
 impl CameraDecoder {
-    /// Starts a decoder for camera `name`, measuring into `meter`.
+    /// Starts a decoder for camera `name`, measuring into `meter`;
+    /// `keyframe_wanted` runs (in a streaming thread) whenever the decoder
+    /// needs a keyframe to go on.
     pub fn start(
         name: &str,
         codec: VideoCodec,
         pt: u8,
         o: &DecoderOptions,
         meter: Arc<Mutex<CameraMeter>>,
+        keyframe_wanted: impl Fn() + Send + Sync + 'static,
     ) -> Result<Self, GstError> {
         if let Some(dir) = o.record.as_deref().and_then(Path::parent) {
             let _ = std::fs::create_dir_all(dir);
@@ -114,6 +119,20 @@ impl CameraDecoder {
                 })
                 .build(),
         );
+        // The depayloader's GstForceKeyUnit travels upstream to appsrc, which
+        // has no encoder to give it to: it is caught here.
+        if let Some(pad) = src.static_pad("src") {
+            pad.add_probe(gst::PadProbeType::EVENT_UPSTREAM, move |_, info| {
+                let is_key_request = info.event().is_some_and(|e| {
+                    e.type_() == gst::EventType::CustomUpstream
+                        && e.structure().is_some_and(|s| s.name() == "GstForceKeyUnit")
+                });
+                if is_key_request {
+                    keyframe_wanted();
+                }
+                gst::PadProbeReturn::Ok
+            });
+        }
         let jitter_buffer = pipeline.element("jb")?;
         pipeline.play()?;
         Ok(Self {

@@ -56,6 +56,8 @@ pub struct CameraMeter {
     last_target_kbps: f64,
     last_estimate_kbps: f64,
     last_queue_delay_ms: f64,
+    /// Keyframe requests sent to the vehicle.
+    pub keyframe_requests: u64,
     /// Median of the last completed second, for the overlay, ms.
     pub recent_latency_ms: f64,
 }
@@ -83,6 +85,7 @@ impl CameraMeter {
             last_target_kbps: 0.0,
             last_estimate_kbps: 0.0,
             last_queue_delay_ms: 0.0,
+            keyframe_requests: 0,
             recent_latency_ms: 0.0,
         }
     }
@@ -206,6 +209,7 @@ impl CameraMeter {
             latency_max_ms: self.latency.max_ms(),
             longest_gap_ms: self.longest_gap_s * 1000.0,
             longest_gap_end_s: self.longest_gap_end_s,
+            keyframe_requests: self.keyframe_requests,
             rtp_packets: self.rtp_packets,
             mean_kbps: if elapsed > 0.0 {
                 self.rtp_bytes as f64 * 8.0 / 1000.0 / elapsed
@@ -248,6 +252,8 @@ pub struct CameraReport {
     pub longest_gap_ms: f64,
     /// When that freeze ended, s since the camera's meter started.
     pub longest_gap_end_s: f64,
+    /// Keyframe requests sent to the vehicle (a loss NACK did not repair).
+    pub keyframe_requests: u64,
     /// RTP packets received.
     pub rtp_packets: u64,
     /// Mean received bitrate, kbit/s.

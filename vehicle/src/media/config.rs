@@ -23,6 +23,9 @@ pub struct MediaConfig {
     pub encoder_threads: u32,
     /// A keyframe at least this often, s (and at every new session).
     pub keyframe_interval_s: f64,
+    /// A tower's keyframe request (its decoder lost a packet NACK did not
+    /// repair) forces a keyframe at most this often per camera, ms.
+    pub keyframe_request_min_interval_ms: u32,
     /// Encoder rate-control buffer, ms: small keeps every frame near the
     /// average size, so a capped link never sees a burst (x264 `vbv-buf-capacity`,
     /// VP8 `buffer-size`).
@@ -207,6 +210,9 @@ impl MediaConfig {
         }
         if !(self.keyframe_interval_s > 0.0 && self.keyframe_interval_s <= 60.0) {
             return f("keyframe_interval_s", "must be in (0, 60] s".into());
+        }
+        if !(10..=10_000).contains(&self.keyframe_request_min_interval_ms) {
+            return f("keyframe_request_min_interval_ms", "must be 10 to 10000 ms".into());
         }
         if !(10..=2000).contains(&self.encoder_vbv_ms) {
             return f("encoder_vbv_ms", "must be 10 to 2000 ms".into());

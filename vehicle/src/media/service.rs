@@ -40,6 +40,11 @@ pub struct MediaCounters {
     pub rejected: BTreeMap<String, u64>,
     /// Sessions offered.
     pub sessions: u64,
+    /// Keyframe requests from the towers' decoders, valid ones.
+    pub keyframe_requests: u64,
+    /// Keyframes they forced (the rest fell within
+    /// `keyframe_request_min_interval_ms` of the last).
+    pub keyframes_forced: u64,
 }
 
 /// A running media service; stops when dropped.
@@ -267,6 +272,24 @@ impl State {
                 if let Some(p) = self.peers.remove(tid) {
                     info!(tower = tid, reason, "media session closed by the tower");
                     p.close().await;
+                }
+            }
+            Some(Body::KeyframeCamera(camera)) => {
+                let current = self.peers.get(tid).is_some_and(|p| p.session_id == sid);
+                let feed = self
+                    .feeds
+                    .as_ref()
+                    .and_then(|f| f.video.iter().find(|v| v.name == camera));
+                match (current, feed) {
+                    (false, _) => count(&self.counters, "stale_session"),
+                    (true, None) => count(&self.counters, "unknown_camera"),
+                    (true, Some(feed)) => {
+                        let min = Duration::from_millis(u64::from(self.cfg.keyframe_request_min_interval_ms));
+                        let forced = feed.control.request_keyframe_at_most_every(min);
+                        let mut c = self.counters.lock().unwrap_or_else(|p| p.into_inner());
+                        c.keyframe_requests += 1;
+                        c.keyframes_forced += u64::from(forced);
+                    }
                 }
             }
             Some(Body::OfferSdp(_)) | None => count(&self.counters, "unexpected_signal"),

@@ -42,6 +42,8 @@ pub struct FeedControl {
     bitrate_bps: AtomicU64,
     level: AtomicUsize,
     keyframe: AtomicBool,
+    /// When a tower's request last forced a keyframe.
+    requested: std::sync::Mutex<Option<std::time::Instant>>,
 }
 
 impl FeedControl {
@@ -54,6 +56,20 @@ impl FeedControl {
     /// Asks for a keyframe with headers as soon as possible.
     pub fn request_keyframe(&self) {
         self.keyframe.store(true, Ordering::Relaxed);
+    }
+
+    /// A tower's keyframe request: forces one unless a request forced one
+    /// less than `min_interval` ago (a lossy link must not turn the stream
+    /// into keyframes). Returns whether it did.
+    pub fn request_keyframe_at_most_every(&self, min_interval: std::time::Duration) -> bool {
+        let now = std::time::Instant::now();
+        let mut last = self.requested.lock().unwrap_or_else(|p| p.into_inner());
+        if last.is_some_and(|t| now.duration_since(t) < min_interval) {
+            return false;
+        }
+        *last = Some(now);
+        self.request_keyframe();
+        true
     }
 }
 
@@ -232,6 +248,7 @@ impl VideoFeed {
             bitrate_bps: AtomicU64::new(start_bitrate_bps),
             level: AtomicUsize::new(0),
             keyframe: AtomicBool::new(false),
+            requested: std::sync::Mutex::new(None),
         });
         let sink = encoder.app_sink("sink")?;
         {
