@@ -321,19 +321,28 @@ fn matrix_row(r: &CaseReport) -> String {
         .fold((f64::INFINITY, 0.0f64), |(l, h), &t| (l.min(t), h.max(t)));
     let freeze = longest_freezes(r).iter().map(|c| c.1).fold(0.0, f64::max);
     let (mv, mt) = memory_growth(r);
+    let (p99, target) = (f(v, "command_latency_p99_ms"), latency_target_ms(r));
+    let met = if p99 <= target { "met" } else { "missed" };
     format!(
-        "| {} | {} / {} | {:.2} | {:.2} | {:.1} | {} | {} / {} / {} | {mean_fps:.1} / {min_fps:.0} | {tlo:.0}–{thi:.0} | {freeze:.0} | {mv:.1} / {mt:.1} |",
+        "| {} | {} / {} | {:.2} | {p99:.2} | {target:.0} ({met}) | {:.1} | {} | {} / {} / {} | {mean_fps:.1} / {min_fps:.0} | {tlo:.0}–{thi:.0} | {freeze:.0} | {mv:.1} / {mt:.1} |",
         r.profile,
         v["commands_applied"],
         r.tower["commands_sent"],
         f(v, "command_latency_p50_ms"),
-        f(v, "command_latency_p99_ms"),
         f(v, "command_latency_max_ms"),
         deadman,
         r.up["lost_outage"],
         r.up["lost_random"],
         r.up["lost_queue"],
     )
+}
+
+/// The p99 target for the case's profile, ms (NaN if it cannot be
+/// computed).
+fn latency_target_ms(r: &CaseReport) -> f64 {
+    LinkProfile::load(&repo_root(), &r.profile)
+        .and_then(|p| p.command_latency_target_ms(r.duration_s))
+        .unwrap_or(f64::NAN)
 }
 
 /// The degraded profiles, 20 s each: the safety invariants and the memory
@@ -390,7 +399,7 @@ fn write_matrix() {
 
 fn matrix_table(rows: &[String]) -> String {
     format!(
-        "| profile | applied / sent | p50 ms | p99 ms | max ms | deadman SafeStops | up lost outage / random / queue | video fps mean / min per camera-second | encoder target kbit/s | longest freeze ms | RSS growth MiB vehicle / tower |\n|---|---|---|---|---|---|---|---|---|---|---|\n{}\n",
+        "| profile | applied / sent | p50 ms | p99 ms | p99 target ms | max ms | deadman SafeStops | up lost outage / random / queue | video fps mean / min per camera-second | encoder target kbit/s | longest freeze ms | RSS growth MiB vehicle / tower |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n{}\n",
         rows.join("\n")
     )
 }

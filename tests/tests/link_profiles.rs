@@ -57,3 +57,23 @@ fn the_trace_driven_profile_finds_its_traces_and_paces_by_them() {
     }
     assert!(last > 0.03, "100 packets out within {last} s: not paced by the trace");
 }
+
+#[test]
+#[cfg_attr(
+    not(shared_traces),
+    ignore = "needs the mahimahi traces in ../shared/data/traces (or $TANDEM_SHARED_DATA)"
+)]
+fn the_latency_target_is_delay_jitter_bound_and_5_ms_plus_a_traces_wait() {
+    let target = |name: &str| {
+        LinkProfile::load(&repo_root(), name)
+            .unwrap()
+            .command_latency_target_ms(20.0)
+            .unwrap()
+    };
+    // 10 ms + 3 × 1 ms + 5 ms.
+    assert_eq!(target("5g-good"), 18.0);
+    // 30 + 3 × 5 + 5 ms, plus the downlink trace's p99 gap between
+    // opportunities over its first 20 s (tens of ms in an LTE trace).
+    let lte = target("lte-driving");
+    assert!(lte > 60.0 && lte < 200.0, "{lte}");
+}

@@ -314,6 +314,31 @@ impl Direction {
     }
 }
 
+/// The `q` quantile of how long a packet arriving at a whole millisecond in
+/// the trace's first `secs` waits for its next delivery opportunity, ms (an
+/// empty link: the cellular scheduler's own gaps).
+pub fn trace_wait_quantile_ms(trace_ms: &[u64], secs: f64, q: f64) -> f64 {
+    let Some(&period) = trace_ms.last().filter(|&&p| p > 0) else {
+        return 0.0;
+    };
+    let n = trace_ms.len();
+    // The opportunities repeat with the trace, as in `Direction`.
+    let at = |i: usize| (i / n) as u64 * period + trace_ms[i % n];
+    let end = (secs * 1000.0).max(1.0) as u64;
+    let mut next = 0;
+    let mut waits: Vec<u64> = (0..end)
+        .map(|t| {
+            while at(next) < t {
+                next += 1;
+            }
+            at(next) - t
+        })
+        .collect();
+    waits.sort_unstable();
+    let k = ((q * waits.len() as f64).ceil() as usize).clamp(1, waits.len()) - 1;
+    waits[k] as f64
+}
+
 /// Parses a mahimahi trace: one millisecond timestamp per line.
 pub fn parse_trace(text: &str) -> Result<Vec<u64>, String> {
     let mut v = Vec::new();
@@ -508,6 +533,10 @@ mod tests {
         assert_eq!(d.on_packet(0.55, 100), Verdict::Lost(Drop::Outage));
         assert_eq!(d.on_packet(1.55, 100), Verdict::Lost(Drop::Outage));
         assert!(matches!(d.on_packet(0.65, 100), Verdict::Deliver(_)));
+        let trace = parse_trace("1\n1\n5\n10\n").unwrap();
+        // Arrivals at 0..9 ms wait 1, 0, 3, 2, 1, 0, 4, 3, 2, 1 ms.
+        assert_eq!(trace_wait_quantile_ms(&trace, 0.01, 1.0), 4.0);
+        assert_eq!(trace_wait_quantile_ms(&trace, 0.01, 0.5), 1.0);
         assert!(parse_trace("3\n2\n").is_err() && parse_trace("x").is_err() && parse_trace("").is_err());
     }
 }

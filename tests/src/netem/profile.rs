@@ -1,7 +1,7 @@
 //! Link profiles: `config/links/<name>.toml`, one [`DirectionParams`] per
 //! direction (`up` = vehicle → tower, `down` = tower → vehicle) and the
 //! outages both share.
-use super::model::{parse_trace, Direction, DirectionParams, Outage, Rate};
+use super::model::{parse_trace, trace_wait_quantile_ms, Direction, DirectionParams, Outage, Rate};
 use anyhow::Context;
 use std::path::{Path, PathBuf};
 
@@ -72,6 +72,17 @@ impl LinkProfile {
             }
             _ => Ok(Vec::new()),
         }
+    }
+
+    /// The target for the remote commands' one-way latency p99 over
+    /// a case of `secs`, ms: the downlink's delay, its jitter bound (3σ)
+    /// and 5 ms, plus on a trace the p99 wait for the trace's next delivery
+    /// opportunity (the cellular scheduler's gaps are part of that link's
+    /// delay: 52 ms in `ATT-LTE-driving.down`'s first 20 s).
+    pub fn command_latency_target_ms(&self, secs: f64) -> anyhow::Result<f64> {
+        let d = &self.down;
+        let wait = trace_wait_quantile_ms(&self.trace(d)?, secs, 0.99);
+        Ok(d.delay_ms + 3.0 * d.jitter_ms + 5.0 + wait)
     }
 
     /// The two direction models, seeded from `seed`.
