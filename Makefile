@@ -4,7 +4,7 @@ SHELL := /bin/bash
 export CARGO_TARGET_DIR ?= /var/tmp/tandem-target
 CARGO ?= cargo
 
-.PHONY: deps demo test lint bench bench-latency bench-deadman bench-sim bench-can bench-planner bench-media experiment link
+.PHONY: deps demo test lint bench bench-latency bench-deadman bench-sim bench-can bench-planner bench-media experiment link netem-test
 
 deps:
 	@scripts/install-deps.sh
@@ -58,6 +58,15 @@ experiment: deps
 bench-can: deps
 	$(CARGO) build --release --bin vehicle
 	$(CARGO_TARGET_DIR)/release/vehicle can bench --cycles 3000
+
+# The network-degradation suite alone (also part of `make test`): the link
+# model and profiles, the emulator measured, and every profile with the real
+# binaries. Without root, /dev/net/tun or ip netns the cases are skipped and
+# the first line says which is missing.
+netem-test: deps
+	$(CARGO) build --bins
+	$(CARGO_TARGET_DIR)/debug/tandem-link --check
+	$(CARGO) nextest run -p tandem-tests --no-fail-fast --lib --test link_profiles --test link_emulation --test degradation
 
 PROFILE ?= 5g-good
 link: deps

@@ -25,5 +25,15 @@ fn main() {
         .unwrap_or(false);
     if root && tun && netns {
         println!("cargo:rustc-cfg=netem");
+    } else {
+        let missing: Vec<&str> = [(root, "root"), (tun, "/dev/net/tun"), (netns, "ip netns")]
+            .into_iter()
+            .filter(|(ok, _)| !ok)
+            .map(|(_, what)| what)
+            .collect();
+        println!(
+            "cargo:warning=link-emulation tests will be skipped: this machine lacks {}",
+            missing.join(", ")
+        );
     }
 }

@@ -14,6 +14,14 @@ const MEMORY_GROWTH_BOUND_MIB: f64 = 48.0;
 /// Start-up excluded from the memory bound (sessions, encoders, first
 /// keyframes), s.
 const WARM_UP_S: usize = 6;
+/// What the suite allows the command latency p99 above the target
+/// (`LinkProfile::command_latency_target_ms`), ms. The target itself is
+/// benchmark material (BENCHMARKS.md's matrix, met or missed per profile):
+/// on this shared 2-vCPU VM, with debug binaries and three encoders, the
+/// host's stalls of up to ~70 ms alone reach the p99 of 50 Hz commands. A
+/// queueing fault (commands behind video or on a reliable link) costs far
+/// more than this.
+const LATENCY_ALLOWANCE_MS: f64 = 80.0;
 
 fn case(name: &str, secs: f64, tag: &str) -> CaseReport {
     let p = LinkProfile::load(&repo_root(), name).unwrap();
@@ -177,16 +185,18 @@ fn five_g_good_drives_without_safe_stop() {
     );
     assert!(safe_stops(v).is_empty(), "SafeStop during 5g-good: {v}");
     // The target is one-way p99 ≤ delay + jitter bound (3σ) + 5 ms
-    // = 18 ms. On this shared 2-vCPU VM, with the rest of `make test`
-    // running beside it, scheduling alone adds tens of ms at p99, so the
-    // test holds a generous bound that still catches a queueing fault, and
-    // the quiet-machine figure (`make link`) goes to BENCHMARKS.md.
+    // = 18 ms; the suite allows `LATENCY_ALLOWANCE_MS` above it for the
+    // host, and the figure against the target goes to BENCHMARKS.md.
     let (p50, p99) = (f(v, "command_latency_p50_ms"), f(v, "command_latency_p99_ms"));
     assert!(
         (9.0..=18.0).contains(&p50),
         "p50 {p50} ms: the link's 10 ms, little more"
     );
-    assert!(p99 <= 100.0, "p99 {p99} ms");
+    let target = latency_target_ms(&r);
+    assert!(
+        p99 <= target + LATENCY_ALLOWANCE_MS,
+        "p99 {p99} ms against the target {target} + {LATENCY_ALLOWANCE_MS} ms"
+    );
     // Control rides Zenoh's UDP link, bulk its TCP link, video its own UDP
     // flows: counted per packet by the emulator. Every applied command
     // crossed as its own datagram (express), so the UDP link carried at least
@@ -270,7 +280,8 @@ fn outages_end_in_safe_stop_and_control_resumes() {
     assert!(bad.is_empty(), "{bad:?}");
 }
 
-/// What every case must show, whatever the profile: the vehicle applied
+/// What every case must show, whatever the profile: the command latency
+/// p99 within the target plus `LATENCY_ALLOWANCE_MS`, the vehicle applied
 /// commands only in order (no link here reorders, so none is refused as
 /// stale), every deadman SafeStop came within deadman + 100 ms of the last
 /// command that arrived and ended in standstill (unless the case ended
@@ -294,6 +305,12 @@ fn invariants(r: &CaseReport) -> Vec<String> {
     let sent = r.tower["commands_sent"].as_u64().unwrap_or(0);
     if applied == 0 || applied > sent {
         bad.push(format!("applied {applied} of {sent} sent"));
+    }
+    let (p99, target) = (f(v, "command_latency_p99_ms"), latency_target_ms(r));
+    if !(p99.is_finite() && target.is_finite()) || p99 > target + LATENCY_ALLOWANCE_MS {
+        bad.push(format!(
+            "command latency p99 {p99} ms against the target {target} + {LATENCY_ALLOWANCE_MS} ms"
+        ));
     }
     let end = f(v, "duration_s");
     for s in safe_stops(v) {

@@ -77,3 +77,33 @@ fn the_latency_target_is_delay_jitter_bound_and_5_ms_plus_a_traces_wait() {
     let lte = target("lte-driving");
     assert!(lte > 60.0 && lte < 200.0, "{lte}");
 }
+
+#[test]
+fn the_jitter_distribution_is_chosen_per_direction_and_a_bad_one_is_named() {
+    let dir = std::env::temp_dir().join(format!("tandem-jitter-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let lan = std::fs::read_to_string(repo_root().join("config/links/lan.toml")).unwrap();
+    let with = |shape: &str| {
+        lan.replacen(
+            "jitter_ms = 0.0",
+            &format!("jitter_ms = 5.0\njitter_distribution = \"{shape}\""),
+            1,
+        )
+    };
+    let good = dir.join("pareto.toml");
+    std::fs::write(&good, with("pareto_normal")).unwrap();
+    let p = LinkProfile::load(&repo_root(), good.to_str().unwrap()).unwrap();
+    assert_eq!(
+        p.up.jitter_distribution,
+        tandem_tests::netem::model::JitterDistribution::ParetoNormal
+    );
+    assert_eq!(p.down.jitter_distribution, Default::default(), "normal unless said");
+    let bad = dir.join("bad.toml");
+    std::fs::write(&bad, with("gamma")).unwrap();
+    let e = format!(
+        "{:#}",
+        LinkProfile::load(&repo_root(), bad.to_str().unwrap()).unwrap_err()
+    );
+    assert!(e.contains("bad.toml") && e.contains("jitter_distribution"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -21,11 +21,23 @@ struct Cli {
     /// Also stream the vehicle's cameras and cabin audio to the tower.
     #[arg(long)]
     video: bool,
+    /// Only say whether this machine can emulate links (and what is
+    /// missing), then exit.
+    #[arg(long)]
+    check: bool,
 }
 
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
-    if let Some(why) = tandem_tests::netem::netns::unavailable() {
+    let unavailable = tandem_tests::netem::netns::unavailable();
+    if cli.check {
+        match &unavailable {
+            None => println!("link emulation available: root, /dev/net/tun and ip netns"),
+            Some(why) => println!("link emulation unavailable here, the suite will be skipped: {why}"),
+        }
+        return Ok(());
+    }
+    if let Some(why) = unavailable {
         anyhow::bail!("link emulation unavailable here: {why}");
     }
     let p = LinkProfile::load(&repo_root(), &cli.profile)?;

@@ -68,15 +68,64 @@ pub enum Rate {
     },
 }
 
+/// The shape of the jitter: every draw has zero mean and unit standard
+/// deviation before it is scaled by `jitter_ms` and clipped at ±3σ (the
+/// names and shapes of netem's delay distributions).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum JitterDistribution {
+    /// Gaussian.
+    #[default]
+    Normal,
+    /// Flat over ±√3σ.
+    Uniform,
+    /// Pareto with shape 3, shifted to zero mean: most packets a little
+    /// early, a long tail of late ones (a scheduler's bursts).
+    Pareto,
+    /// netem's mix: ¼ normal + ¾ Pareto, rescaled to unit σ.
+    ParetoNormal,
+}
+
+/// Shape of the Pareto draws: the lowest whose variance is finite.
+const PARETO_SHAPE: f64 = 3.0;
+
+impl JitterDistribution {
+    /// One zero-mean, unit-σ draw.
+    pub fn sample(self, rng: &mut impl Rng) -> f64 {
+        let normal =
+            |rng: &mut dyn rand::RngCore| -> f64 { rand_distr::Distribution::sample(&rand_distr::StandardNormal, rng) };
+        // Pareto(shape a, scale 1): mean a/(a-1), variance a/((a-1)²(a-2)).
+        let pareto = |rng: &mut dyn rand::RngCore| -> f64 {
+            let a = PARETO_SHAPE;
+            let u: f64 = 1.0 - rng.gen::<f64>(); // (0, 1]
+            let x = u.powf(-1.0 / a);
+            let (mean, var) = (a / (a - 1.0), a / ((a - 1.0).powi(2) * (a - 2.0)));
+            (x - mean) / var.sqrt()
+        };
+        match self {
+            Self::Normal => normal(rng),
+            Self::Uniform => (rng.gen::<f64>() * 2.0 - 1.0) * 3f64.sqrt(),
+            Self::Pareto => pareto(rng),
+            Self::ParetoNormal => {
+                let (n, p) = (normal(rng), pareto(rng));
+                (0.25 * n + 0.75 * p) / (0.25f64.powi(2) + 0.75f64.powi(2)).sqrt()
+            }
+        }
+    }
+}
+
 /// One direction's parameters.
 #[derive(Debug, Clone, PartialEq, serde::Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct DirectionParams {
     /// One-way propagation delay, ms.
     pub delay_ms: f64,
-    /// Jitter: standard deviation of a normal (clipped at ±3σ and at zero
-    /// total delay), ms.
+    /// Jitter: standard deviation, ms (clipped at ±3σ and at zero total
+    /// delay).
     pub jitter_ms: f64,
+    /// Its shape (default `normal`).
+    #[serde(default)]
+    pub jitter_distribution: JitterDistribution,
     /// Whether jitter may reorder packets.
     pub reorder: bool,
     /// Random loss.
@@ -300,7 +349,7 @@ impl Direction {
             return Verdict::Lost(Drop::Queue);
         };
         let j = if self.p.jitter_ms > 0.0 {
-            let n: f64 = rand_distr::Distribution::sample(&rand_distr::StandardNormal, &mut self.rng);
+            let n = self.p.jitter_distribution.sample(&mut self.rng);
             n.clamp(-3.0, 3.0) * self.p.jitter_ms
         } else {
             0.0
@@ -369,6 +418,7 @@ mod tests {
         DirectionParams {
             delay_ms: 10.0,
             jitter_ms: 0.0,
+            jitter_distribution: JitterDistribution::Normal,
             reorder: false,
             loss: Loss::None,
             rate: Rate::Unlimited,
@@ -380,6 +430,35 @@ mod tests {
         match v {
             Verdict::Deliver(t) => t,
             Verdict::Lost(d) => panic!("lost: {d:?}"),
+        }
+    }
+
+    #[test]
+    fn every_jitter_distribution_has_zero_mean_and_unit_sigma() {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        for (d, sigma_tol) in [
+            (JitterDistribution::Normal, 0.02),
+            (JitterDistribution::Uniform, 0.02),
+            // Shape 3: finite variance, infinite fourth moment, so the
+            // sample σ converges slowly.
+            (JitterDistribution::Pareto, 0.15),
+            (JitterDistribution::ParetoNormal, 0.15),
+        ] {
+            let mut x: Vec<f64> = (0..200_000).map(|_| d.sample(&mut rng)).collect();
+            let n = x.len() as f64;
+            let mean = x.iter().sum::<f64>() / n;
+            let sigma = (x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n).sqrt();
+            assert!(mean.abs() < 0.02, "{d:?}: mean {mean}");
+            assert!((sigma - 1.0).abs() < sigma_tol, "{d:?}: sigma {sigma}");
+            x.sort_by(f64::total_cmp);
+            let (p1, p99) = (x[2_000], x[198_000]);
+            match d {
+                JitterDistribution::Normal => assert!((p1 + 2.33).abs() < 0.1 && (p99 - 2.33).abs() < 0.1),
+                JitterDistribution::Uniform => assert!(x[0] >= -3f64.sqrt() && x[199_999] <= 3f64.sqrt()),
+                // Never much early, often very late.
+                JitterDistribution::Pareto => assert!(x[0] >= -0.578 && p99 > 3.0, "{} {p99}", x[0]),
+                JitterDistribution::ParetoNormal => assert!(p99 > -2.0 * p1, "{p1} {p99}"),
+            }
         }
     }
 
