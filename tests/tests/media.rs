@@ -33,6 +33,17 @@ fn vehicle_media_args(addr: &str) -> Vec<String> {
     vec!["--set".into(), format!("media.bind_addrs=[\"{addr}:0\"]")]
 }
 
+/// Waits (up to 20 s) until `tower` has decoded a picture of every camera.
+fn wait_for_video(tower: &Proc) {
+    assert!(
+        tower
+            .wait_for_log("video from every camera", Duration::from_secs(20))
+            .is_some(),
+        "no video from every camera: {}",
+        tower.stderr()
+    );
+}
+
 fn refs(v: &[String]) -> Vec<&str> {
     v.iter().map(String::as_str).collect()
 }
@@ -83,13 +94,7 @@ async fn every_camera_reaches_the_tower_with_its_latency_measured() {
     // did not repair: two at once for one camera (the second falls within
     // keyframe_request_min_interval_ms), one for a camera that does not
     // exist and one of another session.
-    assert!(
-        tower
-            .wait_for_log("video from every camera", Duration::from_secs(20))
-            .is_some(),
-        "no video: {}",
-        tower.stderr()
-    );
+    wait_for_video(&tower);
     let sid = offered.lock().unwrap().expect("the vehicle's offer was seen");
     let key = keys::media_to_vehicle("veh-m", "rct-m").key;
     for (session_id, camera) in [(sid, "front"), (sid, "front"), (sid, "rear-nope"), (sid ^ 1, "front")] {
@@ -181,13 +186,7 @@ async fn video_resumes_within_3_s_after_the_tower_is_killed_and_restarted() {
         &logs,
     )
     .unwrap();
-    assert!(
-        first
-            .wait_for_log("video from every camera", Duration::from_secs(20))
-            .is_some(),
-        "first tower never got video: {}",
-        first.stderr()
-    );
+    wait_for_video(&first);
     std::thread::sleep(Duration::from_secs(2));
     first.kill9();
     first.wait_exit(Duration::from_secs(5));
@@ -321,13 +320,7 @@ async fn the_tower_window_shows_the_camera_image_with_its_overlay() {
     let mut args = media_args("127.0.0.1", &report_dir, 12.0, true);
     args.extend(["--set".into(), "media.cameras=[\"front\"]".into()]);
     let mut tower = spawn_tower(&ep, "rct-w", &refs(&args), &logs).unwrap();
-    assert!(
-        tower
-            .wait_for_log("video from every camera", Duration::from_secs(20))
-            .is_some(),
-        "no video: {}",
-        tower.stderr()
-    );
+    wait_for_video(&tower);
     // Let the overlay get its first status line (1 Hz).
     std::thread::sleep(Duration::from_secs(3));
     let shot = logs.join("tower-window.png");
