@@ -15,7 +15,7 @@ const MEMORY_GROWTH_BOUND_MIB: f64 = 48.0;
 /// keyframes), s.
 const WARM_UP_S: usize = 6;
 /// What the suite allows the command latency p99 above the target
-/// (`LinkProfile::command_latency_target_ms`), ms. The target itself is
+/// (`CaseReport::command_latency_target_ms`), ms. The target itself is
 /// benchmark material (BENCHMARKS.md's matrix, met or missed per profile):
 /// on this shared 2-vCPU VM, with debug binaries and three encoders, the
 /// host's stalls of up to ~70 ms alone reach the p99 of 50 Hz commands. A
@@ -192,7 +192,7 @@ fn five_g_good_drives_without_safe_stop() {
         (9.0..=18.0).contains(&p50),
         "p50 {p50} ms: the link's 10 ms, little more"
     );
-    let target = latency_target_ms(&r);
+    let target = r.command_latency_target_ms;
     assert!(
         p99 <= target + LATENCY_ALLOWANCE_MS,
         "p99 {p99} ms against the target {target} + {LATENCY_ALLOWANCE_MS} ms"
@@ -306,7 +306,7 @@ fn invariants(r: &CaseReport) -> Vec<String> {
     if applied == 0 || applied > sent {
         bad.push(format!("applied {applied} of {sent} sent"));
     }
-    let (p99, target) = (f(v, "command_latency_p99_ms"), latency_target_ms(r));
+    let (p99, target) = (f(v, "command_latency_p99_ms"), r.command_latency_target_ms);
     if !(p99.is_finite() && target.is_finite()) || p99 > target + LATENCY_ALLOWANCE_MS {
         bad.push(format!(
             "command latency p99 {p99} ms against the target {target} + {LATENCY_ALLOWANCE_MS} ms"
@@ -338,7 +338,7 @@ fn matrix_row(r: &CaseReport) -> String {
         .fold((f64::INFINITY, 0.0f64), |(l, h), &t| (l.min(t), h.max(t)));
     let freeze = longest_freezes(r).iter().map(|c| c.1).fold(0.0, f64::max);
     let (mv, mt) = memory_growth(r);
-    let (p99, target) = (f(v, "command_latency_p99_ms"), latency_target_ms(r));
+    let (p99, target) = (f(v, "command_latency_p99_ms"), r.command_latency_target_ms);
     let met = if p99 <= target { "met" } else { "missed" };
     format!(
         "| {} | {} / {} | {:.2} | {p99:.2} | {target:.0} ({met}) | {:.1} | {} | {} / {} / {} | {mean_fps:.1} / {min_fps:.0} | {tlo:.0}–{thi:.0} | {freeze:.0} | {mv:.1} / {mt:.1} |",
@@ -352,14 +352,6 @@ fn matrix_row(r: &CaseReport) -> String {
         r.up["lost_random"],
         r.up["lost_queue"],
     )
-}
-
-/// The p99 target for the case's profile, ms (NaN if it cannot be
-/// computed).
-fn latency_target_ms(r: &CaseReport) -> f64 {
-    LinkProfile::load(&repo_root(), &r.profile)
-        .and_then(|p| p.command_latency_target_ms(r.duration_s))
-        .unwrap_or(f64::NAN)
 }
 
 /// The degraded profiles, 20 s each: the safety invariants and the memory

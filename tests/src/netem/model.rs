@@ -303,12 +303,7 @@ impl Direction {
         if self.trace_ms.is_empty() {
             return Some(t_s);
         }
-        let period_ms = *self.trace_ms.last().unwrap() as f64;
-        let at = |i: usize| -> f64 {
-            let n = self.trace_ms.len();
-            let cycle = (i / n) as f64;
-            (cycle * period_ms + self.trace_ms[i % n] as f64) / 1000.0
-        };
+        let at = |i: usize| opportunity_ms(&self.trace_ms, i) as f64 / 1000.0;
         // Packets still waiting for an opportunity form the queue.
         self.trace_backlog.retain(|&d| d > t_s);
         if self.trace_backlog.len() >= self.p.queue_packets {
@@ -363,16 +358,21 @@ impl Direction {
     }
 }
 
+/// The time of the `i`th delivery opportunity of a non-empty trace that
+/// repeats with the period of its last timestamp, ms.
+fn opportunity_ms(trace_ms: &[u64], i: usize) -> u64 {
+    let n = trace_ms.len();
+    (i / n) as u64 * trace_ms[n - 1] + trace_ms[i % n]
+}
+
 /// The `q` quantile of how long a packet arriving at a whole millisecond in
 /// the trace's first `secs` waits for its next delivery opportunity, ms (an
 /// empty link: the cellular scheduler's own gaps).
 pub fn trace_wait_quantile_ms(trace_ms: &[u64], secs: f64, q: f64) -> f64 {
-    let Some(&period) = trace_ms.last().filter(|&&p| p > 0) else {
+    if trace_ms.last().is_none_or(|&p| p == 0) {
         return 0.0;
-    };
-    let n = trace_ms.len();
-    // The opportunities repeat with the trace, as in `Direction`.
-    let at = |i: usize| (i / n) as u64 * period + trace_ms[i % n];
+    }
+    let at = |i: usize| opportunity_ms(trace_ms, i);
     let end = (secs * 1000.0).max(1.0) as u64;
     let mut next = 0;
     let mut waits: Vec<u64> = (0..end)

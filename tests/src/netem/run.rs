@@ -16,6 +16,9 @@ pub struct CaseReport {
     pub profile: String,
     /// Case length, s.
     pub duration_s: f64,
+    /// The p99 target for the commands' one-way latency on this
+    /// profile, ms ([`LinkProfile::command_latency_target_ms`]).
+    pub command_latency_target_ms: f64,
     /// The vehicle's SUMMARY.
     pub vehicle: serde_json::Value,
     /// The tower's SUMMARY.
@@ -191,6 +194,7 @@ pub fn run_case(
     Ok(CaseReport {
         profile: profile.name.clone(),
         duration_s,
+        command_latency_target_ms: profile.command_latency_target_ms(duration_s)?,
         vehicle,
         tower,
         up: link.up.snapshot(),
