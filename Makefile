@@ -4,7 +4,7 @@ SHELL := /bin/bash
 export CARGO_TARGET_DIR ?= /var/tmp/tandem-target
 CARGO ?= cargo
 
-.PHONY: deps demo test lint bench bench-latency bench-deadman bench-sim bench-can bench-planner bench-media experiment link netem-test
+.PHONY: deps demo test lint bench bench-latency bench-deadman bench-sim bench-can bench-planner bench-media experiment link netem-test netem-repeat
 
 deps:
 	@scripts/install-deps.sh
@@ -67,6 +67,13 @@ netem-test: deps
 	$(CARGO) build --bins
 	$(CARGO_TARGET_DIR)/debug/tandem-link --check
 	$(CARGO) nextest run -p tandem-tests --no-fail-fast --lib --test link_profiles --test link_emulation --test degradation
+
+# 5g-good and handover RUNS times each (release binaries): SafeStops and the
+# largest command gaps per run, and how many runs had no false SafeStop.
+RUNS ?= 20
+netem-repeat: deps
+	$(CARGO) build --release --bins
+	scripts/netem-repeat.sh $(RUNS)
 
 PROFILE ?= 5g-good
 link: deps

@@ -148,6 +148,7 @@ mod tests {
             steering_rad: -0.12,
             accel_mps2: 1.5,
             gear: Gear::Drive as i32,
+            ..Default::default()
         }
     }
 
@@ -228,7 +229,7 @@ mod tests {
 
         #[test]
         fn any_command_round_trips(seq in 0u64.., token in 0u64.., steer in -1.0f64..1.0, acc in -8.0f64..3.0) {
-            let c = DriveCommand { header: Some(header("t", 5)), grant_token: token, seq, steering_rad: steer, accel_mps2: acc, gear: 4 };
+            let c = DriveCommand { header: Some(header("t", 5)), grant_token: token, seq, steering_rad: steer, accel_mps2: acc, gear: 4, ..Default::default() };
             let back: DriveCommand = decode(&encode(&c), None).unwrap();
             proptest::prop_assert_eq!(back, c);
         }

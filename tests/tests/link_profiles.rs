@@ -107,3 +107,30 @@ fn the_jitter_distribution_is_chosen_per_direction_and_a_bad_one_is_named() {
     assert!(e.contains("bad.toml") && e.contains("jitter_distribution"), "{e}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The one-direction outage profiles cut only their direction, at the
+/// scheduled times.
+#[test]
+fn one_direction_outages_cut_only_their_direction() {
+    let count = |d: &mut tandem_tests::netem::model::Direction| {
+        (0..1500)
+            .filter(|k| matches!(d.on_packet(*k as f64 * 0.02, 200), Verdict::Deliver(_)))
+            .count()
+    };
+    for (name, up_cut) in [("uplink-outage", true), ("downlink-outage", false)] {
+        let p = LinkProfile::load(&repo_root(), name).unwrap();
+        assert_eq!(p.name, name);
+        let (mut up, mut down) = p.models(1).unwrap();
+        assert_eq!(up.in_outage(6.0), up_cut, "{name}");
+        assert_eq!(down.in_outage(6.0), !up_cut, "{name}");
+        assert!(!up.in_outage(4.0) && !down.in_outage(4.0), "{name}");
+        let (u, d) = (count(&mut up), count(&mut down));
+        // 12 s of 30 are dark in the cut direction: 600 of 1500 packets.
+        let (cut, open) = if up_cut { (u, d) } else { (d, u) };
+        assert!(
+            (1500 - 600 - 30..=1500 - 600).contains(&cut),
+            "{name}: {cut} delivered in the cut direction"
+        );
+        assert!(open >= 1450, "{name}: {open} delivered in the open direction");
+    }
+}

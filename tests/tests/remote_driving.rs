@@ -139,11 +139,13 @@ async fn killed_tower_means_safe_stop_then_a_restarted_tower_drives_again() {
         .wait_status("veh-k", Duration::from_secs(10), |s| s.standstill_t_s > 0.0)
         .await
         .expect("standstill after SafeStop");
-    let from_last_cmd_ms = (s.safe_stop_t_s - s.last_command_t_s) * 1000.0;
+    // The deadman counts from the last applied command's send time.
+    let from_last_cmd_ms = (s.safe_stop_t_s - s.last_command_sent_t_s) * 1000.0;
     assert!(
         from_last_cmd_ms >= deadman_ms - 1.0 && from_last_cmd_ms <= deadman_ms + 100.0,
-        "last command → SafeStop {from_last_cmd_ms} ms"
+        "last command sent → SafeStop {from_last_cmd_ms} ms"
     );
+    assert!(s.last_command_sent_t_s <= s.last_command_t_s, "sent before it arrived");
     let stop_s = s.standstill_t_s - s.safe_stop_t_s;
     // From ≤ 4.5 m/s at 3 m/s² plus actuator and loop slack.
     assert!(stop_s < 2.5, "SafeStop → standstill {stop_s} s");
@@ -241,4 +243,38 @@ async fn second_tower_without_the_grant_cannot_move_the_vehicle() {
     assert_eq!(sb["commands_sent"].as_u64(), Some(0));
     let g = s.diagnostics.unwrap().grant_refusals;
     assert!(g.iter().any(|c| c.name == "held_by_other" && c.count >= 1), "{g:?}");
+}
+
+/// Two towers started with the same id: the second is told so at start-up
+/// and refuses to run; the first drives on.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_second_tower_with_the_same_id_is_refused_at_start_up() {
+    let ep = Endpoints::new();
+    let logs = log_dir("same-id");
+    let _veh = spawn_vehicle(&ep, "veh-i", &[], &logs).unwrap();
+    let _a = spawn_tower(&ep, "rct-same", &["--input", "virtual-operator"], &logs).unwrap();
+    let client = Client::connect(&ep).await.unwrap();
+    client
+        .wait_status("veh-i", Duration::from_secs(20), |s| {
+            holder(s) == "rct-same" && speed(s) > 1.0
+        })
+        .await
+        .unwrap();
+    let mut b = spawn_tower(&ep, "rct-same", &["--input", "virtual-operator"], &logs.join("second")).unwrap();
+    let status = b.wait_exit(Duration::from_secs(15)).expect("the second tower exits");
+    assert!(!status.success(), "the second tower must not run");
+    let err = b.stderr();
+    assert!(
+        err.contains("another tower with id \"rct-same\""),
+        "{}",
+        &err[err.len().saturating_sub(2000)..]
+    );
+    let s = client.status("veh-i").await.unwrap();
+    assert_eq!(holder(&s), "rct-same");
+    assert_eq!(mode(&s), Mode::Remote as i32, "the first drives on");
+    let g = s.diagnostics.unwrap().grant_refusals;
+    assert!(
+        !g.iter().any(|c| c.name == "bad_token" && c.count > 0),
+        "the second never even asked: {g:?}"
+    );
 }

@@ -38,6 +38,17 @@ pub struct StationConfig {
     /// Ask for control again on our own when the vehicle fell back to SafeStop
     /// while we held the grant (after a link outage). Unattended sources only.
     pub auto_reacquire: bool,
+    /// Stop sending commands while the vehicle's newest state is older than
+    /// this (a dead downlink: the operator would drive blind), ms.
+    pub max_state_age_ms: u64,
+    /// Control counts as lost when the vehicle has applied none of the
+    /// commands sent this long ago (token no longer accepted), ms.
+    pub commands_lost_after_ms: u64,
+    /// At start-up, wait this long for another tower alive under the same
+    /// id, or named by the vehicle as its grant holder, to leave (a killed
+    /// one stays alive for a Zenoh lease and holds the grant until it
+    /// lapses), then refuse to run, ms.
+    pub duplicate_id_wait_ms: u64,
 }
 
 /// The virtual operator's route and driving style.

@@ -2,6 +2,10 @@
 //! of every vehicle, a status line per vehicle with the round-trip time of a
 //! status query, the control grant and drive commands at the command rate
 //! from the chosen input source.
+//!
+//! The command path (input → grant → command) runs on its own thread and
+//! single-threaded runtime: media, WebRTC and the status probes share the
+//! main runtime and must never delay a command.
 use crate::config::TowerConfig;
 use crate::input::{DriverInput, InputSource, OperatorRequest};
 use crate::media::client::{MediaClient, MediaClientOptions};
@@ -86,11 +90,24 @@ pub struct StationSummary {
     pub plan_classes: BTreeMap<String, u64>,
     /// Video and audio received (None: media off).
     pub media: Option<crate::media::report::MediaReport>,
+    /// Times the tower found it had lost control, by cause.
+    pub losses: BTreeMap<String, u64>,
+    /// Times sending paused because the vehicle's state went stale (dead downlink).
+    pub paused_stale_state: u64,
+}
+
+/// A state sample as received: the state, when (monotonic), and when on the
+/// tower's wall clock (echoed in commands for the vehicle's clock estimate).
+#[derive(Debug, Clone)]
+struct Received {
+    state: VehicleState,
+    at: Instant,
+    wall_ns: u64,
 }
 
 #[derive(Default)]
 struct Seen {
-    states: HashMap<String, (VehicleState, Instant)>,
+    states: HashMap<String, Received>,
     alive: BTreeMap<String, bool>,
     decode_errors: u64,
     planner: String,
@@ -100,6 +117,27 @@ struct Seen {
 enum Control {
     Idle { next_try: Instant },
     Held { token: u64, seq: u64, since: Instant },
+}
+
+/// Why the tower decided it no longer drives.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Loss {
+    /// The vehicle left Remote (deadman, grant expiry, safety driver...).
+    ModeLeft,
+    /// The vehicle names another holder.
+    HolderChanged,
+    /// The vehicle has applied none of our commands sent this long ago.
+    CommandsNotApplied,
+}
+
+impl Loss {
+    fn as_str(self) -> &'static str {
+        match self {
+            Loss::ModeLeft => "vehicle left remote mode",
+            Loss::HolderChanged => "another holder",
+            Loss::CommandsNotApplied => "commands not applied (token no longer accepted)",
+        }
+    }
 }
 
 fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
@@ -122,7 +160,14 @@ fn overlay_text(s: &VehicleState, rtt: Option<Duration>) -> String {
     )
 }
 
+/// The clock exchange to echo from the newest state: (its vehicle clock, our
+/// wall clock at its receipt); zeros before the first state.
+fn echo(state: Option<&Received>) -> (f64, u64) {
+    state.map_or((0.0, 0), |r| (r.state.clock_t_s, r.wall_ns))
+}
+
 /// Sends one grant request and waits for the reply.
+#[allow(clippy::too_many_arguments)]
 async fn grant_request(
     z: &zenoh::Session,
     vid: &str,
@@ -130,13 +175,17 @@ async fn grant_request(
     action: Action,
     token: u64,
     resume_autonomy: bool,
+    state: Option<&Received>,
     timeout: Duration,
 ) -> anyhow::Result<GrantReply> {
+    let (echo_clock_t_s, echo_received_ns) = echo(state);
     let req = GrantRequest {
         header: Some(header(tid, wall_ns())),
         action: action as i32,
         grant_token: token,
         resume_autonomy,
+        echo_clock_t_s,
+        echo_received_ns,
     };
     let replies = z
         .get(keys::control_grant(vid).key)
@@ -169,8 +218,10 @@ async fn send_command(
     token: u64,
     seq: u64,
     input: DriverInput,
+    state: Option<&Received>,
     sent: &std::sync::atomic::AtomicU64,
 ) {
+    let (echo_clock_t_s, echo_received_ns) = echo(state);
     let cmd = DriveCommand {
         header: Some(header(tid, wall_ns())),
         grant_token: token,
@@ -178,6 +229,8 @@ async fn send_command(
         steering_rad: input.steering_rad,
         accel_mps2: input.accel_mps2,
         gear: input.gear as i32,
+        echo_clock_t_s,
+        echo_received_ns,
     };
     if let Err(e) = session::put(publisher, &cmd).await {
         warn!(error = %e, "command publication failed");
@@ -213,6 +266,7 @@ pub async fn run(mut opts: StationOptions) -> anyhow::Result<StationSummary> {
     let z = zenoh::open(zcfg)
         .await
         .map_err(|e| anyhow!("opening the Zenoh session: {e}"))?;
+    wait_for_unique_id(&z, &tid, Duration::from_millis(cfg.station.duplicate_id_wait_ms)).await?;
     let _alive = z
         .liveliness()
         .declare_token(keys::tower_alive(&tid))
@@ -247,7 +301,12 @@ pub async fn run(mut opts: StationOptions) -> anyhow::Result<StationSummary> {
                                 *g.plan_classes.entry(st.plan_class.clone()).or_insert(0) += 1;
                             }
                             g.planner.clone_from(&st.planner);
-                            g.states.insert(vid.to_owned(), (st, Instant::now()));
+                            let r = Received {
+                                state: st,
+                                at: Instant::now(),
+                                wall_ns: wall_ns(),
+                            };
+                            g.states.insert(vid.to_owned(), r);
                         }
                     }
                     Err(_) => g.decode_errors += 1,
@@ -285,6 +344,13 @@ pub async fn run(mut opts: StationOptions) -> anyhow::Result<StationSummary> {
     summary.discovery_ms = start.elapsed().as_secs_f64() * 1000.0;
     info!(vehicle = %vid, after_ms = format!("{:.0}", summary.discovery_ms), "vehicle discovered");
     let discovered = Instant::now();
+    wait_until_not_named_holder(
+        &seen,
+        &vid,
+        &tid,
+        Duration::from_millis(cfg.station.duplicate_id_wait_ms),
+    )
+    .await?;
 
     let media = if cfg.media.enabled {
         let opts = MediaClientOptions {
@@ -299,10 +365,6 @@ pub async fn run(mut opts: StationOptions) -> anyhow::Result<StationSummary> {
     } else {
         None
     };
-
-    let cmd_pub = session::declare_publisher(&z, &keys::control_cmd(&vid))
-        .await
-        .map_err(|e| anyhow!("declaring the command publisher: {e}"))?;
 
     // Status lines and round-trip probes on their own task.
     let rtt = Arc::new(Mutex::new(LatencyRecorder::default()));
@@ -331,21 +393,22 @@ pub async fn run(mut opts: StationOptions) -> anyhow::Result<StationSummary> {
                             m.set_rtt(*d);
                         }
                     }
-                    if let (Some(m), Some((s, _))) = (&media, lock(&seen).states.get(&v)) {
-                        m.set_overlay(overlay_text(s, probe.as_ref().map(|(_, d)| *d)));
+                    if let (Some(m), Some(r)) = (&media, lock(&seen).states.get(&v)) {
+                        m.set_overlay(overlay_text(&r.state, probe.as_ref().map(|(_, d)| *d)));
                     }
                     let line = {
                         let g = lock(&seen);
                         match g.states.get(&v) {
-                            Some((s, at)) => {
+                            Some(Received { state: s, at, .. }) => {
                                 let p = s.pose.unwrap_or_default();
                                 format!(
-                                    "[{tid}] {v}: {:<10} {:5.2} m/s  x {:7.2} y {:7.2}  plan {} {}  rtt {}  grant {}  progress {:.0}/{:.0} m  sent {}  (state {} ms old)",
+                                    "[{tid}] {v}: {:<10} {:5.2} m/s  x {:7.2} y {:7.2}  plan {}{} {}  rtt {}  grant {}  progress {:.0}/{:.0} m  sent {}  (state {} ms old)",
                                     mode_name(s.mode),
                                     s.speed_mps,
                                     p.x_m,
                                     p.y_m,
                                     if s.planner.is_empty() { "-" } else { &s.planner },
+                                    if s.planner_ok { "" } else { " (PLANNER STALE)" },
                                     if s.plan_class.is_empty() { "-" } else { &s.plan_class },
                                     probe.as_ref().map(|(_, d)| format!("{:.2} ms", d.as_secs_f64() * 1e3)).unwrap_or_else(|| "timeout".into()),
                                     if s.grant_holder.is_empty() { "-" } else { &s.grant_holder },
@@ -369,128 +432,47 @@ pub async fn run(mut opts: StationOptions) -> anyhow::Result<StationSummary> {
         })
     };
 
-    let timeout = Duration::from_millis(cfg.station.grant_timeout_ms);
-    let retry = Duration::from_millis(cfg.station.grant_retry_ms);
-    let mut control = Control::Idle {
-        next_try: Instant::now(),
+    // The command path on its own thread and runtime.
+    let ctl = Controller {
+        z: z.clone(),
+        vid: vid.clone(),
+        tid: tid.clone(),
+        seen: seen.clone(),
+        sent: sent.clone(),
+        timeout: Duration::from_millis(cfg.station.grant_timeout_ms),
+        retry: Duration::from_millis(cfg.station.grant_retry_ms),
+        max_state_age: Duration::from_millis(cfg.station.max_state_age_ms),
+        lost_after: Duration::from_millis(cfg.station.commands_lost_after_ms),
+        command_period: Duration::from_secs_f64(1.0 / cfg.station.command_hz),
     };
-    let mut want_control = false;
-    let mut unauth_seq = 0u64;
-    let mut tick = tokio::time::interval(Duration::from_secs_f64(1.0 / cfg.station.command_hz));
-    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-    loop {
-        tokio::select! {
-            _ = tick.tick() => {}
-            _ = tokio::signal::ctrl_c() => { info!("interrupted"); break; }
-        }
-        let elapsed = start.elapsed().as_secs_f64();
-        if opts.duration_s.is_some_and(|d| elapsed >= d) {
-            break;
-        }
-        let state = lock(&seen).states.get(&vid).cloned();
-        let mut quit = false;
-        let mut release = false;
-        if let Some(input) = opts.input.as_mut() {
-            for r in input.requests() {
-                match r {
-                    OperatorRequest::Acquire => want_control = true,
-                    OperatorRequest::ReleaseToAutonomy => release = true,
-                    OperatorRequest::Quit => quit = true,
-                }
-            }
-        }
-        if quit {
-            break;
-        }
-        if opts
-            .acquire_after_s
-            .is_some_and(|a| discovered.elapsed().as_secs_f64() >= a)
-            && matches!(control, Control::Idle { .. })
-        {
-            want_control = true;
-        }
-
-        if opts.send_without_grant {
-            if let Some(input) = opts.input.as_mut() {
-                unauth_seq += 1;
-                let i = input.sample(discovered.elapsed().as_secs_f64(), state.as_ref().map(|(s, _)| s));
-                send_command(&cmd_pub, &tid, 0, unauth_seq, i, &sent).await;
-            }
-            continue;
-        }
-
-        match &mut control {
-            Control::Idle { next_try } => {
-                if want_control && Instant::now() >= *next_try && opts.input.is_some() {
-                    match grant_request(&z, &vid, &tid, Action::Acquire, 0, false, timeout).await {
-                        Ok(r) if r.granted => {
-                            info!(vehicle = %vid, "control granted");
-                            summary.grants += 1;
-                            control = Control::Held {
-                                token: r.grant_token,
-                                seq: 0,
-                                since: Instant::now(),
-                            };
-                        }
-                        Ok(r) => {
-                            warn!(vehicle = %vid, reason = %r.reason, holder = %r.holder, "control refused");
-                            *summary.refusals.entry(r.reason.clone()).or_insert(0) += 1;
-                            *next_try = Instant::now() + retry;
-                        }
-                        Err(e) => {
-                            warn!(vehicle = %vid, error = %e, "grant request failed");
-                            *summary.refusals.entry("no_reply".into()).or_insert(0) += 1;
-                            *next_try = Instant::now() + retry;
-                        }
-                    }
-                }
-            }
-            Control::Held { token, seq, since } => {
-                let held_s = since.elapsed().as_secs_f64();
-                if release || opts.release_after_s.is_some_and(|r| held_s >= r) {
-                    // The keyboard's release key always hands back to autonomy.
-                    let resume = release || opts.resume_autonomy;
-                    match grant_request(&z, &vid, &tid, Action::Release, *token, resume, timeout).await {
-                        Ok(r) if r.reason.is_empty() => {
-                            info!(vehicle = %vid, mode = mode_name(r.mode), "control released")
-                        }
-                        Ok(r) => warn!(vehicle = %vid, reason = %r.reason, "release refused"),
-                        Err(e) => warn!(vehicle = %vid, error = %e, "release failed"),
-                    }
-                    want_control = false;
-                    if opts.exit_after_release {
-                        break;
-                    }
-                    control = Control::Idle {
-                        next_try: Instant::now(),
-                    };
-                    continue;
-                }
-                // Lost control (deadman after an outage, grant expired, taken over)?
-                if let Some((s, at)) = &state {
-                    let fresh = *at > *since + Duration::from_millis(300);
-                    let lost = s.mode != Mode::Remote as i32 || s.grant_holder != tid;
-                    if fresh && lost {
-                        warn!(vehicle = %vid, mode = mode_name(s.mode), holder = %s.grant_holder, "control lost");
-                        want_control = opts.auto_reacquire;
-                        control = Control::Idle {
-                            next_try: Instant::now(),
-                        };
-                        continue;
-                    }
-                }
-                let Some(input) = opts.input.as_mut() else {
-                    continue;
-                };
-                let i = input.sample(held_s, state.as_ref().map(|(s, _)| s));
-                *seq += 1;
-                send_command(&cmd_pub, &tid, *token, *seq, i, &sent).await;
-                if input.finished(held_s) {
-                    opts.release_after_s = Some(0.0);
-                }
-            }
-        }
-    }
+    let opts_ctl = ControlOptions {
+        input: opts.input.take(),
+        acquire_after_s: opts.acquire_after_s,
+        release_after_s: opts.release_after_s,
+        resume_autonomy: opts.resume_autonomy,
+        exit_after_release: opts.exit_after_release,
+        duration_s: opts.duration_s.map(|d| (d - start.elapsed().as_secs_f64()).max(0.0)),
+        send_without_grant: opts.send_without_grant,
+        auto_reacquire: opts.auto_reacquire,
+        discovered,
+    };
+    let (done_tx, done_rx) = tokio::sync::oneshot::channel();
+    let thread = std::thread::Builder::new()
+        .name("tower-control".into())
+        .spawn(move || {
+            let out = tokio::runtime::Builder::new_current_thread()
+                .enable_all()
+                .build()
+                .map_err(anyhow::Error::from)
+                .and_then(|rt| rt.block_on(ctl.run(opts_ctl)));
+            let _ = done_tx.send(out);
+        })?;
+    let outcome = done_rx.await.map_err(|_| anyhow!("the control thread panicked"))??;
+    let _ = thread.join();
+    summary.grants = outcome.grants;
+    summary.refusals = outcome.refusals;
+    summary.losses = outcome.losses;
+    summary.paused_stale_state = outcome.paused;
     status_task.abort();
     if let Some(m) = media {
         match Arc::try_unwrap(m) {
@@ -512,4 +494,386 @@ pub async fn run(mut opts: StationOptions) -> anyhow::Result<StationSummary> {
     }
     z.close().await.ok();
     Ok(summary)
+}
+
+/// Refuses to run a second tower under an id that is already alive. A
+/// tower killed less than a Zenoh lease ago still looks alive: wait up to
+/// `wait` for its token to go before giving up.
+async fn wait_for_unique_id(z: &zenoh::Session, tid: &str, wait: Duration) -> anyhow::Result<()> {
+    let key = keys::tower_alive(tid);
+    let deadline = Instant::now() + wait;
+    let mut told = false;
+    loop {
+        let replies = z
+            .liveliness()
+            .get(&key)
+            .timeout(Duration::from_millis(300))
+            .await
+            .map_err(|e| anyhow!("liveliness query: {e}"))?;
+        let mut alive = false;
+        while let Ok(r) = replies.recv_async().await {
+            alive |= r.result().is_ok();
+        }
+        if !alive {
+            return Ok(());
+        }
+        if Instant::now() >= deadline {
+            return Err(anyhow!(
+                "another tower with id {tid:?} is alive on this key space: give this station its own id (--id)"
+            ));
+        }
+        if !told {
+            warn!(
+                tower = tid,
+                "another tower with this id is alive; waiting for it to leave"
+            );
+            told = true;
+        }
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+}
+
+/// Whether tower `tid` lost control, judged on a state received more than
+/// a settling time after the grant (`since`), and on the sequence numbers
+/// it sent (`sent_log`, oldest first): the newest command sent `lost_after`
+/// before the state arrived should have been applied by then.
+fn loss(
+    tid: &str,
+    lost_after: Duration,
+    r: &Received,
+    since: Instant,
+    sent_log: &std::collections::VecDeque<(Instant, u64)>,
+) -> Option<Loss> {
+    if r.at <= since + Duration::from_millis(300) {
+        return None;
+    }
+    if r.state.mode != Mode::Remote as i32 {
+        return Some(Loss::ModeLeft);
+    }
+    if r.state.grant_holder != tid {
+        return Some(Loss::HolderChanged);
+    }
+    let due = sent_log
+        .iter()
+        .rev()
+        .find(|(t, _)| *t + lost_after <= r.at)
+        .map(|(_, seq)| *seq);
+    match due {
+        Some(seq) if r.state.last_cmd_seq < seq => Some(Loss::CommandsNotApplied),
+        _ => None,
+    }
+}
+
+/// Refuses to run while the vehicle names this tower's id as its grant
+/// holder: another station with our id drives it (the liveliness check above
+/// cannot see a peer that only the vehicle links to). A predecessor killed
+/// a moment ago holds the grant until it lapses: wait up to `wait` for that.
+async fn wait_until_not_named_holder(seen: &Mutex<Seen>, vid: &str, tid: &str, wait: Duration) -> anyhow::Result<()> {
+    let deadline = Instant::now() + wait;
+    // The first state after discovery, at most a second away.
+    let first = Instant::now() + Duration::from_secs(1);
+    let mut told = false;
+    loop {
+        let holder = lock(seen).states.get(vid).map(|r| r.state.grant_holder.clone());
+        match holder {
+            Some(h) if h == tid => {
+                if Instant::now() >= deadline {
+                    return Err(anyhow!(
+                        "another tower with id {tid:?} holds the grant of {vid}: give this station its own id (--id)"
+                    ));
+                }
+                if !told {
+                    warn!(
+                        tower = tid,
+                        vehicle = vid,
+                        "the vehicle names this id as its grant holder; waiting for that grant to end"
+                    );
+                    told = true;
+                }
+            }
+            Some(_) => return Ok(()),
+            None if Instant::now() >= first => return Ok(()),
+            None => {}
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+/// What the command path needs from the station.
+struct Controller {
+    z: zenoh::Session,
+    vid: String,
+    tid: String,
+    seen: Arc<Mutex<Seen>>,
+    sent: Arc<std::sync::atomic::AtomicU64>,
+    timeout: Duration,
+    retry: Duration,
+    max_state_age: Duration,
+    lost_after: Duration,
+    command_period: Duration,
+}
+
+/// The driving options, moved onto the control thread.
+struct ControlOptions {
+    input: Option<Box<dyn InputSource>>,
+    acquire_after_s: Option<f64>,
+    release_after_s: Option<f64>,
+    resume_autonomy: bool,
+    exit_after_release: bool,
+    duration_s: Option<f64>,
+    send_without_grant: bool,
+    auto_reacquire: bool,
+    discovered: Instant,
+}
+
+/// What the command path did.
+#[derive(Default)]
+struct ControlOutcome {
+    grants: u64,
+    refusals: BTreeMap<String, u64>,
+    losses: BTreeMap<String, u64>,
+    paused: u64,
+}
+
+impl Controller {
+    async fn run(self, mut opts: ControlOptions) -> anyhow::Result<ControlOutcome> {
+        let (vid, tid) = (self.vid.clone(), self.tid.clone());
+        let cmd_pub = session::declare_publisher(&self.z, &keys::control_cmd(&vid))
+            .await
+            .map_err(|e| anyhow!("declaring the command publisher: {e}"))?;
+        let start = Instant::now();
+        let mut out = ControlOutcome::default();
+        let mut control = Control::Idle {
+            next_try: Instant::now(),
+        };
+        let mut want_control = false;
+        // Token of the grant we hold or last held: the proof a re-acquire needs.
+        let mut last_token = 0u64;
+        let mut sent_log = std::collections::VecDeque::new();
+        let mut paused = false;
+        let mut unauth_seq = 0u64;
+        let mut tick = tokio::time::interval(self.command_period);
+        tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+        loop {
+            tokio::select! {
+                _ = tick.tick() => {}
+                _ = tokio::signal::ctrl_c() => { info!("interrupted"); break; }
+            }
+            if opts.duration_s.is_some_and(|d| start.elapsed().as_secs_f64() >= d) {
+                break;
+            }
+            let state = lock(&self.seen).states.get(&vid).cloned();
+            let mut quit = false;
+            let mut release = false;
+            if let Some(input) = opts.input.as_mut() {
+                for r in input.requests() {
+                    match r {
+                        OperatorRequest::Acquire => want_control = true,
+                        OperatorRequest::ReleaseToAutonomy => release = true,
+                        OperatorRequest::Quit => quit = true,
+                    }
+                }
+            }
+            if quit {
+                break;
+            }
+            if opts
+                .acquire_after_s
+                .is_some_and(|a| opts.discovered.elapsed().as_secs_f64() >= a)
+                && matches!(control, Control::Idle { .. })
+            {
+                want_control = true;
+            }
+
+            if opts.send_without_grant {
+                if let Some(input) = opts.input.as_mut() {
+                    unauth_seq += 1;
+                    let i = input.sample(
+                        opts.discovered.elapsed().as_secs_f64(),
+                        state.as_ref().map(|r| &r.state),
+                    );
+                    send_command(&cmd_pub, &tid, 0, unauth_seq, i, state.as_ref(), &self.sent).await;
+                }
+                continue;
+            }
+
+            match &mut control {
+                Control::Idle { next_try } => {
+                    if want_control && Instant::now() >= *next_try && opts.input.is_some() {
+                        let r = grant_request(
+                            &self.z,
+                            &vid,
+                            &tid,
+                            Action::Acquire,
+                            last_token,
+                            false,
+                            state.as_ref(),
+                            self.timeout,
+                        )
+                        .await;
+                        match r {
+                            Ok(r) if r.granted => {
+                                info!(vehicle = %vid, "control granted");
+                                out.grants += 1;
+                                last_token = r.grant_token;
+                                sent_log.clear();
+                                control = Control::Held {
+                                    token: r.grant_token,
+                                    seq: 0,
+                                    since: Instant::now(),
+                                };
+                            }
+                            Ok(r) => {
+                                warn!(vehicle = %vid, reason = %r.reason, holder = %r.holder, "control refused");
+                                *out.refusals.entry(r.reason.clone()).or_insert(0) += 1;
+                                *next_try = Instant::now() + self.retry;
+                            }
+                            Err(e) => {
+                                warn!(vehicle = %vid, error = %e, "grant request failed");
+                                *out.refusals.entry("no_reply".into()).or_insert(0) += 1;
+                                *next_try = Instant::now() + self.retry;
+                            }
+                        }
+                    }
+                }
+                Control::Held { token, seq, since } => {
+                    let held_s = since.elapsed().as_secs_f64();
+                    if release || opts.release_after_s.is_some_and(|r| held_s >= r) {
+                        // The keyboard's release key always hands back to autonomy.
+                        let resume = release || opts.resume_autonomy;
+                        let r = grant_request(
+                            &self.z,
+                            &vid,
+                            &tid,
+                            Action::Release,
+                            *token,
+                            resume,
+                            state.as_ref(),
+                            self.timeout,
+                        )
+                        .await;
+                        match r {
+                            Ok(r) if r.reason.is_empty() => {
+                                info!(vehicle = %vid, mode = mode_name(r.mode), "control released")
+                            }
+                            Ok(r) => warn!(vehicle = %vid, reason = %r.reason, "release refused"),
+                            Err(e) => warn!(vehicle = %vid, error = %e, "release failed"),
+                        }
+                        want_control = false;
+                        if opts.exit_after_release {
+                            break;
+                        }
+                        control = Control::Idle {
+                            next_try: Instant::now(),
+                        };
+                        continue;
+                    }
+                    if let Some(loss) = state
+                        .as_ref()
+                        .and_then(|r| loss(&tid, self.lost_after, r, *since, &sent_log))
+                    {
+                        let s = &state.as_ref().expect("checked").state;
+                        warn!(
+                            vehicle = %vid,
+                            cause = loss.as_str(),
+                            mode = mode_name(s.mode),
+                            holder = %s.grant_holder,
+                            "CONTROL LOST: no longer sending commands"
+                        );
+                        *out.losses.entry(loss.as_str().into()).or_insert(0) += 1;
+                        want_control = opts.auto_reacquire;
+                        control = Control::Idle {
+                            next_try: Instant::now(),
+                        };
+                        continue;
+                    }
+                    // A dead downlink: the operator drives blind. Stop sending
+                    // (the vehicle's deadman takes over) until state returns.
+                    let stale = state.as_ref().is_none_or(|r| r.at.elapsed() > self.max_state_age);
+                    if stale != paused {
+                        paused = stale;
+                        if stale {
+                            out.paused += 1;
+                            warn!(
+                                vehicle = %vid,
+                                max_state_age_ms = self.max_state_age.as_millis() as u64,
+                                "VEHICLE STATE STALE: not sending commands"
+                            );
+                        } else {
+                            info!(vehicle = %vid, "vehicle state fresh again: sending");
+                        }
+                    }
+                    if stale {
+                        continue;
+                    }
+                    let Some(input) = opts.input.as_mut() else {
+                        continue;
+                    };
+                    let i = input.sample(held_s, state.as_ref().map(|r| &r.state));
+                    *seq += 1;
+                    send_command(&cmd_pub, &tid, *token, *seq, i, state.as_ref(), &self.sent).await;
+                    sent_log.push_back((Instant::now(), *seq));
+                    while sent_log.len() > 512 {
+                        sent_log.pop_front();
+                    }
+                    if input.finished(held_s) {
+                        opts.release_after_s = Some(0.0);
+                    }
+                }
+            }
+        }
+        Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::collections::VecDeque;
+
+    fn received(at: Instant, mode: Mode, holder: &str, last_cmd_seq: u64) -> Received {
+        Received {
+            state: VehicleState {
+                mode: mode as i32,
+                grant_holder: holder.into(),
+                last_cmd_seq,
+                ..Default::default()
+            },
+            at,
+            wall_ns: 1,
+        }
+    }
+
+    #[test]
+    fn loss_is_seen_from_mode_holder_and_unapplied_commands() {
+        let t0 = Instant::now();
+        let ms = |n: u64| t0 + Duration::from_millis(n);
+        let after = Duration::from_millis(500);
+        let log: VecDeque<(Instant, u64)> = (0..50).map(|i| (ms(400 + 20 * i), i + 1)).collect();
+        let r = |at, mode, holder: &str, seq| received(at, mode, holder, seq);
+        // Settling: states right after the grant may predate it.
+        assert_eq!(loss("rct", after, &r(ms(200), Mode::Autonomous, "", 0), t0, &log), None);
+        assert_eq!(
+            loss("rct", after, &r(ms(400), Mode::SafeStop, "rct", 0), t0, &log),
+            Some(Loss::ModeLeft)
+        );
+        assert_eq!(
+            loss("rct", after, &r(ms(400), Mode::Remote, "other", 0), t0, &log),
+            Some(Loss::HolderChanged)
+        );
+        // At 1200 ms the command sent at 700 ms (seq 16) is due.
+        assert_eq!(
+            loss("rct", after, &r(ms(1200), Mode::Remote, "rct", 40), t0, &log),
+            None
+        );
+        assert_eq!(
+            loss("rct", after, &r(ms(1200), Mode::Remote, "rct", 16), t0, &log),
+            None
+        );
+        assert_eq!(
+            loss("rct", after, &r(ms(1200), Mode::Remote, "rct", 15), t0, &log),
+            Some(Loss::CommandsNotApplied),
+            "the token is no longer accepted"
+        );
+    }
 }

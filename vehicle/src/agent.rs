@@ -13,6 +13,7 @@ use crate::media::{
 };
 use crate::planning::{Plan, Planner, Reference};
 use crate::sim::sensors::camera::{GroundRaster, GroundRasterParams};
+use crate::teleop::TokenBucket;
 use crate::world::{World, WorldOptions};
 use anyhow::Context;
 use std::sync::{Arc, Mutex, MutexGuard};
@@ -85,6 +86,10 @@ pub struct RunSummary {
     pub command_latency_max_ms: f64,
     /// Physics cycles that started more than half a period late.
     pub deadline_misses: u64,
+    /// Gaps between consecutive applied commands, at the sender and at arrival.
+    pub command_gaps: crate::core::CommandGaps,
+    /// Commands and grant requests dropped at the rate bounds.
+    pub rate_limited: u64,
     /// Media sessions offered to towers.
     pub media_sessions: u64,
     /// Media signalling samples rejected, by reason.
@@ -100,10 +105,10 @@ type Shared = Arc<Mutex<VehicleCore>>;
 /// The synthetic cameras see the world at this rate (their frame rate).
 const SCENE_HZ: f64 = 30.0;
 
-fn lock(core: &Shared) -> MutexGuard<'_, VehicleCore> {
+fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
     // A panic while holding the lock cannot leave the core half-updated in a
     // way that matters more than stopping: keep using it.
-    core.lock().unwrap_or_else(|p| p.into_inner())
+    m.lock().unwrap_or_else(|p| p.into_inner())
 }
 
 /// Runs the agent until the goal (with `exit_at_goal`), the duration, or a
@@ -182,18 +187,24 @@ pub async fn run(opts: AgentOptions) -> anyhow::Result<RunSummary> {
         .await
         .map_err(|e| anyhow::anyhow!("declaring liveliness: {e}"))?;
 
+    // Rate bounds of the open control keys: before decoding, off the core's lock.
+    let cmd_bound = Arc::new(Mutex::new(TokenBucket::new(cfg.agent.rate_bounds.command)));
+    let grant_bound = Arc::new(Mutex::new(TokenBucket::new(cfg.agent.rate_bounds.grant)));
     let cmd_sub = {
         let core = core.clone();
+        let bound = cmd_bound.clone();
         z.declare_subscriber(keys::control_cmd(&vid).key)
             .callback(move |sample| {
                 let now_s = clock.elapsed().as_secs_f64();
-                let wall = wall_ns();
+                if !lock(&bound).admit(now_s) {
+                    return;
+                }
                 let enc = session::encoding_str(sample.encoding());
                 let bytes = sample.payload().to_bytes();
                 let mut c = lock(&core);
                 match codec::decode::<DriveCommand>(&bytes, Some(&enc)) {
                     Ok(cmd) => {
-                        if let Err(r) = c.on_drive_command(now_s, wall, &cmd) {
+                        if let Err(r) = c.on_drive_command(now_s, &cmd) {
                             debug!(reason = r.as_str(), seq = cmd.seq, "drive command rejected");
                         }
                     }
@@ -210,9 +221,14 @@ pub async fn run(opts: AgentOptions) -> anyhow::Result<RunSummary> {
     let grant_q = {
         let core = core.clone();
         let vid = vid.clone();
+        let bound = grant_bound.clone();
         z.declare_queryable(keys::control_grant(&vid).key)
             .callback(move |query| {
                 let now_s = clock.elapsed().as_secs_f64();
+                if !lock(&bound).admit(now_s) {
+                    // No reply: the asker times out, as on a lost query.
+                    return;
+                }
                 let decoded = match query.payload() {
                     Some(p) => codec::decode::<GrantRequest>(
                         &p.to_bytes(),
@@ -305,6 +321,7 @@ pub async fn run(opts: AgentOptions) -> anyhow::Result<RunSummary> {
     let mut last = clock.elapsed().as_secs_f64();
     let mut last_mode = lock(&core).mode();
     let mut n: u64 = 0;
+    let mut planner_dead_logged = false;
     let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;
     loop {
         tokio::select! {
@@ -346,12 +363,17 @@ pub async fn run(opts: AgentOptions) -> anyhow::Result<RunSummary> {
                     c.accept_plan(plan, ms);
                     plan_out = c.plan_msg(wall_ns());
                 }
+                let mut alive = !p.thread.is_finished();
                 if let Some(req) = c.planning_request(now) {
-                    if p.requests.send(req).is_err() {
-                        warn!("the planner thread stopped");
-                    }
+                    alive &= p.requests.send(req).is_ok();
                 }
+                if !alive && !planner_dead_logged {
+                    warn!("the planner thread stopped: autonomy is stopped");
+                    planner_dead_logged = true;
+                }
+                c.set_planner_alive(alive);
             }
+            c.set_rate_limited(lock(&cmd_bound).dropped() + lock(&grant_bound).dropped());
             let obs = c.step(now, dt);
             let traffic = match (external_bus.is_some(), c.dbw_mut()) {
                 (true, Some(l)) => l.drain_traffic(),
@@ -401,7 +423,9 @@ pub async fn run(opts: AgentOptions) -> anyhow::Result<RunSummary> {
                 warn!(error = %e, "plan publication failed");
             }
         }
-        if let Some(s) = state {
+        if let Some(mut s) = state {
+            // The clock the towers echo: as close to the send as we can stamp.
+            s.clock_t_s = clock.elapsed().as_secs_f64();
             if let Err(e) = session::put(&state_pub, &s).await {
                 warn!(error = %e, "state publication failed");
             }
@@ -479,6 +503,8 @@ fn summarise(c: &VehicleCore, vid: &str, duration_s: f64) -> RunSummary {
         command_latency_p99_ms: lat.p99_ms,
         command_latency_max_ms: lat.max_ms,
         deadline_misses: d.deadline_misses,
+        command_gaps: c.command_gaps().clone(),
+        rate_limited: d.commands_rate_limited,
         media_sessions: 0,
         media_rejected: Default::default(),
         media_keyframe_requests: 0,
@@ -491,6 +517,7 @@ fn summarise(c: &VehicleCore, vid: &str, duration_s: f64) -> RunSummary {
 struct PlannerThread {
     requests: std::sync::mpsc::Sender<PlanRequest>,
     plans: std::sync::mpsc::Receiver<(Plan, f64)>,
+    thread: std::thread::JoinHandle<()>,
 }
 
 fn spawn_planner(
@@ -501,7 +528,7 @@ fn spawn_planner(
 ) -> anyhow::Result<PlannerThread> {
     let (req_tx, req_rx) = std::sync::mpsc::channel::<PlanRequest>();
     let (plan_tx, plan_rx) = std::sync::mpsc::channel();
-    std::thread::Builder::new()
+    let thread = std::thread::Builder::new()
         .name("planner".into())
         .spawn(move || {
             while let Ok(req) = req_rx.recv() {
@@ -517,5 +544,6 @@ fn spawn_planner(
     Ok(PlannerThread {
         requests: req_tx,
         plans: plan_rx,
+        thread,
     })
 }

@@ -137,6 +137,9 @@ pub struct Autonomy {
     next_plan_t_s: f64,
     progress_m: f64,
     pending: bool,
+    /// Last reset (start, or a hand-back): plans requested before it are
+    /// dropped, and without a plan since, the plan age counts from it.
+    reset_t_s: f64,
 }
 
 impl std::fmt::Debug for Autonomy {
@@ -170,6 +173,7 @@ impl Autonomy {
             next_plan_t_s: 0.0,
             progress_m: 0.0,
             pending: false,
+            reset_t_s: 0.0,
         }
     }
 
@@ -188,11 +192,14 @@ impl Autonomy {
         self.planner.take()
     }
 
-    /// Forgets the plan and the planner's memory (after a mode change).
-    pub fn reset(&mut self, t_s: f64) {
+    /// Forgets the plan and the planner's memory (after a mode change), and
+    /// finds the ego at `ego` on the whole route again.
+    pub fn reset(&mut self, t_s: f64, ego: Vec2) {
         self.plan = None;
         self.next_plan_t_s = t_s;
         self.pending = false;
+        self.reset_t_s = t_s;
+        self.progress_m = self.reference.path.project(ego, None).s;
         if let Some(p) = &mut self.planner {
             p.reset();
         }
@@ -259,10 +266,25 @@ impl Autonomy {
         (self.reference_speed_mps, self.stop_s_m)
     }
 
-    /// A plan computed elsewhere.
+    /// A plan computed elsewhere. One requested before the last reset was
+    /// planned for a vehicle that has moved on since: dropped.
     pub fn accept(&mut self, plan: Plan) {
+        if plan.trajectory.t0_s + 1e-9 < self.reset_t_s {
+            return;
+        }
         self.pending = false;
         self.plan = Some(plan);
+    }
+
+    /// Age at `t_s` of the plan being driven, from the time it was requested
+    /// (without a plan since the last reset: from that reset), s.
+    pub fn plan_age_s(&self, t_s: f64) -> f64 {
+        t_s - self.plan.as_ref().map_or(self.reset_t_s, |p| p.trajectory.t0_s)
+    }
+
+    /// Arc length along the route the last request started from, m.
+    pub fn progress_m(&self) -> f64 {
+        self.progress_m
     }
 
     /// Actuator targets at `t_s`, planning inline first when due and the

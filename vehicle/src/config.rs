@@ -43,6 +43,18 @@ pub struct AgentConfig {
     pub state_hz: f64,
     /// Diagnostics publication rate, Hz.
     pub diag_hz: f64,
+    /// Rate bounds of the open control keys, checked before decoding.
+    pub rate_bounds: RateBounds,
+}
+
+/// Rate bounds of the control keys (`[agent.rate_bounds]`).
+#[derive(Debug, Clone, Copy, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RateBounds {
+    /// `tandem/v/<vid>/control/cmd`.
+    pub command: crate::teleop::RateBound,
+    /// `tandem/v/<vid>/control/grant`.
+    pub grant: crate::teleop::RateBound,
 }
 
 /// Drive-by-wire over CAN (`[dbw]`).

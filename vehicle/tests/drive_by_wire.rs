@@ -12,6 +12,7 @@ use tandem_vehicle::dbw::sim_link::SimDbwLink;
 use tandem_vehicle::dbw::CanFrame;
 use tandem_vehicle::sim::ecu::EcuEmulator;
 use tandem_vehicle::sim::EgoState;
+use tandem_vehicle::teleop::Refusal;
 use tandem_vehicle::world::World;
 
 const DT: f64 = 0.01;
@@ -122,8 +123,29 @@ fn driver_override_means_manual_until_released() {
     let log = c.status_msg(0).mode_changes;
     assert!(log.iter().any(|m| m.reason == "driver override"), "{log:?}");
     assert!(log.iter().any(|m| m.reason == "driver released"), "{log:?}");
-    c.on_grant_request(t, &resume);
+    // After the safety driver's release, no tower may resume or take over:
+    // only the driver's engage on the box does.
+    let out = c.on_grant_request(t, &resume);
+    assert_eq!(out.refusal, Some(Refusal::AwaitingEngage), "{:?}", out.reply);
+    assert_eq!(c.on_grant_request(t, &req).refusal, Some(Refusal::AwaitingEngage));
+    run(&mut c, &mut t, 1.0, |_, _| {});
+    assert_eq!(c.mode(), Mode::SafeStop, "holds until engaged");
+    run(&mut c, &mut t, 0.05, |c, _| {
+        alive = (alive + 1) & 0x0F;
+        let f = d
+            .encode_with_integrity("SIM_DRIVER_INPUT", &[("ENGAGE", 1.0)], alive)
+            .unwrap();
+        c.dbw_mut().unwrap().inject(f);
+    });
     assert_eq!(c.mode(), Mode::Autonomous);
+    assert!(
+        c.status_msg(0)
+            .mode_changes
+            .iter()
+            .any(|m| m.reason == "driver engaged"),
+        "{:?}",
+        c.status_msg(0).mode_changes
+    );
     run(&mut c, &mut t, 2.0, |_, _| {});
     assert!(c.sim().ego().speed_mps > 0.5, "drives again");
 }

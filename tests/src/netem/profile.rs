@@ -1,6 +1,6 @@
 //! Link profiles: `config/links/<name>.toml`, one [`DirectionParams`] per
-//! direction (`up` = vehicle → tower, `down` = tower → vehicle) and the
-//! outages both share.
+//! direction (`up` = vehicle → tower, `down` = tower → vehicle), the
+//! outages both share and those of one direction only.
 use super::model::{parse_trace, trace_wait_quantile_ms, Direction, DirectionParams, Outage, Rate};
 use anyhow::Context;
 use std::path::{Path, PathBuf};
@@ -20,6 +20,12 @@ pub struct LinkProfile {
     /// Outages of the whole link.
     #[serde(default)]
     pub outages: Vec<Outage>,
+    /// Outages of the uplink only (vehicle → tower: state, video, replies).
+    #[serde(default)]
+    pub up_outages: Vec<Outage>,
+    /// Outages of the downlink only (tower → vehicle: commands, requests).
+    #[serde(default)]
+    pub down_outages: Vec<Outage>,
     #[serde(skip)]
     dir: PathBuf,
 }
@@ -87,14 +93,11 @@ impl LinkProfile {
 
     /// The two direction models, seeded from `seed`.
     pub fn models(&self, seed: u64) -> anyhow::Result<(Direction, Direction)> {
+        let up_outages = [self.outages.as_slice(), &self.up_outages].concat();
+        let down_outages = [self.outages.as_slice(), &self.down_outages].concat();
         Ok((
-            Direction::new(self.up.clone(), self.outages.clone(), self.trace(&self.up)?, seed),
-            Direction::new(
-                self.down.clone(),
-                self.outages.clone(),
-                self.trace(&self.down)?,
-                seed ^ 0x5A5A,
-            ),
+            Direction::new(self.up.clone(), up_outages, self.trace(&self.up)?, seed),
+            Direction::new(self.down.clone(), down_outages, self.trace(&self.down)?, seed ^ 0x5A5A),
         ))
     }
 }

@@ -1057,7 +1057,7 @@ mod tests {
                 }
             }
         }
-        assert_eq!(checked, 3 * 47);
+        assert_eq!(checked, 3 * 49);
     }
 
     #[test]

@@ -59,6 +59,8 @@ pub struct BoxStatus {
     pub long_enabled: bool,
     /// Fault flags.
     pub faults: Faults,
+    /// The safety driver presses the engage button.
+    pub driver_engage: bool,
     /// Measured road-wheel angle, radians.
     pub steer_angle_rad: f64,
     /// Measured steering rate, rad/s.
@@ -269,6 +271,7 @@ impl MoveboxDriver {
                 s.gear = g("GEAR");
                 s.steer_enabled = g("STEER_ENABLED") > 0.5;
                 s.long_enabled = g("LONG_ENABLED") > 0.5;
+                s.driver_engage = g("DRIVER_ENGAGE") > 0.5;
                 s.faults = Faults {
                     counter: g("FAULT_COUNTER") > 0.5,
                     checksum: g("FAULT_CHECKSUM") > 0.5,

@@ -87,6 +87,10 @@ pub struct EcuEmulator {
     gear: f64,
     faults: Faults,
     override_until_s: f64,
+    /// The emulated safety driver holds the engage button until then.
+    engage_until_s: f64,
+    /// Time of the last `actuators` call (the status frames' "now").
+    now_s: f64,
     mode: ControlMode,
     alive_out: [u8; 4],
     counters: EcuCounters,
@@ -105,6 +109,8 @@ impl EcuEmulator {
             gear: gear::DRIVE,
             faults: Faults::default(),
             override_until_s: f64::NEG_INFINITY,
+            engage_until_s: f64::NEG_INFINITY,
+            now_s: 0.0,
             mode: ControlMode::Manual,
             alive_out: [15; 4],
             counters: EcuCounters::default(),
@@ -136,11 +142,15 @@ impl EcuEmulator {
             movebox::STEER_CMD => 0,
             movebox::LONG_CMD => 1,
             movebox::SIM_DRIVER_INPUT => {
-                if d.get("OVERRIDE").unwrap_or(0.0) > 0.5 {
-                    self.override_until_s = now_s + self.p.override_hold_ms as f64 / 1000.0;
-                } else {
-                    self.override_until_s = f64::NEG_INFINITY;
-                }
+                let hold_until = now_s + self.p.override_hold_ms as f64 / 1000.0;
+                self.override_until_s = match d.get("OVERRIDE").unwrap_or(0.0) > 0.5 {
+                    true => hold_until,
+                    false => f64::NEG_INFINITY,
+                };
+                self.engage_until_s = match d.get("ENGAGE").unwrap_or(0.0) > 0.5 {
+                    true => hold_until,
+                    false => f64::NEG_INFINITY,
+                };
                 return;
             }
             // Body commands carry no safety function here; status ids are ours.
@@ -201,6 +211,7 @@ impl EcuEmulator {
 
     /// The actuator targets at `now_s` for the vehicle in state `ego`.
     pub fn actuators(&mut self, now_s: f64, ego: &EgoState) -> ActuatorCommand {
+        self.now_s = now_s;
         let timeout = self.p.command_timeout_ms as f64 / 1000.0;
         for s in [self.steer, self.long] {
             if s.enable && s.last_s.is_some_and(|t| now_s - t > timeout) && !self.faults.timeout {
@@ -255,6 +266,7 @@ impl EcuEmulator {
             ("GEAR", self.gear),
             ("STEER_ENABLED", b(enabled && self.steer.enable)),
             ("LONG_ENABLED", b(enabled && self.long.enable)),
+            ("DRIVER_ENGAGE", b(self.now_s <= self.engage_until_s)),
         ];
         status.extend(self.faults.signals());
         let clamp = |v: f64, lim: f64| v.clamp(-lim, lim);

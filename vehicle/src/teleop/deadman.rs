@@ -1,6 +1,9 @@
-//! Staged deadman on the age of the last valid remote command.
+//! Staged deadman on the age of the freshest applied remote command: the
+//! time since its *sender* stamped it (converted to the vehicle's clock with
+//! the estimated clock offset), not since it arrived. A command that spent
+//! 240 ms on the link is 240 ms old when it is applied.
 //!
-//! - `Ok` while commands arrive within `degrade_after_ms`.
+//! - `Ok` while the freshest command is younger than `degrade_after_ms`.
 //! - `Degraded` after that: no acceleration, steering held.
 //! - `Expired` at `deadman_ms`: the vehicle enters SafeStop.
 
@@ -27,7 +30,8 @@ pub enum Stage {
     Expired,
 }
 
-/// Deadman timer. Armed when a grant is given, fed by every valid command.
+/// Deadman timer. Armed when a grant is given, fed by every applied command
+/// with the vehicle time at which its sender stamped it.
 #[derive(Debug, Clone)]
 pub struct Deadman {
     params: DeadmanParams,
@@ -55,12 +59,13 @@ impl Deadman {
         self.last_s = None;
     }
 
-    /// A valid command arrived at `now_s`.
-    pub fn feed(&mut self, now_s: f64) {
-        self.last_s = Some(now_s);
+    /// A command sent at vehicle time `sent_s` was applied. An older one
+    /// (overtaken on the link) does not make the deadman younger.
+    pub fn feed(&mut self, sent_s: f64) {
+        self.last_s = Some(self.last_s.map_or(sent_s, |l| l.max(sent_s)));
     }
 
-    /// Time of the last valid command (or arming).
+    /// Send time of the freshest applied command (or arming).
     pub fn last_feed_s(&self) -> Option<f64> {
         self.last_s
     }
@@ -101,6 +106,8 @@ mod tests {
         assert_eq!(d.stage(1.500), Stage::Expired);
         d.feed(1.6);
         assert_eq!(d.stage(1.7), Stage::Ok);
+        d.feed(1.2);
+        assert_eq!(d.last_feed_s(), Some(1.6), "an overtaken command is not fresher");
         d.disarm();
         assert_eq!(d.stage(9.0), Stage::Idle);
     }

@@ -1,5 +1,8 @@
 //! The control grant: at most one tower holds it, identified by a random
 //! token; it expires when no valid command renews it, and can be released.
+//!
+//! A tower's id is public (every state sample names the holder), so an id
+//! is never proof: re-acquiring a live grant needs its current token.
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha20Rng;
 
@@ -35,6 +38,22 @@ pub enum Refusal {
     /// Nothing to resume from.
     #[error("not in safe stop")]
     NotStopped,
+    /// The vehicle is still braking in its SafeStop.
+    #[error("not at standstill")]
+    NotStandstill,
+    /// The drive-by-wire box is not healthy (starting, faulted, silent).
+    #[error("drive-by-wire not healthy")]
+    DbwUnhealthy,
+    /// The tower's clock offset is unknown or too uncertain.
+    #[error("clock offset unknown or too uncertain")]
+    ClockUnsynchronised,
+    /// The safety driver took over and let go: only their engage resumes.
+    #[error("awaiting the safety driver's engage")]
+    AwaitingEngage,
+    /// Leaving this SafeStop needs a token the request does not carry: the
+    /// last holder's, or a fresh grant.
+    #[error("no authority to leave this safe stop")]
+    NoAuthority,
 }
 
 impl Refusal {
@@ -47,6 +66,11 @@ impl Refusal {
             Refusal::Manual => "manual",
             Refusal::Malformed => "malformed",
             Refusal::NotStopped => "not_stopped",
+            Refusal::NotStandstill => "not_standstill",
+            Refusal::DbwUnhealthy => "dbw_unhealthy",
+            Refusal::ClockUnsynchronised => "clock_unsynchronised",
+            Refusal::AwaitingEngage => "awaiting_engage",
+            Refusal::NoAuthority => "no_authority",
         }
     }
 }
@@ -80,13 +104,18 @@ impl GrantManager {
         self.current.as_ref()
     }
 
-    /// Grants control to `tower` at `now_ms`. A tower that already holds the
-    /// grant (e.g. restarted) gets a fresh token; the old one stops working.
-    pub fn acquire(&mut self, now_ms: u64, tower: &str) -> Result<Grant, Refusal> {
+    /// Grants control to `tower` at `now_ms`. While a grant is live only its
+    /// holder may re-acquire, and only with the current `token` (a tower
+    /// that lost its token waits for the grant to lapse); it gets a fresh
+    /// token and the old one stops working.
+    pub fn acquire(&mut self, now_ms: u64, tower: &str, token: u64) -> Result<Grant, Refusal> {
         self.expire(now_ms);
         if let Some(g) = &self.current {
             if g.holder != tower {
                 return Err(Refusal::HeldByOther(g.holder.clone()));
+            }
+            if g.token != token {
+                return Err(Refusal::BadToken);
             }
         }
         let mut token = 0;
@@ -141,34 +170,40 @@ mod tests {
     #[test]
     fn one_holder_at_a_time() {
         let mut m = GrantManager::new(2000, 1);
-        let g = m.acquire(0, "rct-a").unwrap();
+        let g = m.acquire(0, "rct-a", 0).unwrap();
         assert_ne!(g.token, 0);
-        assert_eq!(m.acquire(10, "rct-b"), Err(Refusal::HeldByOther("rct-a".into())));
+        assert_eq!(m.acquire(10, "rct-b", 0), Err(Refusal::HeldByOther("rct-a".into())));
     }
 
     #[test]
-    fn same_tower_reacquires_with_a_new_token() {
+    fn reacquiring_a_held_grant_needs_its_token_not_just_the_name() {
         let mut m = GrantManager::new(2000, 1);
-        let a = m.acquire(0, "rct-a").unwrap();
-        let b = m.acquire(5, "rct-a").unwrap();
+        let a = m.acquire(0, "rct-a", 0).unwrap();
+        // The hijack: the holder's name, read from the state stream.
+        assert_eq!(m.acquire(5, "rct-a", 0), Err(Refusal::BadToken));
+        assert_eq!(m.acquire(5, "rct-a", a.token ^ 1), Err(Refusal::BadToken));
+        assert_eq!(m.current().unwrap().token, a.token, "the holder keeps driving");
+        let b = m.acquire(5, "rct-a", a.token).unwrap();
         assert_ne!(a.token, b.token);
         assert_eq!(m.current().unwrap().token, b.token);
+        // Once it lapsed, the name is enough again.
+        assert!(m.acquire(5000, "rct-a", 0).is_ok());
     }
 
     #[test]
     fn expires_unless_renewed() {
         let mut m = GrantManager::new(2000, 1);
-        m.acquire(0, "rct-a").unwrap();
+        m.acquire(0, "rct-a", 0).unwrap();
         m.renew(1500);
         assert!(m.expire(3000).is_none());
         assert!(m.expire(3500).is_some());
-        assert!(m.acquire(3600, "rct-b").is_ok());
+        assert!(m.acquire(3600, "rct-b", 0).is_ok());
     }
 
     #[test]
     fn release_needs_holder_and_token() {
         let mut m = GrantManager::new(2000, 1);
-        let g = m.acquire(0, "rct-a").unwrap();
+        let g = m.acquire(0, "rct-a", 0).unwrap();
         assert_eq!(m.release("rct-b", g.token), Err(Refusal::NotHolder));
         assert_eq!(m.release("rct-a", g.token ^ 1), Err(Refusal::BadToken));
         assert!(m.release("rct-a", g.token).is_ok());
@@ -178,7 +213,7 @@ mod tests {
 
     #[test]
     fn tokens_are_deterministic_by_seed() {
-        let t = |seed| GrantManager::new(1, seed).acquire(0, "x").unwrap().token;
+        let t = |seed| GrantManager::new(1, seed).acquire(0, "x", 0).unwrap().token;
         assert_eq!(t(7), t(7));
         assert_ne!(t(7), t(8));
     }

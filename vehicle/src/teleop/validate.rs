@@ -4,9 +4,13 @@
 //!
 //! Checks, in order: a grant exists, the sender holds it, the token matches,
 //! the vehicle is in Remote mode, the sequence number is strictly above the
-//! last applied one, the command is not older than the age limit (nor from
-//! the future beyond the skew allowance), values are finite, within range,
-//! and the gear is Drive or Neutral.
+//! last applied one, the tower's clock offset is known well enough to age
+//! the command, the command is not older than the age limit (nor from the
+//! future beyond the skew allowance), values are finite, within range, and
+//! the gear is Drive or Neutral.
+//!
+//! The age is the caller's: receipt time minus the sender's stamp on the
+//! vehicle's clock, through the estimated clock offset ([`super::clock`]).
 use super::Grant;
 use tandem_common::msg::{DriveCommand, Gear};
 
@@ -20,7 +24,8 @@ pub struct CommandLimits {
     pub max_accel_mps2: f64,
     /// Largest deceleration (positive), m/s².
     pub max_decel_mps2: f64,
-    /// Oldest command applied (sender stamp to receipt), ms.
+    /// Oldest command applied (sender stamp to receipt, on the vehicle's
+    /// clock through the estimated offset), ms.
     pub max_command_age_ms: u32,
     /// Largest tolerated stamp in the future (clock skew), ms.
     pub max_future_skew_ms: u32,
@@ -39,6 +44,8 @@ pub enum RejectReason {
     NotRemoteMode,
     /// Sequence number not above the last applied one (duplicate or reordered).
     StaleSequence,
+    /// The tower's clock offset is unknown or too uncertain to age the command.
+    ClockUnsynchronised,
     /// Older than the age limit.
     TooOld,
     /// Stamped in the future beyond the skew allowance.
@@ -53,12 +60,13 @@ pub enum RejectReason {
 
 impl RejectReason {
     /// Every reason, for exhaustive tests and zeroed counters.
-    pub const ALL: [RejectReason; 10] = [
+    pub const ALL: [RejectReason; 11] = [
         RejectReason::NoGrant,
         RejectReason::NotGrantHolder,
         RejectReason::BadToken,
         RejectReason::NotRemoteMode,
         RejectReason::StaleSequence,
+        RejectReason::ClockUnsynchronised,
         RejectReason::TooOld,
         RejectReason::FromFuture,
         RejectReason::NonFinite,
@@ -74,6 +82,7 @@ impl RejectReason {
             RejectReason::BadToken => "bad_token",
             RejectReason::NotRemoteMode => "not_remote_mode",
             RejectReason::StaleSequence => "stale_sequence",
+            RejectReason::ClockUnsynchronised => "clock_unsynchronised",
             RejectReason::TooOld => "too_old",
             RejectReason::FromFuture => "from_future",
             RejectReason::NonFinite => "non_finite",
@@ -92,8 +101,8 @@ pub struct ValidCommand {
     pub steering_rad: f64,
     /// Acceleration, m/s².
     pub accel_mps2: f64,
-    /// Age at receipt, seconds (sender stamp to receipt; may be slightly
-    /// negative with clock skew).
+    /// Age at receipt, seconds (sender stamp to receipt on the vehicle's
+    /// clock; may be slightly negative within the offset's uncertainty).
     pub age_s: f64,
 }
 
@@ -120,13 +129,14 @@ impl CommandValidator {
         self.last_seq = None;
     }
 
-    /// Checks `cmd` received at `now_wall_ns` against the live `grant`.
-    /// On success the sequence number is remembered.
+    /// Checks `cmd`, `age_s` old at receipt (`None`: the clock offset is
+    /// unknown), against the live `grant`. On success the sequence number
+    /// is remembered.
     pub fn validate(
         &mut self,
         grant: Option<&Grant>,
         remote_mode: bool,
-        now_wall_ns: u64,
+        age_s: Option<f64>,
         cmd: &DriveCommand,
     ) -> Result<ValidCommand, RejectReason> {
         let grant = grant.ok_or(RejectReason::NoGrant)?;
@@ -143,11 +153,12 @@ impl CommandValidator {
         if self.last_seq.is_some_and(|last| cmd.seq <= last) {
             return Err(RejectReason::StaleSequence);
         }
-        let age_ns = now_wall_ns as i128 - header.stamp_ns as i128;
-        if age_ns > self.limits.max_command_age_ms as i128 * 1_000_000 {
+        let age_s = age_s.ok_or(RejectReason::ClockUnsynchronised)?;
+        // NaN (never produced, but external input) counts as too old.
+        if age_s.is_nan() || age_s * 1e3 > self.limits.max_command_age_ms as f64 {
             return Err(RejectReason::TooOld);
         }
-        if -age_ns > self.limits.max_future_skew_ms as i128 * 1_000_000 {
+        if -age_s * 1e3 > self.limits.max_future_skew_ms as f64 {
             return Err(RejectReason::FromFuture);
         }
         if !(cmd.steering_rad.is_finite() && cmd.accel_mps2.is_finite()) {
@@ -171,7 +182,7 @@ impl CommandValidator {
             } else {
                 cmd.accel_mps2
             },
-            age_s: age_ns as f64 * 1e-9,
+            age_s,
         })
     }
 }
@@ -207,11 +218,20 @@ mod tests {
             steering_rad: 0.1,
             accel_mps2: 0.5,
             gear: Gear::Drive as i32,
+            ..Default::default()
         }
     }
 
+    /// The age of `c` received at `NOW` (clocks in step).
+    fn age(c: &DriveCommand) -> Option<f64> {
+        Some((NOW as f64 - c.header.as_ref().map_or(0, |h| h.stamp_ns) as f64) * 1e-9)
+    }
+
+    /// A fresh command's age.
+    const AGE: Option<f64> = Some(0.001);
+
     fn check(c: DriveCommand) -> Result<ValidCommand, RejectReason> {
-        CommandValidator::new(limits()).validate(Some(&grant()), true, NOW, &c)
+        CommandValidator::new(limits()).validate(Some(&grant()), true, age(&c), &c)
     }
 
     #[test]
@@ -224,7 +244,7 @@ mod tests {
     #[test]
     fn every_rejection_reason() {
         let mut v = CommandValidator::new(limits());
-        assert_eq!(v.validate(None, true, NOW, &cmd(1)), Err(RejectReason::NoGrant));
+        assert_eq!(v.validate(None, true, AGE, &cmd(1)), Err(RejectReason::NoGrant));
 
         let mut c = cmd(1);
         c.header.as_mut().unwrap().source_id = "intruder".into();
@@ -239,25 +259,34 @@ mod tests {
         assert_eq!(check(c), Err(RejectReason::BadToken));
 
         assert_eq!(
-            CommandValidator::new(limits()).validate(Some(&grant()), false, NOW, &cmd(1)),
+            CommandValidator::new(limits()).validate(Some(&grant()), false, AGE, &cmd(1)),
             Err(RejectReason::NotRemoteMode)
         );
 
         let mut v = CommandValidator::new(limits());
-        assert!(v.validate(Some(&grant()), true, NOW, &cmd(5)).is_ok());
+        assert!(v.validate(Some(&grant()), true, AGE, &cmd(5)).is_ok());
         assert_eq!(
-            v.validate(Some(&grant()), true, NOW, &cmd(5)),
+            v.validate(Some(&grant()), true, AGE, &cmd(5)),
             Err(RejectReason::StaleSequence)
         );
         assert_eq!(
-            v.validate(Some(&grant()), true, NOW, &cmd(4)),
+            v.validate(Some(&grant()), true, AGE, &cmd(4)),
             Err(RejectReason::StaleSequence)
         );
-        assert!(v.validate(Some(&grant()), true, NOW, &cmd(6)).is_ok());
+        assert!(v.validate(Some(&grant()), true, AGE, &cmd(6)).is_ok());
+
+        assert_eq!(
+            CommandValidator::new(limits()).validate(Some(&grant()), true, None, &cmd(1)),
+            Err(RejectReason::ClockUnsynchronised)
+        );
 
         let mut c = cmd(1);
         c.header.as_mut().unwrap().stamp_ns = NOW - 251_000_000;
         assert_eq!(check(c), Err(RejectReason::TooOld));
+        assert_eq!(
+            CommandValidator::new(limits()).validate(Some(&grant()), true, Some(f64::NAN), &cmd(1)),
+            Err(RejectReason::TooOld)
+        );
 
         let mut c = cmd(1);
         c.header.as_mut().unwrap().stamp_ns = NOW + 51_000_000;
@@ -294,8 +323,8 @@ mod tests {
         let mut v = CommandValidator::new(limits());
         let mut bad = cmd(10);
         bad.steering_rad = 9.0;
-        assert!(v.validate(Some(&grant()), true, NOW, &bad).is_err());
-        assert!(v.validate(Some(&grant()), true, NOW, &cmd(2)).is_ok());
+        assert!(v.validate(Some(&grant()), true, AGE, &bad).is_err());
+        assert!(v.validate(Some(&grant()), true, AGE, &cmd(2)).is_ok());
     }
 
     #[test]
