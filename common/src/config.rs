@@ -103,6 +103,165 @@ pub fn resolve_relative(config_file: &Path, p: &Path) -> PathBuf {
     }
 }
 
+/// Field checks of one loaded configuration file, in the order the caller
+/// runs them; the first failure becomes the [`ConfigError::Field`].
+///
+/// Every comparison is written so that NaN fails it: a NaN limit would
+/// otherwise disable the range check that uses it.
+///
+/// ```
+/// # use tandem_common::config::Check;
+/// # use std::path::Path;
+/// let mut ck = Check::new(Path::new("vehicle.toml"));
+/// ck.section("planning").positive("replan_hz", f64::NAN);
+/// assert!(ck.finish().unwrap_err().to_string().contains("planning.replan_hz"));
+/// ```
+#[derive(Debug)]
+pub struct Check {
+    path: PathBuf,
+    prefix: String,
+    error: Option<ConfigError>,
+}
+
+impl Check {
+    /// Checks of the file at `path` (named in the error).
+    pub fn new(path: &Path) -> Self {
+        Self {
+            path: path.to_owned(),
+            prefix: String::new(),
+            error: None,
+        }
+    }
+
+    /// Names the following fields relative to `prefix` (a dotted section, `""`
+    /// for top-level names).
+    pub fn section(&mut self, prefix: &str) -> &mut Self {
+        self.prefix = prefix.to_owned();
+        self
+    }
+
+    /// The dotted name of `field` in the current section.
+    pub fn name(&self, field: &str) -> String {
+        if self.prefix.is_empty() {
+            field.to_owned()
+        } else {
+            format!("{}.{field}", self.prefix)
+        }
+    }
+
+    /// Records a failure of `field` unless `ok`; only the first failure counts.
+    pub fn require(&mut self, field: &str, ok: bool, message: impl FnOnce() -> String) -> &mut Self {
+        if !ok && self.error.is_none() {
+            self.error = Some(ConfigError::Field {
+                path: self.path.clone(),
+                field: self.name(field),
+                message: message(),
+            });
+        }
+        self
+    }
+
+    /// `value` is finite (any sign).
+    pub fn finite(&mut self, field: &str, value: f64) -> &mut Self {
+        self.require(field, value.is_finite(), || format!("{value} is not a finite number"))
+    }
+
+    /// `value` is finite and greater than zero.
+    pub fn positive(&mut self, field: &str, value: f64) -> &mut Self {
+        self.require(field, value.is_finite() && value > 0.0, || {
+            format!("{value} must be finite and greater than 0")
+        })
+    }
+
+    /// `value` is finite and not negative.
+    pub fn non_negative(&mut self, field: &str, value: f64) -> &mut Self {
+        self.require(field, value.is_finite() && value >= 0.0, || {
+            format!("{value} must be finite and at least 0")
+        })
+    }
+
+    /// `lo <= value <= hi`.
+    pub fn within(&mut self, field: &str, value: f64, lo: f64, hi: f64) -> &mut Self {
+        self.require(field, value >= lo && value <= hi, || {
+            format!("{value} is not in [{lo}, {hi}]")
+        })
+    }
+
+    /// `lo < value <= hi`.
+    pub fn above_within(&mut self, field: &str, value: f64, lo: f64, hi: f64) -> &mut Self {
+        self.require(field, value > lo && value <= hi, || {
+            format!("{value} is not in ({lo}, {hi}]")
+        })
+    }
+
+    /// `lo < value < hi`.
+    pub fn strictly_within(&mut self, field: &str, value: f64, lo: f64, hi: f64) -> &mut Self {
+        self.require(field, value > lo && value < hi, || {
+            format!("{value} is not in ({lo}, {hi})")
+        })
+    }
+
+    /// `value <= bound`, where `bound` is the value of the field named `bound_field`.
+    pub fn at_most(&mut self, field: &str, value: f64, bound_field: &str, bound: f64) -> &mut Self {
+        self.require(field, value <= bound, || {
+            format!("{value} must not exceed {bound_field} ({bound})")
+        })
+    }
+
+    /// `value < bound`, where `bound` is the value of the field named `bound_field`.
+    pub fn below(&mut self, field: &str, value: f64, bound_field: &str, bound: f64) -> &mut Self {
+        self.require(field, value < bound, || {
+            format!("{value} must be below {bound_field} ({bound})")
+        })
+    }
+
+    /// `value > bound`, where `bound` is the value of the field named `bound_field`.
+    pub fn above(&mut self, field: &str, value: f64, bound_field: &str, bound: f64) -> &mut Self {
+        self.require(field, value > bound, || {
+            format!("{value} must be above {bound_field} ({bound})")
+        })
+    }
+
+    /// [`positive`](Self::positive) for each `(field, value)`; see [`fields!`](crate::fields).
+    pub fn all_positive(&mut self, fields: &[(&str, f64)]) -> &mut Self {
+        for (f, v) in fields {
+            self.positive(f, *v);
+        }
+        self
+    }
+
+    /// [`non_negative`](Self::non_negative) for each `(field, value)`.
+    pub fn all_non_negative(&mut self, fields: &[(&str, f64)]) -> &mut Self {
+        for (f, v) in fields {
+            self.non_negative(f, *v);
+        }
+        self
+    }
+
+    /// [`within`](Self::within) for each `(field, value)`.
+    pub fn all_within(&mut self, fields: &[(&str, f64)], lo: f64, hi: f64) -> &mut Self {
+        for (f, v) in fields {
+            self.within(f, *v, lo, hi);
+        }
+        self
+    }
+
+    /// The first failure, if any.
+    pub fn finish(self) -> Result<(), ConfigError> {
+        self.error.map_or(Ok(()), Err)
+    }
+}
+
+/// `(name, value as f64)` pairs of fields of one struct, for the `all_*`
+/// checks of [`Check`], so a field's name cannot drift from the value checked:
+/// `fields!(limits; max_accel_mps2, max_decel_mps2)`.
+#[macro_export]
+macro_rules! fields {
+    ($s:expr; $($f:ident),+ $(,)?) => {
+        [$((stringify!($f), $s.$f as f64)),+]
+    };
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -170,5 +329,197 @@ mod tests {
             from_str::<Cfg>(TEXT, Path::new("v.toml"), &["nonsense".into()]),
             Err(ConfigError::Override(_))
         ));
+    }
+
+    fn failure(f: impl FnOnce(&mut Check)) -> Option<String> {
+        let mut ck = Check::new(Path::new("cfg/v.toml"));
+        ck.section("sec");
+        f(&mut ck);
+        ck.finish().err().map(|e| {
+            let ConfigError::Field { field, .. } = &e else {
+                panic!("not a field error: {e}")
+            };
+            assert!(e.to_string().contains("cfg/v.toml"), "{e}");
+            field.clone()
+        })
+    }
+
+    #[test]
+    fn nan_fails_every_check() {
+        let n = f64::NAN;
+        assert_eq!(
+            failure(|c| {
+                c.finite("a", n);
+            })
+            .as_deref(),
+            Some("sec.a")
+        );
+        assert_eq!(
+            failure(|c| {
+                c.positive("a", n);
+            })
+            .as_deref(),
+            Some("sec.a")
+        );
+        assert_eq!(
+            failure(|c| {
+                c.non_negative("a", n);
+            })
+            .as_deref(),
+            Some("sec.a")
+        );
+        assert_eq!(
+            failure(|c| {
+                c.within("a", n, 0.0, 1.0);
+            })
+            .as_deref(),
+            Some("sec.a")
+        );
+        assert_eq!(
+            failure(|c| {
+                c.above_within("a", n, 0.0, 1.0);
+            })
+            .as_deref(),
+            Some("sec.a")
+        );
+        assert_eq!(
+            failure(|c| {
+                c.strictly_within("a", n, 0.0, 1.0);
+            })
+            .as_deref(),
+            Some("sec.a")
+        );
+        assert_eq!(
+            failure(|c| {
+                c.at_most("a", n, "b", 1.0);
+            })
+            .as_deref(),
+            Some("sec.a")
+        );
+        assert_eq!(
+            failure(|c| {
+                c.at_most("a", 0.5, "b", n);
+            })
+            .as_deref(),
+            Some("sec.a")
+        );
+        assert_eq!(
+            failure(|c| {
+                c.below("a", n, "b", 1.0);
+            })
+            .as_deref(),
+            Some("sec.a")
+        );
+        assert_eq!(
+            failure(|c| {
+                c.above("a", n, "b", 1.0);
+            })
+            .as_deref(),
+            Some("sec.a")
+        );
+    }
+
+    #[test]
+    fn bounds_are_checked_at_their_edges() {
+        assert_eq!(
+            failure(|c| {
+                c.positive("a", 0.0);
+            })
+            .as_deref(),
+            Some("sec.a")
+        );
+        assert_eq!(
+            failure(|c| {
+                c.positive("a", f64::INFINITY);
+            })
+            .as_deref(),
+            Some("sec.a")
+        );
+        assert_eq!(
+            failure(|c| {
+                c.positive("a", 1e-9);
+            }),
+            None
+        );
+        assert_eq!(
+            failure(|c| {
+                c.non_negative("a", 0.0);
+            }),
+            None
+        );
+        assert_eq!(
+            failure(|c| {
+                c.non_negative("a", -1e-9);
+            })
+            .as_deref(),
+            Some("sec.a")
+        );
+        assert_eq!(
+            failure(|c| {
+                c.within("a", 1.0, 0.0, 1.0);
+            }),
+            None
+        );
+        assert_eq!(
+            failure(|c| {
+                c.above_within("a", 0.0, 0.0, 1.0);
+            })
+            .as_deref(),
+            Some("sec.a")
+        );
+        assert_eq!(
+            failure(|c| {
+                c.strictly_within("a", 1.0, 0.0, 1.0);
+            })
+            .as_deref(),
+            Some("sec.a")
+        );
+        assert_eq!(
+            failure(|c| {
+                c.at_most("a", 1.0, "b", 1.0);
+            }),
+            None
+        );
+        assert_eq!(
+            failure(|c| {
+                c.below("a", 1.0, "b", 1.0);
+            })
+            .as_deref(),
+            Some("sec.a")
+        );
+        assert_eq!(
+            failure(|c| {
+                c.above("a", 1.0, "b", 1.0);
+            })
+            .as_deref(),
+            Some("sec.a")
+        );
+    }
+
+    #[test]
+    fn the_first_failure_is_reported_with_its_section() {
+        struct L {
+            x_m: f64,
+            n: u32,
+        }
+        let l = L { x_m: 1.0, n: 0 };
+        let got = failure(|c| {
+            c.all_positive(&fields!(l; x_m, n));
+            c.section("").positive("top", -1.0);
+        });
+        assert_eq!(got.as_deref(), Some("sec.n"));
+        assert_eq!(
+            failure(|c| {
+                c.section("").positive("top", -1.0);
+            })
+            .as_deref(),
+            Some("top")
+        );
+        let msg = {
+            let mut ck = Check::new(Path::new("v.toml"));
+            ck.section("s").at_most("a", 2.0, "t.b", 1.0);
+            ck.finish().unwrap_err().to_string()
+        };
+        assert!(msg.contains("s.a") && msg.contains("t.b"), "{msg}");
     }
 }
