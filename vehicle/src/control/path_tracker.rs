@@ -15,10 +15,32 @@ pub struct TrackerParams {
     pub stop_decel_mps2: f64,
     /// Distance to the end of the path counted as arrived, metres.
     pub goal_tolerance_m: f64,
-    /// Pure-pursuit steering.
+    /// Pure-pursuit steering. The file gives the look-ahead only; the
+    /// wheelbase (`sim.ego.wheelbase_m`) and the steering limit (the box's,
+    /// `dbw.ecu_emulator.max_steering_rad`) are filled in by
+    /// [`VehicleConfig::load`](crate::config::VehicleConfig::load).
+    #[serde(deserialize_with = "pursuit_look_ahead")]
     pub pursuit: PurePursuitParams,
     /// Speed PI.
     pub speed: SpeedPiParams,
+}
+
+/// `[core.autonomy.pursuit]` as written in the file.
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PursuitLookAhead {
+    lookahead_min_m: f64,
+    lookahead_gain_s: f64,
+}
+
+fn pursuit_look_ahead<'de, D: serde::Deserializer<'de>>(d: D) -> Result<PurePursuitParams, D::Error> {
+    let l = <PursuitLookAhead as serde::Deserialize>::deserialize(d)?;
+    Ok(PurePursuitParams {
+        wheelbase_m: crate::config::set_at_load(),
+        lookahead_min_m: l.lookahead_min_m,
+        lookahead_gain_s: l.lookahead_gain_s,
+        max_steering_rad: crate::config::set_at_load(),
+    })
 }
 
 /// One tracking step's result.

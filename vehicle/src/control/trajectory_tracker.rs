@@ -19,7 +19,10 @@ pub struct TrajectoryTrackerParams {
     pub k_lateral_rad_per_m: f64,
     /// Heading-error gain, rad/rad.
     pub k_heading: f64,
-    /// Road-wheel angle limit, rad.
+    /// Road-wheel angle limit, rad: the drive-by-wire box's
+    /// `dbw.ecu_emulator.max_steering_rad`, filled in by
+    /// [`VehicleConfig::load`](crate::config::VehicleConfig::load).
+    #[serde(skip_deserializing, default = "crate::config::set_at_load")]
     pub max_steering_rad: f64,
     /// Acceleration limit of the output (feedback included), m/s².
     pub max_accel_mps2: f64,

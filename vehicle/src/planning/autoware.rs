@@ -37,7 +37,10 @@ pub struct AutowareParams {
     pub lookahead_min_m: f64,
     /// Pure-pursuit look-ahead: speed gain, s.
     pub lookahead_gain_s: f64,
-    /// Road-wheel angle limit, rad.
+    /// Road-wheel angle limit, rad: the drive-by-wire box's
+    /// `dbw.ecu_emulator.max_steering_rad`, filled in by
+    /// [`VehicleConfig::load`](crate::config::VehicleConfig::load).
+    #[serde(skip_deserializing, default = "crate::config::set_at_load")]
     pub max_steering_rad: f64,
     /// Steering-rate limit, rad/s.
     pub max_steering_rate_radps: f64,

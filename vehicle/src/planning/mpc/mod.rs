@@ -34,7 +34,10 @@ pub struct MpcParams {
     pub max_accel_mps2: f64,
     /// Deceleration bound (positive), m/s².
     pub max_decel_mps2: f64,
-    /// Road-wheel angle bound, rad.
+    /// Road-wheel angle bound, rad: the drive-by-wire box's
+    /// `dbw.ecu_emulator.max_steering_rad`, filled in by
+    /// [`VehicleConfig::load`](crate::config::VehicleConfig::load).
+    #[serde(skip_deserializing, default = "crate::config::set_at_load")]
     pub max_steering_rad: f64,
     /// Steering-rate bound, rad/s.
     pub max_steering_rate_radps: f64,

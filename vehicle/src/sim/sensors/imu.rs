@@ -43,7 +43,9 @@ pub struct ImuParams {
     pub vibration_damping: f64,
     /// Vibration excitation per unit speed, m/s² per m/s.
     pub roughness_mps2_per_mps: f64,
-    /// Wheelbase for the pitch-rate lever, metres.
+    /// Wheelbase for the pitch-rate lever, metres: `sim.ego.wheelbase_m`,
+    /// filled in by [`VehicleConfig::load`](crate::config::VehicleConfig::load).
+    #[serde(skip_deserializing, default = "crate::config::set_at_load")]
     pub wheelbase_m: f64,
 }
 

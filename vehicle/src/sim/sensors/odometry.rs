@@ -22,9 +22,12 @@ pub struct OdometryParams {
     pub scale_error: f64,
     /// Steering angle noise, radians (1σ).
     pub steering_noise_rad: f64,
-    /// Track width, metres.
+    /// Track width, metres: `sim.ego.track_m`, filled in by
+    /// [`VehicleConfig::load`](crate::config::VehicleConfig::load).
+    #[serde(skip_deserializing, default = "crate::config::set_at_load")]
     pub track_m: f64,
-    /// Wheelbase, metres.
+    /// Wheelbase, metres: `sim.ego.wheelbase_m`, filled in at load.
+    #[serde(skip_deserializing, default = "crate::config::set_at_load")]
     pub wheelbase_m: f64,
 }
 
