@@ -2,8 +2,10 @@
 //! Paths inside are relative to the file.
 use crate::input::keyboard::KeyboardParams;
 use crate::input::virtual_operator::VirtualOperatorParams;
+use std::f64::consts::FRAC_PI_2;
 use std::path::{Path, PathBuf};
-use tandem_common::config::{self, ConfigError};
+use tandem_common::config::{self, Check, ConfigError};
+use tandem_common::fields;
 
 /// The tower station's configuration.
 #[derive(Debug, Clone, serde::Deserialize)]
@@ -66,16 +68,54 @@ impl TowerConfig {
             message,
         };
         tandem_common::keys::validate_id(&c.station.id).map_err(|e| field("station.id", e.to_string()))?;
-        for (name, hz) in [
-            ("station.command_hz", c.station.command_hz),
-            ("station.status_hz", c.station.status_hz),
-        ] {
-            if !(hz > 0.0 && hz <= 1000.0) {
-                return Err(field(name, format!("{hz} is not in (0, 1000] Hz")));
-            }
-        }
         c.media.validate().map_err(|(f, m)| field(&f, m))?;
+        let mut ck = Check::new(path);
+        c.check(&mut ck);
+        ck.finish()?;
         Ok(c)
+    }
+
+    /// Every section's values: finite, in range, and in order where they
+    /// bound each other.
+    fn check(&self, ck: &mut Check) {
+        let s = &self.station;
+        ck.section("station")
+            .above_within("command_hz", s.command_hz, 0.0, 1000.0)
+            .above_within("status_hz", s.status_hz, 0.0, 1000.0)
+            .require("grant_timeout_ms", (1..=60_000).contains(&s.grant_timeout_ms), || {
+                format!("{} is not in [1, 60000] ms", s.grant_timeout_ms)
+            })
+            .require("grant_retry_ms", (1..=60_000).contains(&s.grant_retry_ms), || {
+                format!("{} is not in [1, 60000] ms", s.grant_retry_ms)
+            });
+        let v = &self.virtual_operator.params;
+        ck.section("virtual_operator")
+            .all_positive(&fields!(v; speed_mps, pedal_gain_per_s, max_accel_mps2, max_decel_mps2))
+            // More than a lane's width off the centre is not a lane any more.
+            .within("lateral_offset_m", v.lateral_offset_m, -2.0, 2.0);
+        let p = &v.pursuit;
+        ck.section("virtual_operator.pursuit")
+            .all_positive(&fields!(p; wheelbase_m, lookahead_min_m, max_steering_rad))
+            .non_negative("lookahead_gain_s", p.lookahead_gain_s)
+            .below("max_steering_rad", p.max_steering_rad, "a right angle", FRAC_PI_2);
+        let k = &self.keyboard;
+        ck.section("keyboard")
+            .all_positive(
+                &fields!(k; steer_step_rad, accel_step_mps2, max_steering_rad, max_accel_mps2, max_decel_mps2),
+            )
+            .below("max_steering_rad", k.max_steering_rad, "a right angle", FRAC_PI_2)
+            .at_most(
+                "steer_step_rad",
+                k.steer_step_rad,
+                "keyboard.max_steering_rad",
+                k.max_steering_rad,
+            )
+            .at_most(
+                "accel_step_mps2",
+                k.accel_step_mps2,
+                "keyboard.max_accel_mps2",
+                k.max_accel_mps2,
+            );
     }
 }
 
@@ -91,5 +131,45 @@ mod tests {
         assert!(c.virtual_operator.map.exists());
         let e = TowerConfig::load(&p, &["station.command_hz=0".into()]).unwrap_err();
         assert!(e.to_string().contains("station.command_hz"), "{e}");
+    }
+
+    /// Each override is rejected, naming the file and this field.
+    #[test]
+    fn every_section_rejects_bad_values_naming_the_field() {
+        let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/tower.toml");
+        for (set, field) in [
+            ("station.status_hz=nan", "station.status_hz"),
+            ("station.grant_timeout_ms=0", "station.grant_timeout_ms"),
+            ("station.grant_retry_ms=0", "station.grant_retry_ms"),
+            ("virtual_operator.speed_mps=-1.0", "virtual_operator.speed_mps"),
+            ("virtual_operator.max_decel_mps2=nan", "virtual_operator.max_decel_mps2"),
+            (
+                "virtual_operator.lateral_offset_m=inf",
+                "virtual_operator.lateral_offset_m",
+            ),
+            (
+                "virtual_operator.pursuit.wheelbase_m=0",
+                "virtual_operator.pursuit.wheelbase_m",
+            ),
+            (
+                "virtual_operator.pursuit.max_steering_rad=2.0",
+                "virtual_operator.pursuit.max_steering_rad",
+            ),
+            (
+                "virtual_operator.pursuit.lookahead_gain_s=-0.1",
+                "virtual_operator.pursuit.lookahead_gain_s",
+            ),
+            ("keyboard.max_accel_mps2=nan", "keyboard.max_accel_mps2"),
+            ("keyboard.steer_step_rad=0.5", "keyboard.steer_step_rad"),
+        ] {
+            let e = TowerConfig::load(&p, &[set.into()]).expect_err(set);
+            match &e {
+                ConfigError::Field { field: f, path, .. } => {
+                    assert_eq!(f, field, "{set}: {e}");
+                    assert!(path.ends_with("tower.toml"), "{e}");
+                }
+                other => panic!("{set}: not a field error: {other}"),
+            }
+        }
     }
 }
