@@ -22,6 +22,14 @@ const WARM_UP_S: usize = 6;
 /// queueing fault (commands behind video or on a reliable link) costs far
 /// more than this.
 const LATENCY_ALLOWANCE_MS: f64 = 80.0;
+/// How soon after an outage ends control must be back (the vehicle in
+/// Remote), s: the tower's grant retry (`grant_retry_ms`, 1 s) and the
+/// re-acquisition, with the vehicle's start-up as slack (its clock starts
+/// after the link's, so a time on it is later on the link's).
+const CONTROL_BACK_S: f64 = 3.0;
+/// `run_case`'s tower hands the vehicle back to autonomy this long before
+/// the end of a case, s: after that, not being in Remote is expected.
+const RELEASE_BEFORE_END_S: f64 = 1.5;
 
 fn case(name: &str, secs: f64, tag: &str) -> CaseReport {
     let p = LinkProfile::load(&repo_root(), name).unwrap();
@@ -149,6 +157,66 @@ fn f(v: &serde_json::Value, k: &str) -> f64 {
     v[k].as_f64().unwrap_or(f64::NAN)
 }
 
+/// The vehicle's mode changes: (time on its clock, s; from; to).
+fn mode_changes(v: &serde_json::Value) -> Vec<(f64, String, String)> {
+    v["mode_changes"]
+        .as_array()
+        .map(|a| {
+            a.iter()
+                .filter_map(|m| {
+                    // `12.34s Remote -> SafeStop (reason)`
+                    let (t, rest) = m.as_str()?.split_once("s ")?;
+                    let (from, rest) = rest.split_once(" -> ")?;
+                    let to = rest.split_whitespace().next()?;
+                    Some((t.parse().ok()?, from.to_owned(), to.to_owned()))
+                })
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// The mode at `t_s`: where the last change at or before it went, if any.
+fn mode_at(changes: &[(f64, String, String)], t_s: f64) -> Option<&str> {
+    changes
+        .iter()
+        .take_while(|(t, _, _)| *t <= t_s)
+        .last()
+        .map(|(_, _, to)| to.as_str())
+}
+
+/// Control came back after each outage: `CONTROL_BACK_S` after every outage
+/// window of the link the vehicle was in Remote again (short outages: it
+/// never left, or left and came back), and every SafeStop was followed by
+/// Remote. Outages ending too close to the tower's release are not judged.
+fn control_back_checks(r: &CaseReport) -> Vec<String> {
+    let changes = mode_changes(&r.vehicle);
+    let release = r.duration_s - RELEASE_BEFORE_END_S;
+    let mut bad = Vec::new();
+    if r.vehicle["mode_changes"].as_array().map_or(0, |a| a.len()) != changes.len() {
+        bad.push(format!("unparsed mode changes: {}", r.vehicle["mode_changes"]));
+    }
+    for [start, end] in &r.outages_s {
+        let t = end + CONTROL_BACK_S;
+        if t >= release {
+            continue;
+        }
+        let mode = mode_at(&changes, t);
+        if mode != Some("Remote") {
+            bad.push(format!(
+                "outage {start:.1}–{end:.1} s: in {mode:?}, not Remote, {CONTROL_BACK_S} s after it ended: {changes:?}"
+            ));
+        }
+    }
+    for s in safe_stops(&r.vehicle) {
+        let t0 = f(&s, "safe_stop_t_s");
+        let back = changes.iter().any(|(t, _, to)| *t > t0 && to == "Remote");
+        if t0 < release - CONTROL_BACK_S && !back {
+            bad.push(format!("control never came back after the SafeStop {s}"));
+        }
+    }
+    bad
+}
+
 /// The vehicle's SafeStops, less one caused by the tower leaving as the case
 /// ends (in its last 0.3 s).
 fn safe_stops(v: &serde_json::Value) -> Vec<serde_json::Value> {
@@ -264,6 +332,9 @@ fn outages_end_in_safe_stop_and_control_resumes() {
         );
     }
     assert!(f(&r.up, "lost_outage") > 0.0);
+    assert_eq!(r.outages_s, vec![[5.0, 7.0], [15.0, 25.0]]);
+    let bad = control_back_checks(&r);
+    assert!(bad.is_empty(), "{bad:?}");
     // Video is back within 3 s of the link: the longest freeze of each
     // camera is the 10 s outage plus its resumption (one frame interval of
     // slack at 30 fps).
@@ -285,7 +356,8 @@ fn outages_end_in_safe_stop_and_control_resumes() {
 /// commands only in order (no link here reorders, so none is refused as
 /// stale), every deadman SafeStop came within deadman + 100 ms of the last
 /// command that arrived and ended in standstill (unless the case ended
-/// first), and control came back after each.
+/// first), and control came back after each SafeStop and each outage of the
+/// link ([`control_back_checks`]).
 fn invariants(r: &CaseReport) -> Vec<String> {
     let v = &r.vehicle;
     let mut bad = Vec::new();
@@ -322,6 +394,7 @@ fn invariants(r: &CaseReport) -> Vec<String> {
             bad.push(format!("no standstill after {s}"));
         }
     }
+    bad.extend(control_back_checks(r));
     bad
 }
 
@@ -354,40 +427,59 @@ fn matrix_row(r: &CaseReport) -> String {
     )
 }
 
-/// The degraded profiles, 20 s each: the safety invariants and the memory
-/// bound on all, no SafeStop under handover, and the video rate under
-/// 5g-edge and lte-driving.
+/// One degraded profile's 20 s case: its matrix row and its failures (the
+/// safety invariants and the memory bound on all, no SafeStop under
+/// handover, and the video rate under 5g-edge and lte-driving).
+fn degraded_case(name: &str, tag: &str) -> (String, Vec<String>) {
+    let r = case(name, 20.0, &format!("{tag}{}", std::process::id() % 1000));
+    let mut failures: Vec<String> = invariants(&r)
+        .into_iter()
+        .chain(memory_checks(&r))
+        .map(|b| format!("{name}: {b}"))
+        .collect();
+    // The video-rate requirement: 5g-edge (2 % loss, 15 ms jitter,
+    // 5 Mbit/s) and lte-driving (the trace's first 20 s: 1.0–1.2 Mbit/s
+    // up for three cameras, so the ladder halves the frame rate).
+    if matches!(name, "5g-edge" | "lte-driving") {
+        failures.extend(video_rate_checks(&r).into_iter().map(|b| format!("{name}: video: {b}")));
+    }
+    // Short outages (handover) stay under the deadman: no SafeStop.
+    if name == "handover" && !safe_stops(&r.vehicle).is_empty() {
+        failures.push(format!("handover: SafeStop {:?}", safe_stops(&r.vehicle)));
+    }
+    (matrix_row(&r), failures)
+}
+
+/// The degraded profiles on synthetic links, 20 s each ([`degraded_case`]).
 #[test]
 #[cfg_attr(not(netem), ignore = "needs root, /dev/net/tun and ip netns at build time")]
 fn degraded_profiles_keep_the_safety_invariants() {
     let mut rows = Vec::new();
     let mut failures = Vec::new();
-    for (k, name) in ["5g-edge", "handover", "congested", "lte-driving"]
-        .into_iter()
-        .enumerate()
-    {
-        let p = LinkProfile::load(&repo_root(), name).unwrap();
-        if !p.missing_traces().is_empty() {
-            eprintln!("{name}: skipped, traces absent: {:?}", p.missing_traces());
-            continue;
-        }
-        let r = case(name, 20.0, &format!("m{k}{}", std::process::id() % 1000));
-        for b in invariants(&r).into_iter().chain(memory_checks(&r)) {
-            failures.push(format!("{name}: {b}"));
-        }
-        // The video-rate requirement: 5g-edge (2 % loss, 15 ms jitter,
-        // 5 Mbit/s) and lte-driving (the trace's first 20 s: 1.0–1.2 Mbit/s
-        // up for three cameras, so the ladder halves the frame rate).
-        if matches!(name, "5g-edge" | "lte-driving") {
-            failures.extend(video_rate_checks(&r).into_iter().map(|b| format!("{name}: video: {b}")));
-        }
-        // Short outages (handover) stay under the deadman: no SafeStop.
-        if name == "handover" && !safe_stops(&r.vehicle).is_empty() {
-            failures.push(format!("handover: SafeStop {:?}", safe_stops(&r.vehicle)));
-        }
-        rows.push(matrix_row(&r));
+    for (k, name) in ["5g-edge", "handover", "congested"].into_iter().enumerate() {
+        let (row, bad) = degraded_case(name, &format!("m{k}"));
+        rows.push(row);
+        failures.extend(bad);
     }
     let table = matrix_table(&rows);
+    eprintln!("{table}");
+    assert!(failures.is_empty(), "{failures:#?}\n{table}");
+}
+
+/// The recorded LTE drive ([`degraded_case`]); its mahimahi trace is in the
+/// shared reference data, and without it nextest lists the case as skipped.
+#[test]
+#[cfg_attr(not(netem), ignore = "needs root, /dev/net/tun and ip netns at build time")]
+#[cfg_attr(
+    all(netem, not(shared_traces)),
+    ignore = "needs the shared mahimahi trace ATT-LTE-driving ($TANDEM_SHARED_DATA/traces) at build time"
+)]
+fn lte_driving_keeps_the_safety_invariants() {
+    let p = LinkProfile::load(&repo_root(), "lte-driving").unwrap();
+    // build.rs saw the trace; it must still be there.
+    assert!(p.missing_traces().is_empty(), "traces absent: {:?}", p.missing_traces());
+    let (row, failures) = degraded_case("lte-driving", "m3");
+    let table = matrix_table(&[row]);
     eprintln!("{table}");
     assert!(failures.is_empty(), "{failures:#?}\n{table}");
 }

@@ -162,6 +162,21 @@ impl Outage {
         };
         phase < self.duration_s
     }
+
+    /// The `[start, end)` windows, seconds after the link came up, of the
+    /// link's outages that start before `until_s`.
+    pub fn windows(&self, until_s: f64) -> Vec<[f64; 2]> {
+        let mut out = Vec::new();
+        let mut start = self.start_s;
+        while start < until_s {
+            out.push([start, start + self.duration_s]);
+            match self.every_s {
+                Some(p) if p > 0.0 => start += p,
+                _ => break,
+            }
+        }
+        out
+    }
 }
 
 /// Why a packet was lost.
@@ -431,6 +446,26 @@ mod tests {
             Verdict::Deliver(t) => t,
             Verdict::Lost(d) => panic!("lost: {d:?}"),
         }
+    }
+
+    #[test]
+    fn outage_windows_repeat_until_the_end_and_agree_with_covers() {
+        let o = Outage {
+            start_s: 2.0,
+            duration_s: 0.3,
+            every_s: Some(9.0),
+        };
+        assert_eq!(o.windows(20.0), vec![[2.0, 2.3], [11.0, 11.3]]);
+        for [a, b] in o.windows(20.0) {
+            assert!(o.covers(a) && o.covers(0.5 * (a + b)) && !o.covers(b + 1e-9));
+        }
+        let once = Outage {
+            start_s: 15.0,
+            duration_s: 10.0,
+            every_s: None,
+        };
+        assert_eq!(once.windows(30.0), vec![[15.0, 25.0]]);
+        assert!(once.windows(15.0).is_empty());
     }
 
     #[test]

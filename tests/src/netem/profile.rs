@@ -51,6 +51,14 @@ impl LinkProfile {
         }
     }
 
+    /// Every outage window `[start, end)` starting before `until_s`, in time
+    /// order, seconds after the link came up.
+    pub fn outage_windows(&self, until_s: f64) -> Vec<[f64; 2]> {
+        let mut w: Vec<[f64; 2]> = self.outages.iter().flat_map(|o| o.windows(until_s)).collect();
+        w.sort_by(|a, b| a[0].total_cmp(&b[0]));
+        w
+    }
+
     /// The trace files this profile needs that are absent.
     pub fn missing_traces(&self) -> Vec<PathBuf> {
         [&self.up, &self.down]

@@ -19,6 +19,10 @@ pub struct CaseReport {
     /// The p99 target for the commands' one-way latency on this
     /// profile, ms ([`LinkProfile::command_latency_target_ms`]).
     pub command_latency_target_ms: f64,
+    /// The link's outage windows `[start, end)` within the case, seconds
+    /// after the link came up (the vehicle's clock starts a little later,
+    /// once its process is up), in time order.
+    pub outages_s: Vec<[f64; 2]>,
     /// The vehicle's SUMMARY.
     pub vehicle: serde_json::Value,
     /// The tower's SUMMARY.
@@ -195,6 +199,7 @@ pub fn run_case(
         profile: profile.name.clone(),
         duration_s,
         command_latency_target_ms: profile.command_latency_target_ms(duration_s)?,
+        outages_s: profile.outage_windows(duration_s),
         vehicle,
         tower,
         up: link.up.snapshot(),
