@@ -13,10 +13,15 @@ demo: deps
 	$(CARGO) build --release --bins
 	TANDEM_BIN_DIR=$(CARGO_TARGET_DIR)/release $(CARGO_TARGET_DIR)/release/tandem-demo
 
+# Skips of `make test` (the Python suite's), repeated with nextest's ignored
+# cases as its last lines: a skip is not a pass. A failing suite still fails.
+SKIP_FILE := $(CARGO_TARGET_DIR)/make-test-skips.txt
 test: deps
 	$(CARGO) build --bins
+	@rm -f $(SKIP_FILE)
 	$(CARGO) nextest run --workspace --no-fail-fast
-	TANDEM_BIN_DIR=$(CARGO_TARGET_DIR)/debug tests/python/run.sh
+	@status=0; TANDEM_BIN_DIR=$(CARGO_TARGET_DIR)/debug TANDEM_SKIP_FILE=$(SKIP_FILE) tests/python/run.sh || status=$$?; \
+	CARGO="$(CARGO)" scripts/test-skips.sh $(SKIP_FILE); exit $$status
 
 lint:
 	$(CARGO) fmt --all -- --check

@@ -2,15 +2,24 @@
 # Runs the independent Python client tests against the real vehicle binary.
 # Installs eclipse-zenoh, protobuf, grpcio-tools and pytest into a virtualenv;
 # if that is impossible, prints SKIPPED with the reason and exits 0 so the
-# rest of `make test` counts it as skipped, not passed. Then tries lanelet2 on
-# its own (the Lanelet2 cross-check skips itself without it), and cantools,
-# python-can and msgpack likewise for the CAN cross-checks.
+# rest of `make test` runs. Then tries lanelet2 on its own (the Lanelet2
+# cross-check skips itself without it), and cantools, python-can and msgpack
+# likewise for the CAN cross-checks.
+# With $TANDEM_SKIP_FILE set, every skip (the whole suite here, single tests
+# by conftest.py) is appended to that file as a `SKIPPED ...` line, which
+# `make test` prints as its last lines so a skip is never taken for a pass.
 set -uo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 root="$(cd "$here/../.." && pwd)"
 venv="${TANDEM_PY_VENV:-${CARGO_TARGET_DIR:-$root/target}/pyenv}"
 reqs="eclipse-zenoh==1.10.2 protobuf==5.29.5 grpcio-tools==1.71.0 pytest==8.3.5"
-skip() { echo "SKIPPED python independent-client tests: $1"; exit 0; }
+skip() {
+  echo "SKIPPED python independent-client tests: $1"
+  if [ -n "${TANDEM_SKIP_FILE:-}" ]; then
+    echo "SKIPPED python independent-client tests (all of tests/python): $1" >>"$TANDEM_SKIP_FILE"
+  fi
+  exit 0
+}
 if [ ! -x "$venv/bin/python" ]; then
   python3 -m venv "$venv" >/dev/null 2>&1 || skip "python3 -m venv failed (install python3-venv)"
 fi
