@@ -57,6 +57,18 @@ impl LinkProfile {
         }
     }
 
+    /// Every outage window `[start, end)` starting before `until_s`, of
+    /// either direction or both, in time order, seconds after the link came up.
+    pub fn outage_windows(&self, until_s: f64) -> Vec<[f64; 2]> {
+        let mut w: Vec<[f64; 2]> = [&self.outages, &self.up_outages, &self.down_outages]
+            .into_iter()
+            .flatten()
+            .flat_map(|o| o.windows(until_s))
+            .collect();
+        w.sort_by(|a, b| a[0].total_cmp(&b[0]));
+        w
+    }
+
     /// The trace files this profile needs that are absent.
     pub fn missing_traces(&self) -> Vec<PathBuf> {
         [&self.up, &self.down]
