@@ -885,12 +885,14 @@ impl VehicleCore {
         }
     }
 
-    /// The planner runs and its plan is young enough (true without one).
+    /// The planner runs and, while it drives, its plan is young enough
+    /// (true without one; in Remote or SafeStop nothing is planned).
     fn planner_ok(&self) -> bool {
         let limit_s = self.params.max_plan_age_ms as f64 * 1e-3;
+        let planning = matches!(self.mode(), Mode::Autonomous | Mode::AssistanceRequested);
         match &self.autonomy {
             None => true,
-            Some(a) => self.planner_alive && (a.plan().is_none() || a.plan_age_s(self.t_s) <= limit_s),
+            Some(a) => self.planner_alive && (!planning || a.plan().is_none() || a.plan_age_s(self.t_s) <= limit_s),
         }
     }
 
@@ -1491,7 +1493,11 @@ mod tests {
         // The last request went out before 3.0 and its plan is 300 ms old 0.3 s later.
         assert!((3.2..=3.35).contains(&stale_at), "stopped at {stale_at}");
         assert_eq!(c.safe_stops()[0].cause, Event::PlanStale);
-        assert!(!c.state_msg(0).planner_ok);
+        assert!(
+            c.state_msg(0).planner_ok,
+            "stopped, nothing to plan: the planner is not to blame"
+        );
+        assert!(c.diagnostics_msg(0).plan_age_ms > 300.0);
 
         // A dead planner thread: at once.
         let (mut c, _) = core();
