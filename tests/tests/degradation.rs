@@ -2,7 +2,7 @@
 //! own namespaces over an emulated link, the virtual operator driving and
 //! the vehicle's three cameras streaming to the tower; each case writes
 //! `reports/netem/<profile>.json`.
-use tandem_tests::netem::profile::LinkProfile;
+use tandem_tests::netem::profile::{LinkProfile, SHIPPED};
 use tandem_tests::netem::run::{run_case, CaseReport, Streams};
 use tandem_tests::{log_dir, repo_root};
 
@@ -527,23 +527,12 @@ fn lte_driving_keeps_the_safety_invariants() {
     assert!(failures.is_empty(), "{failures:#?}\n{table}");
 }
 
-/// Profiles in the matrix's order.
-const PROFILES: [&str; 8] = [
-    "5g-good",
-    "5g-edge",
-    "lte-driving",
-    "congested",
-    "handover",
-    "outage",
-    "uplink-outage",
-    "downlink-outage",
-];
-
 /// Rewrites `reports/netem/matrix.md` from every case's row so far (each
 /// test is its own process; the last one to finish leaves the full matrix).
 fn write_matrix() {
     let dir = repo_root().join("reports/netem");
-    let rows: Vec<String> = PROFILES
+    // Every shipped profile but the reference `lan`, in the matrix's order.
+    let rows: Vec<String> = SHIPPED[1..]
         .iter()
         .filter_map(|p| std::fs::read_to_string(dir.join("rows").join(format!("{p}.md"))).ok())
         .collect();

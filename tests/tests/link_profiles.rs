@@ -1,20 +1,12 @@
 //! Every shipped link profile loads (the trace-driven one needs the shared
 //! mahimahi traces) and behaves as its name says in the model.
 use tandem_tests::netem::model::Verdict;
-use tandem_tests::netem::profile::LinkProfile;
+use tandem_tests::netem::profile::{LinkProfile, SHIPPED};
 use tandem_tests::repo_root;
 
 #[test]
 fn all_profiles_load_and_their_models_run() {
-    for name in [
-        "lan",
-        "5g-good",
-        "5g-edge",
-        "lte-driving",
-        "congested",
-        "handover",
-        "outage",
-    ] {
+    for name in SHIPPED {
         let p = LinkProfile::load(&repo_root(), name).unwrap_or_else(|e| panic!("{name}: {e:#}"));
         let missing = p.missing_traces();
         if !missing.is_empty() {
@@ -32,7 +24,8 @@ fn all_profiles_load_and_their_models_run() {
             }
         }
         let expect = match name {
-            "outage" => 1500 - 50 * 12 - 30,
+            // The uplink is cut 12 s of the 30 (downlink-outage cuts the other way).
+            "outage" | "uplink-outage" => 1500 - 50 * 12 - 30,
             _ => 1300,
         };
         assert!(delivered >= expect, "{name}: {delivered} of 1500 delivered");

@@ -441,7 +441,9 @@ impl VehicleConfig {
             .require(
                 "max_plan_age_ms",
                 // (A bad replan_hz is planning's error, named there.)
-                !(self.planning.replan_hz > 0.0) || core.max_plan_age_ms as f64 * 1e-3 * self.planning.replan_hz >= 1.0,
+                self.planning.replan_hz.is_nan()
+                    || self.planning.replan_hz <= 0.0
+                    || core.max_plan_age_ms as f64 * 1e-3 * self.planning.replan_hz >= 1.0,
                 || {
                     format!(
                         "{} ms is shorter than one replan period of planning.replan_hz = {} Hz",

@@ -1329,8 +1329,9 @@ mod tests {
         );
     }
 
+    /// (The drive-by-wire health guard: `vehicle/tests/drive_by_wire.rs`.)
     #[test]
-    fn acquire_from_safe_stop_waits_for_standstill_and_a_healthy_drive_by_wire() {
+    fn acquire_from_safe_stop_waits_for_standstill() {
         let (mut c, _) = core();
         let mut t = 0.0;
         let token = acquire(&mut c, t, "rct");

@@ -187,6 +187,78 @@ fn a_frozen_alive_counter_faults_the_box_and_the_vehicle_safe_stops() {
     assert!(dbw_counter(&c, "ecu.counter_errors") >= 1);
 }
 
+/// A faulted box takes no grant (once the driver's disengagement has
+/// acknowledged the fault the box is healthy and a fresh grant may be
+/// taken), and a fault while a tower drives revokes its grant: no tower
+/// keeps control of a car that cannot drive.
+#[test]
+fn a_faulted_box_refuses_a_grant_and_revokes_the_one_it_had() {
+    // Faulted while still at standstill, so only the box's health refuses.
+    let mut c = core(true);
+    let mut t = 0.0;
+    run(&mut c, &mut t, 0.05, |_, _| {});
+    let frozen = c
+        .dbw_mut()
+        .unwrap()
+        .drain_traffic()
+        .into_iter()
+        .rfind(|f| f.id == 0x100)
+        .unwrap();
+    c.dbw_mut().unwrap().inject(frozen);
+    for _ in 0..10 {
+        if c.mode() == Mode::SafeStop {
+            break;
+        }
+        run(&mut c, &mut t, DT, |_, _| {});
+    }
+    assert_eq!(c.mode(), Mode::SafeStop);
+    assert!(c.sim().ego().speed_mps <= 0.05, "{}", c.sim().ego().speed_mps);
+    assert_eq!(
+        c.on_grant_request(t, &acquire_request(t, "rct")).refusal,
+        Some(Refusal::DbwUnhealthy)
+    );
+    run(&mut c, &mut t, 0.5, |_, _| {});
+    let out = c.on_grant_request(t, &acquire_request(t, "rct"));
+    assert!(out.reply.granted, "healthy again: {:?}", out.refusal);
+
+    // Granted on a healthy box, then the box faults under the tower.
+    let mut c = core(true);
+    let mut t = 0.0;
+    run(&mut c, &mut t, 1.0, |_, _| {});
+    let out = c.on_grant_request(t, &acquire_request(t, "rct"));
+    assert!(out.reply.granted, "{:?}", out.refusal);
+    let last_steer = c
+        .dbw_mut()
+        .unwrap()
+        .drain_traffic()
+        .into_iter()
+        .rfind(|f| f.id == 0x100)
+        .unwrap();
+    c.dbw_mut().unwrap().inject(last_steer);
+    run(&mut c, &mut t, 0.2, |_, _| {});
+    assert_eq!(c.mode(), Mode::SafeStop);
+    assert!(c.state_msg(0).grant_holder.is_empty(), "the fault revoked the grant");
+    let log = c.status_msg(0).mode_changes;
+    assert!(log.last().unwrap().reason.starts_with("drive-by-wire fault"), "{log:?}");
+}
+
+/// An acquire at `t` with the clock exchange of a state of time `t`
+/// received at once, from a tower whose clock reads `t` seconds.
+fn acquire_request(t: f64, tower: &str) -> GrantRequest {
+    let ns = (1.0e9 + t * 1e9) as u64;
+    GrantRequest {
+        header: Some(Header {
+            source_id: tower.into(),
+            stamp_ns: ns,
+            ..Default::default()
+        }),
+        action: Action::Acquire as i32,
+        echo_clock_t_s: t,
+        echo_received_ns: ns,
+        ..Default::default()
+    }
+}
+
 #[test]
 fn a_wrong_checksum_faults_the_box_and_the_vehicle_safe_stops() {
     let c = inject_fault(|_, last| {

@@ -5,6 +5,20 @@ use super::model::{parse_trace, trace_wait_quantile_ms, Direction, DirectionPara
 use anyhow::Context;
 use std::path::{Path, PathBuf};
 
+/// Every profile shipped in `config/links/`, in the degradation matrix's
+/// order (`lan` first: it is the reference, not a case of the matrix).
+pub const SHIPPED: [&str; 9] = [
+    "lan",
+    "5g-good",
+    "5g-edge",
+    "lte-driving",
+    "congested",
+    "handover",
+    "outage",
+    "uplink-outage",
+    "downlink-outage",
+];
+
 /// A link profile.
 #[derive(Debug, Clone, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
