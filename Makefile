@@ -4,7 +4,7 @@ SHELL := /bin/bash
 export CARGO_TARGET_DIR ?= /var/tmp/tandem-target
 CARGO ?= cargo
 
-.PHONY: deps demo test lint bench bench-latency bench-deadman bench-sim bench-can bench-planner bench-media experiment link netem-test netem-repeat
+.PHONY: deps demo test lint bench bench-latency bench-deadman bench-sim bench-can bench-planner bench-media experiment experiment-variants link netem-test netem-repeat
 
 deps:
 	@scripts/install-deps.sh
@@ -55,10 +55,23 @@ bench-planner: deps
 	$(CARGO_TARGET_DIR)/release/vehicle experiment --scenario crossing --pedestrians 4 --runs 10 --planners lmpcc,tmpc --out reports/bench-planner
 	$(CARGO_TARGET_DIR)/release/vehicle experiment --scenario crossing --pedestrians 4 --runs 10 --planners lmpcc,tmpc --timing-repeats 3 --out reports/bench-planner-fastest
 
-# The paper's Table I: 4 planners x 0, 2, 4 pedestrians x 25 seeds.
+# The paper's Table I on the tuning seeds (1-25: for development), then the
+# acceptance on the evaluation seeds (1001-1100, never tuned on) and the
+# held-back scenario variants (first 50 evaluation seeds). Seed sets and the
+# compute delay: [experiment] in config/vehicle.toml.
+EXP = $(CARGO_TARGET_DIR)/release/vehicle experiment
+EVAL_PLANNERS = autoware,lmpcc,tmpc
 experiment: deps
 	$(CARGO) build --release --bins
-	$(CARGO_TARGET_DIR)/release/vehicle experiment --scenario crossing --pedestrians 0,2,4 --runs 25 --planners autoware,lmpcc,tmpc-nofallback,tmpc
+	$(EXP) --scenario crossing --pedestrians 0,2,4 --seeds tuning --runs 25 --planners autoware,lmpcc,tmpc-nofallback,tmpc --out reports/experiments/crossing-tuning
+	$(EXP) --scenario crossing --pedestrians 0,4 --seeds evaluation --planners $(EVAL_PLANNERS) --out reports/experiments/crossing-evaluation
+	$(MAKE) experiment-variants
+
+experiment-variants:
+	$(EXP) --scenario crossing --pedestrians 6,8 --seeds evaluation --runs 50 --planners $(EVAL_PLANNERS) --out reports/experiments/crossing-dense-evaluation
+	for v in fast diagonal pause cyclist; do \
+	  $(EXP) --scenario crossing-$$v --pedestrians 4 --seeds evaluation --runs 50 --planners $(EVAL_PLANNERS) --out reports/experiments/crossing-$$v-evaluation || exit 1; \
+	done
 
 bench-can: deps
 	$(CARGO) build --release --bin vehicle
@@ -78,7 +91,7 @@ netem-test: deps
 RUNS ?= 20
 netem-repeat: deps
 	$(CARGO) build --release --bins
-	scripts/netem-repeat.sh $(RUNS)
+	scripts/netem-repeat.sh $(RUNS) $(TOWER_SET)
 
 PROFILE ?= 5g-good
 link: deps

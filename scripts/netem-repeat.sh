@@ -3,9 +3,13 @@
 # each (the real binaries in their namespaces, cameras streaming) and prints,
 # per run, the SafeStops and the largest command gaps at the sender and at
 # arrival, then how many runs had no false SafeStop. Needs root, /dev/net/tun
-# and ip netns. Usage: scripts/netem-repeat.sh [RUNS] (default 20).
+# and ip netns. Usage: scripts/netem-repeat.sh [RUNS] (default 20) [tower
+# overrides, e.g. station.command_executor=shared].
 set -uo pipefail
 runs="${1:-20}"
+shift || true
+tower_set=()
+for o in "$@"; do tower_set+=(--tower-set "$o"); done
 bin="${CARGO_TARGET_DIR:-/var/tmp/tandem-target}/${PROFILE_DIR:-release}/tandem-link"
 [ -x "$bin" ] || { echo "missing $bin: build first (make netem-repeat does)"; exit 1; }
 out="$(mktemp -d)"
@@ -13,7 +17,7 @@ declare -A clean=()
 for i in $(seq 1 "$runs"); do
   for case in "5g-good 15" "handover 20"; do
     set -- $case
-    if ! "$bin" --profile "$1" --duration-s "$2" --video >"$out/$1-$i.log" 2>&1; then
+    if ! "$bin" --profile "$1" --duration-s "$2" --video "${tower_set[@]}" >"$out/$1-$i.log" 2>&1; then
       echo "run $i $1: tandem-link failed (see $out/$1-$i.log)"
       continue
     fi

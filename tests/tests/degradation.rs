@@ -34,7 +34,7 @@ const RELEASE_BEFORE_END_S: f64 = 1.5;
 fn case(name: &str, secs: f64, tag: &str) -> CaseReport {
     let p = LinkProfile::load(&repo_root(), name).unwrap();
     let logs = log_dir(&format!("netem-{name}"));
-    let r = run_case(&p, secs, tag, Streams::Video(Vec::new()), &logs, |_| {}).unwrap();
+    let r = run_case(&p, secs, tag, Streams::Video(Vec::new()), &[], &logs, |_| {}).unwrap();
     let dir = repo_root().join("reports/netem");
     std::fs::create_dir_all(dir.join("rows")).unwrap();
     std::fs::write(

@@ -51,6 +51,23 @@ pub struct StationConfig {
     /// one stays alive for a Zenoh lease and holds the grant until it
     /// lapses), then refuse to run, ms.
     pub duplicate_id_wait_ms: u64,
+    /// Where the command loop runs. `own-thread` (the default) keeps it off
+    /// the runtime that media and WebRTC use; `shared` runs it there, as
+    /// before issue 16, and exists only to measure the difference
+    /// (`make netem-repeat`).
+    #[serde(default)]
+    pub command_executor: CommandExecutor,
+}
+
+/// Where the tower's command loop runs (`station.command_executor`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum CommandExecutor {
+    /// Its own thread with a current-thread runtime.
+    #[default]
+    OwnThread,
+    /// A task on the main multi-thread runtime, beside media and WebRTC.
+    Shared,
 }
 
 /// The virtual operator's route and driving style.

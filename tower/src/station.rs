@@ -6,7 +6,7 @@
 //! The command path (input → grant → command) runs on its own thread and
 //! single-threaded runtime: media, WebRTC and the status probes share the
 //! main runtime and must never delay a command.
-use crate::config::TowerConfig;
+use crate::config::{CommandExecutor, TowerConfig};
 use crate::input::{DriverInput, InputSource, OperatorRequest};
 use crate::media::client::{MediaClient, MediaClientOptions};
 use anyhow::anyhow;
@@ -456,19 +456,30 @@ pub async fn run(mut opts: StationOptions) -> anyhow::Result<StationSummary> {
         auto_reacquire: opts.auto_reacquire,
         discovered,
     };
-    let (done_tx, done_rx) = tokio::sync::oneshot::channel();
-    let thread = std::thread::Builder::new()
-        .name("tower-control".into())
-        .spawn(move || {
-            let out = tokio::runtime::Builder::new_current_thread()
-                .enable_all()
-                .build()
-                .map_err(anyhow::Error::from)
-                .and_then(|rt| rt.block_on(ctl.run(opts_ctl)));
-            let _ = done_tx.send(out);
-        })?;
-    let outcome = done_rx.await.map_err(|_| anyhow!("the control thread panicked"))??;
-    let _ = thread.join();
+    let outcome = match cfg.station.command_executor {
+        CommandExecutor::OwnThread => {
+            let (done_tx, done_rx) = tokio::sync::oneshot::channel();
+            let thread = std::thread::Builder::new()
+                .name("tower-control".into())
+                .spawn(move || {
+                    let out = tokio::runtime::Builder::new_current_thread()
+                        .enable_all()
+                        .build()
+                        .map_err(anyhow::Error::from)
+                        .and_then(|rt| rt.block_on(ctl.run(opts_ctl)));
+                    let _ = done_tx.send(out);
+                })?;
+            let outcome = done_rx.await.map_err(|_| anyhow!("the control thread panicked"))??;
+            let _ = thread.join();
+            outcome
+        }
+        CommandExecutor::Shared => {
+            warn!("station.command_executor = shared: the command loop shares the media runtime (measurement only)");
+            tokio::spawn(ctl.run(opts_ctl))
+                .await
+                .map_err(|_| anyhow!("the control task panicked"))??
+        }
+    };
     summary.grants = outcome.grants;
     summary.refusals = outcome.refusals;
     summary.losses = outcome.losses;

@@ -210,14 +210,30 @@ impl Autonomy {
         t_s + 1e-9 >= self.next_plan_t_s && !self.pending
     }
 
-    /// The request for a plan at `t_s`, when one is due.
+    /// The request for a plan at `t_s`, when one is due. It plans for
+    /// `t_s + planning.plan_lead_ms`: the ego state forecast along the plan
+    /// being driven (offset by the present tracking error), the actors moved
+    /// on at their velocities.
     pub fn request(&mut self, t_s: f64, ego: &EgoState, objects: &[ObjectTruth]) -> Option<PlanRequest> {
         if !self.due(t_s) {
             return None;
         }
         self.next_plan_t_s = t_s + 1.0 / self.cfg.replan_hz;
         self.progress_m = self.reference.path.project(ego.pose.p, Some((self.progress_m, 10.0))).s;
-        let actors = actors_from_truth(objects);
+        let lead = self.lead_s();
+        let now = [
+            ego.pose.p.x,
+            ego.pose.p.y,
+            ego.pose.yaw,
+            ego.speed_mps,
+            ego.steering_rad,
+            self.progress_m,
+        ];
+        let x0 = forecast(self.plan.as_ref(), now, t_s, lead, self.cfg.mpc.brake_decel_mps2);
+        let mut actors = actors_from_truth(objects);
+        for a in actors.iter_mut().filter(|a| a.dynamic) {
+            a.position = a.position.plus(a.velocity.scale(lead));
+        }
         let obstacles = predict(
             &actors,
             self.cfg.horizon.steps,
@@ -225,17 +241,14 @@ impl Autonomy {
             &self.cfg.prediction,
         );
         Some(PlanRequest {
-            t_s,
-            x0: [
-                ego.pose.p.x,
-                ego.pose.p.y,
-                ego.pose.yaw,
-                ego.speed_mps,
-                ego.steering_rad,
-                self.progress_m,
-            ],
+            t_s: t_s + lead,
+            x0,
             obstacles,
         })
+    }
+
+    fn lead_s(&self) -> f64 {
+        self.cfg.plan_lead_ms * 1e-3
     }
 
     /// Marks a request as handed out: no new one until [`Autonomy::accept`].
@@ -269,7 +282,7 @@ impl Autonomy {
     /// A plan computed elsewhere. One requested before the last reset was
     /// planned for a vehicle that has moved on since: dropped.
     pub fn accept(&mut self, plan: Plan) {
-        if plan.trajectory.t0_s + 1e-9 < self.reset_t_s {
+        if plan.trajectory.t0_s - self.lead_s() + 1e-9 < self.reset_t_s {
             return;
         }
         self.pending = false;
@@ -279,7 +292,10 @@ impl Autonomy {
     /// Age at `t_s` of the plan being driven, from the time it was requested
     /// (without a plan since the last reset: from that reset), s.
     pub fn plan_age_s(&self, t_s: f64) -> f64 {
-        t_s - self.plan.as_ref().map_or(self.reset_t_s, |p| p.trajectory.t0_s)
+        t_s - self
+            .plan
+            .as_ref()
+            .map_or(self.reset_t_s, |p| p.trajectory.t0_s - self.lead_s())
     }
 
     /// Arc length along the route the last request started from, m.
@@ -316,5 +332,84 @@ impl Autonomy {
                 accel_mps2: -self.cfg.mpc.brake_decel_mps2,
             },
         }
+    }
+}
+
+/// The ego state `lead_s` after `t_s`, from the state `now`: along `plan`
+/// (what the tracker will follow meanwhile) shifted by the present error to
+/// it; without a plan, braking straight at `brake_decel_mps2` (what
+/// [`Autonomy::track`] commands then).
+fn forecast(plan: Option<&Plan>, now: State, t_s: f64, lead_s: f64, brake_decel_mps2: f64) -> State {
+    use crate::planning::mpc::model::ix;
+    if lead_s <= 0.0 {
+        return now;
+    }
+    match plan {
+        Some(p) => {
+            let (a, b) = (p.trajectory.state_at(t_s), p.trajectory.state_at(t_s + lead_s));
+            let mut x = now;
+            for i in [ix::X, ix::Y, ix::PSI, ix::DELTA, ix::S] {
+                x[i] = now[i] + (b[i] - a[i]);
+            }
+            x[ix::V] = (now[ix::V] + (b[ix::V] - a[ix::V])).max(0.0);
+            x
+        }
+        None => {
+            let v = now[ix::V];
+            let t = lead_s.min(v / brake_decel_mps2.max(1e-9));
+            let d = v * t - 0.5 * brake_decel_mps2 * t * t;
+            let mut x = now;
+            x[ix::X] += d * now[ix::PSI].cos();
+            x[ix::Y] += d * now[ix::PSI].sin();
+            x[ix::S] += d;
+            x[ix::V] = (v - brake_decel_mps2 * t).max(0.0);
+            x
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::planning::Trajectory;
+
+    fn plan_straight(v: f64) -> Plan {
+        let states = (0..=10)
+            .map(|k| [v * 0.2 * k as f64, 0.0, 0.0, v, 0.0, v * 0.2 * k as f64])
+            .collect();
+        Plan {
+            trajectory: Trajectory {
+                t0_s: 1.0,
+                dt_s: 0.2,
+                states,
+                inputs: vec![[0.0, 0.0]; 10],
+            },
+            chosen: None,
+            braking: false,
+            committed: false,
+            candidates: vec![],
+            qp_times_s: vec![],
+            guidance_paths: 0,
+        }
+    }
+
+    #[test]
+    fn the_forecast_follows_the_plan_from_where_the_car_is() {
+        let p = plan_straight(2.0);
+        // The car is 0.3 m left of the plan, 0.2 s into it.
+        let now = [0.4, 0.3, 0.0, 2.0, 0.0, 0.4];
+        let x = forecast(Some(&p), now, 1.2, 0.1, 4.0);
+        assert!((x[0] - 0.6).abs() < 1e-9 && (x[1] - 0.3).abs() < 1e-9, "{x:?}");
+        assert!((x[5] - 0.6).abs() < 1e-9);
+        assert_eq!(forecast(Some(&p), now, 1.2, 0.0, 4.0), now);
+    }
+
+    #[test]
+    fn without_a_plan_the_forecast_brakes_to_a_stop_and_no_further() {
+        let now = [0.0, 0.0, 0.0, 0.2, 0.0, 5.0];
+        let x = forecast(None, now, 0.0, 0.1, 4.0);
+        // Stops after 0.05 s and 5 mm.
+        assert!(x[3].abs() < 1e-12);
+        assert!((x[0] - 0.005).abs() < 1e-9 && (x[5] - 5.005).abs() < 1e-9, "{x:?}");
     }
 }

@@ -28,6 +28,8 @@ pub struct VehicleConfig {
     pub planning: PlanningConfig,
     /// Camera video and cabin audio to the towers.
     pub media: crate::media::MediaConfig,
+    /// The planner experiment's seed sets and compute-delay model.
+    pub experiment: crate::experiment::ExperimentConfig,
 }
 
 /// Runtime wiring.
@@ -120,6 +122,7 @@ impl VehicleConfig {
         c.check_dbw(&mut ck);
         c.check_core(&mut ck);
         c.check_planning(&mut ck);
+        c.check_experiment(&mut ck);
         ck.finish()?;
         Ok(c)
     }
@@ -480,6 +483,24 @@ impl VehicleConfig {
             });
     }
 
+    fn check_experiment(&self, ck: &mut Check) {
+        let e = &self.experiment;
+        let [ta, tb] = e.tuning_seeds;
+        let [ea, eb] = e.evaluation_seeds;
+        ck.section("experiment")
+            .require("tuning_seeds", ta <= tb, || {
+                format!("[{ta}, {tb}] is not [first, last]")
+            })
+            .require("evaluation_seeds", ea <= eb, || {
+                format!("[{ea}, {eb}] is not [first, last]")
+            })
+            // A seed in both sets would be tuned on and then reported as unseen.
+            .require("evaluation_seeds", eb < ta || tb < ea, || {
+                format!("[{ea}, {eb}] overlaps experiment.tuning_seeds [{ta}, {tb}]")
+            })
+            .within("compute_delay_ms", e.compute_delay_ms, 0.0, 1000.0);
+    }
+
     fn check_planning(&self, ck: &mut Check) {
         let pl = &self.planning;
         let act = &self.sim.ego.actuators;
@@ -487,6 +508,9 @@ impl VehicleConfig {
             .positive("replan_hz", pl.replan_hz)
             // The planner is fed from the physics loop: it cannot replan faster.
             .at_most("replan_hz", pl.replan_hz, "agent.physics_hz", self.agent.physics_hz)
+            // A lead beyond one replan period plans further ahead than the
+            // next plan replaces it.
+            .within("plan_lead_ms", pl.plan_lead_ms, 0.0, 1e3 / pl.replan_hz.max(1e-9))
             .require("horizon.steps", (1..=1000).contains(&pl.horizon.steps), || {
                 format!("{} is not in [1, 1000]", pl.horizon.steps)
             })

@@ -59,12 +59,18 @@ enum Cmd {
         /// Pedestrian counts, comma-separated.
         #[arg(long, default_value = "0,2,4", value_delimiter = ',')]
         pedestrians: Vec<usize>,
-        /// Runs per planner and pedestrian count.
-        #[arg(long, default_value_t = 25)]
-        runs: usize,
-        /// First seed; runs use first_seed, first_seed + 1, ...
-        #[arg(long, default_value_t = 1)]
-        first_seed: u64,
+        /// Runs per planner and pedestrian count (default: the whole seed set).
+        #[arg(long)]
+        runs: Option<usize>,
+        /// Seeds: a named set of `[experiment]` (`--runs` takes its first N).
+        #[arg(long, value_enum, default_value = "tuning", conflicts_with = "first_seed")]
+        seeds: experiment::SeedSet,
+        /// First seed instead of a named set; runs use first_seed, first_seed + 1, ...
+        #[arg(long)]
+        first_seed: Option<u64>,
+        /// Compute-delay model (default: `experiment.compute_delay`).
+        #[arg(long, value_enum)]
+        compute_delay: Option<experiment::DelayModel>,
         /// Planners, comma-separated: autoware, lmpcc, tmpc-nofallback, tmpc.
         #[arg(long, default_value = "autoware,lmpcc,tmpc-nofallback,tmpc", value_delimiter = ',')]
         planners: Vec<tandem_vehicle::planning::PlannerKind>,
@@ -304,7 +310,9 @@ fn main() -> anyhow::Result<()> {
             scenario,
             pedestrians,
             runs,
+            seeds,
             first_seed,
+            compute_delay,
             planners,
             workers,
             timing_repeats,
@@ -312,15 +320,30 @@ fn main() -> anyhow::Result<()> {
         } => {
             let path = common.config_path("config/vehicle.toml");
             let cfg = VehicleConfig::load(&path, &common.overrides)?;
+            let (set_first, set_runs) = cfg.experiment.seeds(seeds);
+            let first_seed = first_seed.unwrap_or(set_first);
+            let runs = runs.unwrap_or(set_runs).max(1);
+            let seed_set = cfg.experiment.set_of(first_seed, runs);
+            let compute_delay = cfg
+                .experiment
+                .delay(compute_delay.unwrap_or(cfg.experiment.compute_delay));
+            tracing::info!(
+                "seeds {first_seed}..={} ({}), compute delay {}",
+                first_seed + runs as u64 - 1,
+                seed_set.map_or("neither the tuning nor the evaluation set", |s| s.name()),
+                compute_delay.describe()
+            );
             let spec = experiment::ExperimentSpec {
                 scenario: scenario.clone(),
                 pedestrians,
-                runs: runs.max(1),
+                runs,
                 first_seed,
                 planners,
                 workers: workers.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)),
                 timing_repeats: timing_repeats.max(1),
                 progress: true,
+                compute_delay,
+                seed_set,
             };
             let results = experiment::run_matrix(&cfg, &spec)?;
             let dir = out.unwrap_or_else(|| PathBuf::from("reports/experiments").join(&scenario));

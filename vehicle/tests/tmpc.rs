@@ -5,7 +5,7 @@ use std::path::Path;
 use tandem_common::geometry::{Polyline, Vec2};
 use tandem_vehicle::autonomy::{ego_geometry, make_planner};
 use tandem_vehicle::config::VehicleConfig;
-use tandem_vehicle::experiment::{run_one, RunOptions};
+use tandem_vehicle::experiment::{run_one, ComputeDelay, RunOptions};
 use tandem_vehicle::planning::guidance::classify;
 use tandem_vehicle::planning::mpc::model::ix;
 use tandem_vehicle::planning::{Cov2, PlannerKind, PlanningInput, Prediction, Reference};
@@ -133,6 +133,12 @@ fn infeasible_everywhere_gives_the_braking_trajectory() {
     }
 }
 
+/// The configured compute delay (fixed, deterministic).
+fn cfg_delay() -> ComputeDelay {
+    let c = config();
+    c.experiment.delay(c.experiment.compute_delay)
+}
+
 fn run(seed: u64, pedestrians: usize, planner: PlannerKind) -> tandem_vehicle::experiment::RunResult {
     run_one(
         &config(),
@@ -143,6 +149,7 @@ fn run(seed: u64, pedestrians: usize, planner: PlannerKind) -> tandem_vehicle::e
             planner,
             workers: 2,
             keep_trajectories: true,
+            compute_delay: cfg_delay(),
         },
     )
     .expect("run")
@@ -168,4 +175,75 @@ fn without_pedestrians_tmpc_takes_path_length_over_reference_speed() {
     let ideal = 36.0 / 2.0;
     assert!(r.reached && r.collisions == 0);
     assert!(r.duration_s <= 1.05 * ideal, "{} s against {ideal} s", r.duration_s);
+}
+
+/// T-MPC++ on the first five evaluation seeds (never tuned on) at 4
+/// crossing pedestrians, compute delay in the loop: no contact while the ego
+/// moves, and every run reaches the goal.
+#[test]
+fn tmpc_never_hits_a_pedestrian_while_moving_on_evaluation_seeds() {
+    let cfg = config();
+    let (first, _) = cfg.experiment.seeds(tandem_vehicle::experiment::SeedSet::Evaluation);
+    for seed in first..first + 5 {
+        let r = run(seed, 4, PlannerKind::Tmpc);
+        let moving: Vec<_> = r.contacts.iter().filter(|c| c.moving).collect();
+        assert!(moving.is_empty(), "seed {seed}: contact while moving: {moving:?}");
+        assert!(r.reached, "seed {seed}: timed out");
+    }
+}
+
+/// A walker crossing 3.5 m ahead of the rear axle in 3 s: every braking
+/// trajectory stops the car across its path, while the plan being driven
+/// (on at 3 m/s) is past it by then. Recovery drives that plan on; with no
+/// previous plan it can only brake; with a walker that braking misses, it
+/// brakes.
+#[test]
+fn recovery_completes_a_pass_rather_than_stopping_in_a_walkers_path() {
+    use tandem_vehicle::planning::mpc::{Mpc, MpcProblem};
+    use tandem_vehicle::planning::Trajectory;
+    let cfg = config();
+    let h = cfg.planning.horizon;
+    let mpc = Mpc::new(cfg.planning.mpc, h, ego_geometry(&cfg.sim.ego));
+    let reference = wide_road();
+    let walker = |x: f64| Prediction {
+        id: 1,
+        radius_m: 0.3,
+        dynamic: true,
+        mean: (0..=h.steps)
+            .map(|k| Vec2::new(x, -4.5 + 1.5 * k as f64 * h.dt_s))
+            .collect(),
+        cov: vec![Cov2::isotropic(0.01); h.steps + 1],
+    };
+    let x0 = [0.0, 0.0, 0.0, 3.0, 0.0, 0.0];
+    let on_at_3 = Trajectory {
+        t0_s: 0.0,
+        dt_s: h.dt_s,
+        states: (0..=h.steps)
+            .map(|k| {
+                let x = 3.0 * k as f64 * h.dt_s;
+                [x, 0.0, 0.0, 3.0, 0.0, x]
+            })
+            .collect(),
+        inputs: vec![[0.0, 0.0]; h.steps],
+    };
+    let recover = |obs: &[Prediction], prev: Option<&Trajectory>| {
+        let pb = MpcProblem {
+            x0,
+            reference: &reference,
+            reference_speed_mps: 3.0,
+            stop_s_m: None,
+            obstacles: obs,
+            guidance: None,
+            reinitialise: false,
+        };
+        mpc.safest_recovery(&pb, 0.0, prev, &[])
+    };
+    let (xs, _, on) = recover(&[walker(3.5)], Some(&on_at_3));
+    assert!(on, "drove on");
+    assert!(xs.last().unwrap()[ix::X] > 15.0, "{:?}", xs.last());
+    let (xs, _, on) = recover(&[walker(3.5)], None);
+    assert!(!on && xs.last().unwrap()[ix::V].abs() < 1e-9, "braked to a stop");
+    // Far ahead: braking stops short of it, so the car brakes.
+    let (_, _, on) = recover(&[walker(12.0)], Some(&on_at_3));
+    assert!(!on, "braking is clear: it brakes");
 }

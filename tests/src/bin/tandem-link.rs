@@ -25,6 +25,10 @@ struct Cli {
     /// missing), then exit.
     #[arg(long)]
     check: bool,
+    /// A `--set KEY=VALUE` override for the tower (repeatable), e.g.
+    /// `station.command_executor=shared`.
+    #[arg(long = "tower-set", value_name = "KEY=VALUE")]
+    tower_set: Vec<String>,
 }
 
 fn main() -> anyhow::Result<()> {
@@ -48,7 +52,7 @@ fn main() -> anyhow::Result<()> {
     } else {
         Streams::Control
     };
-    let r = run_case(&p, cli.duration_s, "run", streams, &logs, |k| {
+    let r = run_case(&p, cli.duration_s, "run", streams, &cli.tower_set, &logs, |k| {
         let (up, down) = (k.up, k.down);
         println!(
             "t {:5.1} s  link up: {} delivered, lost {}/{}/{} (outage/random/queue)  down: {} delivered, lost {}/{}/{}  RSS vehicle {:.0} MiB, tower {:.0} MiB",

@@ -95,13 +95,14 @@ pub fn rss_mib(pid: u32) -> f64 {
 }
 
 /// Runs `profile` for `duration_s` with namespaces tagged `tag`, logs in
-/// `logs`; `every_second` sees the link counters, the tower's status line
+/// `logs`, the tower given `tower_set` as `--set` overrides; `every_second` sees the link counters, the tower's status line
 /// and both processes' memory once a second.
 pub fn run_case(
     profile: &LinkProfile,
     duration_s: f64,
     tag: &str,
     streams: Streams,
+    tower_set: &[String],
     logs: &Path,
     mut every_second: impl FnMut(&Tick),
 ) -> anyhow::Result<CaseReport> {
@@ -155,6 +156,9 @@ pub fn run_case(
             "--media-report",
             &media_arg,
         ]);
+    }
+    for o in tower_set {
+        tower_args.extend(["--set", o]);
     }
     let mut tower = spawn_tower_in(&link.tower, &ep, "rct-n", &tower_args, logs)?;
     let start = Instant::now();

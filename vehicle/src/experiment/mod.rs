@@ -9,7 +9,7 @@ pub mod report;
 pub mod run;
 
 pub use report::{summarise, Summary};
-pub use run::{run_one, RunOptions, RunResult};
+pub use run::{run_one, ActiveOutput, CollisionRecord, ComputeDelay, RunOptions, RunResult};
 
 use crate::config::VehicleConfig;
 use crate::planning::{PlannerKind, Reference};
@@ -17,6 +17,86 @@ use crate::world::{World, WorldOptions};
 use indicatif::{ProgressBar, ProgressStyle};
 use run::ExperimentError;
 use std::path::{Path, PathBuf};
+
+/// `[experiment]` of `config/vehicle.toml`: the seed sets and how the
+/// planner's compute time enters the loop.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ExperimentConfig {
+    /// First and last seed of the tuning set: parameters are tuned here.
+    pub tuning_seeds: [u64; 2],
+    /// First and last seed of the evaluation set: never used for tuning;
+    /// acceptance figures come from here.
+    pub evaluation_seeds: [u64; 2],
+    /// `fixed` (default: `compute_delay_ms`, deterministic), `measured`
+    /// (each cycle's wall time) or `none` (plans drive at once).
+    pub compute_delay: DelayModel,
+    /// The fixed compute delay, ms.
+    pub compute_delay_ms: f64,
+}
+
+/// How the compute delay is modelled (`experiment.compute_delay`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum DelayModel {
+    /// `compute_delay_ms`, every cycle.
+    Fixed,
+    /// The cycle's measured wall time.
+    Measured,
+    /// No delay.
+    None,
+}
+
+impl ExperimentConfig {
+    /// The delay `model` means with this configuration.
+    pub fn delay(&self, model: DelayModel) -> ComputeDelay {
+        match model {
+            DelayModel::Fixed => ComputeDelay::Fixed(self.compute_delay_ms * 1e-3),
+            DelayModel::Measured => ComputeDelay::Measured,
+            DelayModel::None => ComputeDelay::Zero,
+        }
+    }
+
+    /// First seed and count of a named set.
+    pub fn seeds(&self, set: SeedSet) -> (u64, usize) {
+        let [a, b] = match set {
+            SeedSet::Tuning => self.tuning_seeds,
+            SeedSet::Evaluation => self.evaluation_seeds,
+        };
+        (a, (b + 1).saturating_sub(a) as usize)
+    }
+
+    /// The set seeds `first..first + runs` fall in, if wholly inside one.
+    pub fn set_of(&self, first: u64, runs: usize) -> Option<SeedSet> {
+        let last = first + runs.max(1) as u64 - 1;
+        [SeedSet::Tuning, SeedSet::Evaluation].into_iter().find(|&s| {
+            let [a, b] = match s {
+                SeedSet::Tuning => self.tuning_seeds,
+                SeedSet::Evaluation => self.evaluation_seeds,
+            };
+            a <= first && last <= b
+        })
+    }
+}
+
+/// The named seed sets.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum SeedSet {
+    /// For development and tuning.
+    Tuning,
+    /// Held back: never tuned on.
+    Evaluation,
+}
+
+impl SeedSet {
+    /// As in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Tuning => "tuning",
+            Self::Evaluation => "evaluation",
+        }
+    }
+}
 
 /// The experiment matrix.
 #[derive(Debug, Clone)]
@@ -38,6 +118,10 @@ pub struct ExperimentSpec {
     pub timing_repeats: usize,
     /// Show a progress bar.
     pub progress: bool,
+    /// When plans start to drive.
+    pub compute_delay: ComputeDelay,
+    /// The seed set the seeds belong to, for the reports (`None`: neither).
+    pub seed_set: Option<SeedSet>,
 }
 
 /// Runs the whole matrix; the first seed of every (planner, pedestrians)
@@ -68,6 +152,7 @@ pub fn run_matrix(cfg: &VehicleConfig, spec: &ExperimentSpec) -> Result<Vec<RunR
                     planner,
                     workers: spec.workers,
                     keep_trajectories: i == 0,
+                    compute_delay: spec.compute_delay,
                 };
                 let mut run = run_one(cfg, &opts)?;
                 bar.inc(1);
@@ -98,6 +183,7 @@ pub fn write_results(
         Ok(p)
     };
     write("runs.csv", &report::runs_csv(runs))?;
+    write("collisions.csv", &report::contacts_csv(runs))?;
     let table = format!(
         "{}\nPlanner timing (wall time of whole cycles on this machine; clarabel's own QP solve time{}):\n\n{}",
         report::markdown(&summarise(runs)),
@@ -109,13 +195,24 @@ pub fn write_results(
         report::timing_markdown(runs)
     );
     let header = format!(
-        "# {} experiment\n\n{} runs per planner and pedestrian count, seeds {}..={}.\n\n",
+        "# {} experiment\n\n{} runs per planner and pedestrian count, seeds {}..={} ({}); compute delay {}.\n\n",
         spec.scenario,
         spec.runs,
         spec.first_seed,
-        spec.first_seed + spec.runs as u64 - 1
+        spec.first_seed + spec.runs as u64 - 1,
+        match spec.seed_set {
+            Some(s) => format!("the {} set", s.name()),
+            None => "neither the tuning nor the evaluation set".into(),
+        },
+        spec.compute_delay.describe()
     );
-    write("summary.md", &format!("{header}{table}"))?;
+    let collisions = format!(
+        "\nFirst contact of each run with one (every contact: `collisions.csv`; plots: `collisions/`). \
+         Moving: ego speed above {} m/s.\n\n{}",
+        run::MOVING_SPEED_MPS,
+        report::contacts_markdown(runs)
+    );
+    write("summary.md", &format!("{header}{table}{collisions}"))?;
     // Lane edges for the plots.
     let w = World::load(
         &cfg.world,
@@ -152,5 +249,24 @@ pub fn write_results(
             &firsts,
         )?;
     }
-    Ok(table)
+    let crashed: Vec<&RunResult> = runs
+        .iter()
+        .filter(|r| !r.contacts.is_empty() && !r.trace.is_empty())
+        .take(MAX_COLLISION_PLOTS)
+        .collect();
+    if !crashed.is_empty() {
+        let cdir = dir.join("collisions");
+        std::fs::create_dir_all(&cdir).map_err(|e| format!("{}: {e}", cdir.display()))?;
+        for r in crashed {
+            plot::plot_collision(
+                &cdir.join(format!("{}_p{}_seed{}.png", r.planner, r.pedestrians, r.seed)),
+                &edges,
+                r,
+            )?;
+        }
+    }
+    Ok(format!("{table}{collisions}"))
 }
+
+/// Collision runs plotted per experiment, at most.
+const MAX_COLLISION_PLOTS: usize = 60;

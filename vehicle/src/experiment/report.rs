@@ -17,6 +17,8 @@ pub struct Summary {
     pub duration_std_s: f64,
     /// Runs with at least one collision.
     pub collisions: usize,
+    /// Runs with a collision while the ego was moving.
+    pub collisions_moving: usize,
     /// Runs that did not reach the goal in time.
     pub timeouts: usize,
     /// Average velocity, mean over runs, m/s.
@@ -68,6 +70,7 @@ pub fn summarise(runs: &[RunResult]) -> Vec<Summary> {
                 duration_mean_s: mean,
                 duration_std_s: std,
                 collisions: rs.iter().filter(|r| r.collisions > 0).count(),
+                collisions_moving: rs.iter().filter(|r| r.contacts.iter().any(|c| c.moving)).count(),
                 timeouts: rs.iter().filter(|r| !r.reached).count(),
                 avg_speed_mps: rs.iter().map(|r| r.avg_speed_mps).sum::<f64>() / rs.len().max(1) as f64,
                 min_pedestrian_distance_m: rs
@@ -86,12 +89,13 @@ pub fn summarise(runs: &[RunResult]) -> Vec<Summary> {
 /// Every run as CSV.
 pub fn runs_csv(runs: &[RunResult]) -> String {
     let mut s = String::from(
-        "planner,pedestrians,seed,duration_s,reached,collisions,first_collision_t_s,first_collision_ego_speed_mps,avg_speed_mps,min_pedestrian_distance_m,planner_p50_ms,planner_p99_ms,planner_max_ms,cycles,braking_cycles,fallback_cycles,max_chosen_slack_m\n",
+        "planner,pedestrians,seed,duration_s,reached,collisions,first_collision_t_s,first_collision_ego_speed_mps,avg_speed_mps,min_pedestrian_distance_m,planner_p50_ms,planner_p99_ms,planner_max_ms,cycles,braking_cycles,committed_cycles,fallback_cycles,max_chosen_slack_m,first_collision_moving,first_collision_output,first_collision_homotopy_class,first_collision_prediction_error_m,compute_delay\n",
     );
     for r in runs {
+        let first = r.contacts.first();
         let _ = writeln!(
             s,
-            "{},{},{},{:.3},{},{},{:.2},{:.2},{:.3},{:.3},{:.3},{:.3},{:.3},{},{},{},{:.4}",
+            "{},{},{},{:.3},{},{},{:.2},{:.2},{:.3},{:.3},{:.3},{:.3},{:.3},{},{},{},{},{:.4},{},{},{},{:.2},{}",
             r.planner,
             r.pedestrians,
             r.seed,
@@ -107,11 +111,79 @@ pub fn runs_csv(runs: &[RunResult]) -> String {
             r.planner_max_ms,
             r.cycles,
             r.braking_cycles,
+            r.committed_cycles,
             r.fallback_cycles,
-            r.max_chosen_slack_m
+            r.max_chosen_slack_m,
+            first.map(|c| c.moving.to_string()).unwrap_or_default(),
+            first.map(|c| c.output.name()).unwrap_or_default(),
+            first.map(|c| c.homotopy_class.as_str()).unwrap_or_default(),
+            first.map_or(f64::NAN, |c| c.prediction_error_m),
+            r.compute_delay
         );
     }
     s
+}
+
+/// Every contact of every run as CSV, classified.
+pub fn contacts_csv(runs: &[RunResult]) -> String {
+    let mut s = String::from(
+        "planner,pedestrians,seed,t_s,object_id,object_class,ego_speed_mps,moving,output,homotopy_class,plan_age_s,prediction_error_m\n",
+    );
+    for r in runs {
+        for c in &r.contacts {
+            let _ = writeln!(
+                s,
+                "{},{},{},{:.2},{},{},{:.2},{},{},{},{:.3},{:.2}",
+                r.planner,
+                r.pedestrians,
+                r.seed,
+                c.t_s,
+                c.object_id,
+                c.object_class,
+                c.ego_speed_mps,
+                c.moving,
+                c.output.name(),
+                c.homotopy_class,
+                c.plan_age_s,
+                c.prediction_error_m
+            );
+        }
+    }
+    s
+}
+
+/// The first contact of every run that had one, as a Markdown table.
+pub fn contacts_markdown(runs: &[RunResult]) -> String {
+    let mut s = String::from(
+        "| planner | pedestrians | seed | t [s] | ego speed [m/s] | ego | output driving | homotopy class | prediction error [m] |\n|---|---|---|---|---|---|---|---|---|\n",
+    );
+    let mut any = false;
+    for r in runs {
+        let Some(c) = r.contacts.first() else { continue };
+        any = true;
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {:.1} | {:.2} | {} | {} | {} | {:.2} |",
+            r.planner,
+            r.pedestrians,
+            r.seed,
+            c.t_s,
+            c.ego_speed_mps,
+            if c.moving { "moving" } else { "stopped" },
+            c.output.name(),
+            if c.homotopy_class.is_empty() {
+                "–"
+            } else {
+                &c.homotopy_class
+            },
+            c.prediction_error_m
+        );
+    }
+    if any {
+        s
+    } else {
+        "No collisions.\n".into()
+    }
 }
 
 fn min_dist(d: f64) -> String {
@@ -126,18 +198,19 @@ fn min_dist(d: f64) -> String {
 /// the minimum pedestrian distance and planner times.
 pub fn markdown(rows: &[Summary]) -> String {
     let mut s = String::from(
-        "| pedestrians | planner | task duration [s] mean (std) | collisions | time-outs | avg. velocity [m/s] | min. distance to pedestrians [m] | planner time p50 / p99 [ms] |\n|---|---|---|---|---|---|---|---|\n",
+        "| pedestrians | planner | task duration [s] mean (std) | collisions | of which ego moving | time-outs | avg. velocity [m/s] | min. distance to pedestrians [m] | planner time p50 / p99 [ms] |\n|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in rows {
         let _ = writeln!(
             s,
-            "| {} | {} | {:.1} ({:.1}) | {}/{} | {}/{} | {:.2} | {} | {:.1} / {:.1} |",
+            "| {} | {} | {:.1} ({:.1}) | {}/{} | {} | {}/{} | {:.2} | {} | {:.1} / {:.1} |",
             r.pedestrians,
             r.planner,
             r.duration_mean_s,
             r.duration_std_s,
             r.collisions,
             r.runs,
+            r.collisions_moving,
             r.timeouts,
             r.runs,
             r.avg_speed_mps,

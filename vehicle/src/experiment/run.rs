@@ -1,7 +1,7 @@
 //! One experiment run: a planner driving one seeded scenario to its goal.
 use crate::autonomy::{ego_geometry, make_planner, Autonomy};
 use crate::config::VehicleConfig;
-use crate::planning::{PlannerKind, Reference};
+use crate::planning::{Plan, PlannerKind, Prediction, Reference};
 use crate::sim::actors::ActorClass;
 use crate::world::{World, WorldError, WorldOptions};
 use std::time::Instant;
@@ -43,8 +43,132 @@ pub struct RunOptions {
     pub planner: PlannerKind,
     /// Worker threads of the parallel MPCs.
     pub workers: usize,
-    /// Keep the trajectories (for plots).
+    /// Keep the trajectories (for plots); a run with a collision keeps its
+    /// trajectory anyway.
     pub keep_trajectories: bool,
+    /// When a plan starts to drive after it was requested.
+    pub compute_delay: ComputeDelay,
+}
+
+/// When a plan starts to drive, counted from its request: the agent plans
+/// on its own thread and drives the previous plan meanwhile.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ComputeDelay {
+    /// At once, in zero simulated time (what the experiment did before the
+    /// delay was modelled; not what the agent does).
+    Zero,
+    /// After a fixed time, s: a worst case that keeps the runs
+    /// deterministic.
+    Fixed(f64),
+    /// After the planner's measured wall time for that cycle (varies with
+    /// the machine's load, so the runs are not repeatable).
+    Measured,
+}
+
+impl ComputeDelay {
+    /// As written in reports.
+    pub fn describe(self) -> String {
+        match self {
+            Self::Zero => "none (plans drive at once)".into(),
+            Self::Fixed(s) => format!("fixed {:.0} ms", s * 1e3),
+            Self::Measured => "measured (each cycle's wall time)".into(),
+        }
+    }
+
+    /// The delay of a plan that took `wall_s` to compute, s.
+    fn of(self, wall_s: f64) -> f64 {
+        match self {
+            Self::Zero => 0.0,
+            Self::Fixed(s) => s,
+            Self::Measured => wall_s,
+        }
+    }
+}
+
+/// Which planner output was driving the car.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ActiveOutput {
+    /// No plan yet (the car brakes).
+    NoPlan,
+    /// A guided MPC's plan.
+    Guided,
+    /// The non-guided MPC's plan (T-MPC++'s fallback; LMPCC's only MPC).
+    Unguided,
+    /// Nothing was feasible: the braking trajectory.
+    Braking,
+    /// Nothing was feasible and braking would meet a walker's path: the
+    /// previous plan continued.
+    Committed,
+    /// The rule-based planner's plan.
+    Rule,
+}
+
+impl ActiveOutput {
+    /// What `plan` of `planner` is.
+    pub fn of(plan: Option<&Plan>, planner: PlannerKind) -> Self {
+        match plan {
+            None => Self::NoPlan,
+            Some(p) if p.committed => Self::Committed,
+            Some(p) if p.braking => Self::Braking,
+            Some(_) if planner == PlannerKind::Autoware => Self::Rule,
+            Some(p) if p.chosen().is_some_and(|c| c.guided) => Self::Guided,
+            Some(_) => Self::Unguided,
+        }
+    }
+
+    /// Name in the CSV and the summary.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::NoPlan => "no-plan",
+            Self::Guided => "guided",
+            Self::Unguided => "unguided",
+            Self::Braking => "braking",
+            Self::Committed => "committed",
+            Self::Rule => "rule",
+        }
+    }
+}
+
+/// Ego speed above which a contact counts as the ego's doing, m/s.
+pub const MOVING_SPEED_MPS: f64 = 0.1;
+
+/// One contact, classified.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct CollisionRecord {
+    /// Simulated time, s.
+    pub t_s: f64,
+    /// Object id.
+    pub object_id: u32,
+    /// Object class.
+    pub object_class: &'static str,
+    /// Ego speed, m/s.
+    pub ego_speed_mps: f64,
+    /// Ego speed above [`MOVING_SPEED_MPS`].
+    pub moving: bool,
+    /// The planner output driving at contact.
+    pub output: ActiveOutput,
+    /// Homotopy class label of the chosen candidate ("" when none).
+    pub homotopy_class: String,
+    /// Age of the plan driving, from its request, s.
+    pub plan_age_s: f64,
+    /// Distance between the object's true position at contact and where the
+    /// driving plan's prediction put it at that time, m (NaN when the plan
+    /// did not predict it).
+    pub prediction_error_m: f64,
+}
+
+/// Where `predictions` put object `id` at `t_s`, for a plan requested at
+/// `t0_s` with steps of `dt_s` (linear between steps, clamped to the horizon).
+fn predicted_at(predictions: &[Prediction], id: u32, t0_s: f64, dt_s: f64, t_s: f64) -> Option<Vec2> {
+    let p = predictions.iter().find(|p| p.id == id)?;
+    let last = p.mean.len().checked_sub(1)?;
+    let k = ((t_s - t0_s) / dt_s).max(0.0);
+    let (i, f) = (k.floor() as usize, k.fract());
+    if i >= last {
+        return Some(p.mean[last]);
+    }
+    Some(p.mean[i].scale(1.0 - f).plus(p.mean[i + 1].scale(f)))
 }
 
 /// One sample of a run for plots: time, ego position and speed, and the
@@ -59,6 +183,8 @@ pub struct TraceSample {
     pub speed_mps: f64,
     /// Pedestrian positions, m.
     pub pedestrians: Vec<Vec2>,
+    /// The planner output driving.
+    pub output: ActiveOutput,
 }
 
 /// The outcome of one run.
@@ -96,8 +222,15 @@ pub struct RunResult {
     pub braking_cycles: usize,
     /// Cycles in which the non-guided fallback was chosen.
     pub fallback_cycles: usize,
+    /// Of the braking cycles, those that drove the previous plan on.
+    pub committed_cycles: usize,
     /// Largest slack of a chosen plan, m.
     pub max_chosen_slack_m: f64,
+    /// The compute delay model, as in the reports.
+    pub compute_delay: String,
+    /// Every contact, classified (not in the CSV; `collisions.csv`).
+    #[serde(skip)]
+    pub contacts: Vec<CollisionRecord>,
     /// Every cycle's planner wall time, ms (not in the CSV).
     #[serde(skip)]
     pub planner_ms: Vec<f64>,
@@ -155,7 +288,19 @@ pub fn quantile(sorted: &[f64], q: f64) -> f64 {
     sorted[((sorted.len() - 1) as f64 * q).round() as usize]
 }
 
-/// Runs one scenario with one planner to the goal or the time-out.
+/// A plan computed and waiting for its compute delay to pass, with the
+/// predictions it was planned on.
+struct InFlight {
+    ready_t_s: f64,
+    plan: Plan,
+    predictions: Vec<Prediction>,
+}
+
+/// Runs one scenario with one planner to the goal or the time-out. Plans go
+/// through the agent's path: [`Autonomy::request`], the planner, then
+/// [`Autonomy::accept`] once the compute delay has passed in simulated time
+/// (the previous plan drives meanwhile), and [`Autonomy::track`] every
+/// physics step.
 pub fn run_one(cfg: &VehicleConfig, opts: &RunOptions) -> Result<RunResult, ExperimentError> {
     let w = World::load(
         &cfg.world,
@@ -179,13 +324,22 @@ pub fn run_one(cfg: &VehicleConfig, opts: &RunOptions) -> Result<RunResult, Expe
     let stop = Some(path.length() - 1.0);
     let mut autonomy = Autonomy::new(cfg.planning, None, reference.clone(), speed, stop);
     let (mut planner_ms, mut qp_ms) = (Vec::new(), Vec::new());
-    let (mut braking, mut fallback, mut cycles, mut max_slack) = (0, 0, 0, 0.0f64);
+    let (mut braking, mut fallback, mut committed, mut cycles, mut max_slack) = (0, 0, 0, 0, 0.0f64);
     let mut trace = Vec::new();
+    let mut contacts = Vec::new();
+    let mut in_flight: Option<InFlight> = None;
+    let mut driving_predictions: Vec<Prediction> = Vec::new();
     let mut progress = path.project(sim.ego().pose.p, None).s;
     let mut distance = 0.0;
     let mut reached_t = None;
+    let horizon_dt = cfg.planning.horizon.dt_s;
     while !sim.timed_out() {
         let t = sim.t_s();
+        if in_flight.as_ref().is_some_and(|f| t + 1e-9 >= f.ready_t_s) {
+            let f = in_flight.take().expect("in flight");
+            autonomy.accept(f.plan);
+            driving_predictions = f.predictions;
+        }
         let ego_state = *sim.ego();
         let req = if autonomy.due(t) {
             autonomy.request(t, &ego_state, &sim.objects())
@@ -193,37 +347,83 @@ pub fn run_one(cfg: &VehicleConfig, opts: &RunOptions) -> Result<RunResult, Expe
             None
         };
         if let Some(req) = req {
+            autonomy.mark_pending();
             let start = Instant::now();
             let plan = Autonomy::run(planner.as_mut(), &reference, speed, stop, &req);
-            planner_ms.push(start.elapsed().as_secs_f64() * 1e3);
+            let wall_s = start.elapsed().as_secs_f64();
+            planner_ms.push(wall_s * 1e3);
             qp_ms.extend(plan.qp_times_s.iter().map(|s| s * 1e3));
             cycles += 1;
             braking += plan.braking as usize;
+            committed += plan.committed as usize;
             if let Some(c) = plan.chosen() {
                 fallback +=
                     (!c.guided && opts.planner != PlannerKind::Lmpcc && opts.planner != PlannerKind::Autoware) as usize;
                 max_slack = max_slack.max(c.max_slack_m);
             }
-            autonomy.accept(plan);
+            let delay = opts.compute_delay.of(wall_s);
+            if delay <= 0.0 {
+                autonomy.accept(plan);
+                driving_predictions = req.obstacles;
+            } else {
+                in_flight = Some(InFlight {
+                    ready_t_s: t + delay,
+                    plan,
+                    predictions: req.obstacles,
+                });
+            }
         }
         let cmd = autonomy.track(t, &ego_state);
         let before = sim.ego().pose.p;
+        let seen = sim.monitor().events().len();
         sim.step(dt, cmd);
         let now = *sim.ego();
+        let output = ActiveOutput::of(autonomy.plan(), opts.planner);
+        for e in &sim.monitor().events()[seen..] {
+            let plan = autonomy.plan();
+            let truth = sim
+                .objects()
+                .into_iter()
+                .find(|o| o.id == e.object_id)
+                .map(|o| o.pose.p);
+            let predicted = plan
+                .and_then(|p| predicted_at(&driving_predictions, e.object_id, p.trajectory.t0_s, horizon_dt, e.t_s));
+            contacts.push(CollisionRecord {
+                t_s: e.t_s,
+                object_id: e.object_id,
+                object_class: e.class.as_str(),
+                ego_speed_mps: e.ego_speed_mps,
+                moving: e.ego_speed_mps > MOVING_SPEED_MPS,
+                output,
+                homotopy_class: plan
+                    .and_then(|p| p.chosen())
+                    .map(|c| c.class_label.clone())
+                    .unwrap_or_default(),
+                plan_age_s: autonomy.plan_age_s(e.t_s),
+                prediction_error_m: match (truth, predicted) {
+                    (Some(a), Some(b)) => a.dist(b),
+                    _ => f64::NAN,
+                },
+            });
+        }
         distance += now.pose.p.dist(before);
         progress = path.project(now.pose.p, Some((progress, 10.0))).s;
-        if opts.keep_trajectories && ((sim.t_s() / dt).round() as u64).is_multiple_of(5) {
+        if ((sim.t_s() / dt).round() as u64).is_multiple_of(5) {
             trace.push(TraceSample {
                 t_s: sim.t_s(),
                 ego: now.pose.p,
                 speed_mps: now.speed_mps,
                 pedestrians: sim.pedestrians().iter().map(|p| p.position).collect(),
+                output,
             });
         }
         if progress >= goal_s {
             reached_t = Some(sim.t_s());
             break;
         }
+    }
+    if !opts.keep_trajectories && contacts.is_empty() {
+        trace = Vec::new();
     }
     let collisions = sim.monitor().events().len();
     let min_ped = sim
@@ -242,13 +442,8 @@ pub fn run_one(cfg: &VehicleConfig, opts: &RunOptions) -> Result<RunResult, Expe
         duration_s: duration,
         reached: reached_t.is_some(),
         collisions,
-        first_collision_ego_speed_mps: sim
-            .monitor()
-            .events()
-            .first()
-            .map(|e| e.ego_speed_mps)
-            .unwrap_or(f64::NAN),
-        first_collision_t_s: sim.monitor().events().first().map(|e| e.t_s).unwrap_or(f64::NAN),
+        first_collision_ego_speed_mps: contacts.first().map(|c| c.ego_speed_mps).unwrap_or(f64::NAN),
+        first_collision_t_s: contacts.first().map(|c| c.t_s).unwrap_or(f64::NAN),
         avg_speed_mps: distance / reached_t.unwrap_or(sim.t_s()).max(1e-9),
         min_pedestrian_distance_m: min_ped,
         planner_p50_ms: quantile(&sorted, 0.5),
@@ -257,7 +452,10 @@ pub fn run_one(cfg: &VehicleConfig, opts: &RunOptions) -> Result<RunResult, Expe
         cycles,
         braking_cycles: braking,
         fallback_cycles: fallback,
+        committed_cycles: committed,
         max_chosen_slack_m: max_slack,
+        compute_delay: opts.compute_delay.describe(),
+        contacts,
         planner_ms,
         qp_ms,
         trace,
@@ -286,7 +484,10 @@ mod tests {
             cycles: cycle_ms.len(),
             braking_cycles: 0,
             fallback_cycles: 0,
+            committed_cycles: 0,
             max_chosen_slack_m: 0.0,
+            compute_delay: ComputeDelay::Zero.describe(),
+            contacts: Vec::new(),
             planner_ms: cycle_ms.to_vec(),
             qp_ms: cycle_ms.iter().map(|c| c / 2.0).collect(),
             trace: Vec::new(),
@@ -310,5 +511,27 @@ mod tests {
         assert!(e.to_string().contains("planning cycles"), "{e}");
         let e = a.keep_fastest(&run(&[10.0, 11.0], 19.6)).unwrap_err();
         assert!(e.to_string().contains("outcome"), "{e}");
+    }
+}
+
+#[cfg(test)]
+mod prediction_tests {
+    use super::*;
+    use crate::planning::Cov2;
+
+    #[test]
+    fn the_prediction_at_contact_is_interpolated_between_steps_and_clamped() {
+        let p = Prediction {
+            id: 3,
+            radius_m: 0.3,
+            dynamic: true,
+            mean: vec![Vec2::new(0.0, 0.0), Vec2::new(1.0, 0.0), Vec2::new(2.0, 2.0)],
+            cov: vec![Cov2::default(); 3],
+        };
+        let at = |t| predicted_at(std::slice::from_ref(&p), 3, 10.0, 0.2, t).expect("predicted");
+        assert!(at(10.1).dist(Vec2::new(0.5, 0.0)) < 1e-9);
+        assert!(at(10.3).dist(Vec2::new(1.5, 1.0)) < 1e-9);
+        assert!(at(99.0).dist(Vec2::new(2.0, 2.0)) < 1e-9);
+        assert!(predicted_at(&[p], 4, 10.0, 0.2, 10.1).is_none());
     }
 }

@@ -207,6 +207,7 @@ impl Planner for AutowarePlanner {
             trajectory: trajectory.clone(),
             chosen: Some(0),
             braking: false,
+            committed: false,
             candidates: vec![Candidate {
                 slot: 0,
                 guided: false,

@@ -84,6 +84,11 @@ pub struct PlanningConfig {
     pub planner: PlannerKind,
     /// Replanning rate, Hz.
     pub replan_hz: f64,
+    /// How far ahead of its request a plan starts, ms: the planner plans
+    /// from where the car will be when the plan can take over (its compute
+    /// time later), and the obstacles from where they will be. 0: from the
+    /// request instant.
+    pub plan_lead_ms: f64,
     /// Horizon.
     pub horizon: Horizon,
     /// Predictions.

@@ -98,8 +98,13 @@ pub struct Plan {
     pub trajectory: Trajectory,
     /// Index of the chosen candidate; `None` with `braking`.
     pub chosen: Option<usize>,
-    /// Nothing was feasible: the braking trajectory.
+    /// Nothing was feasible: the braking trajectory (or, with `committed`,
+    /// the previous plan continued).
     pub braking: bool,
+    /// Nothing was feasible and every braking trajectory would meet an
+    /// obstacle's predicted path sooner than a way on (the previous plan
+    /// continued, or an infeasible candidate's rollout): that is driven.
+    pub committed: bool,
     /// Every slot's result.
     pub candidates: Vec<Candidate>,
     /// Clarabel's solve time of every QP this cycle, s.
@@ -118,6 +123,7 @@ impl Plan {
     pub fn class_label(&self) -> String {
         match self.chosen() {
             Some(c) => c.class_label.clone(),
+            None if self.committed => "committed".into(),
             None if self.braking => "braking".into(),
             None => String::new(),
         }

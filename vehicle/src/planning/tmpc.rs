@@ -30,6 +30,8 @@ pub struct TmpcPlanner {
     centre_offset_m: f64,
     last_class: Option<u64>,
     last_t_s: Option<f64>,
+    /// The trajectory driven since the last cycle.
+    last_trajectory: Option<Trajectory>,
     workers: usize,
 }
 
@@ -68,6 +70,7 @@ impl TmpcPlanner {
             centre_offset_m: ego.centre_offset_m(),
             last_class: None,
             last_t_s: None,
+            last_trajectory: None,
             workers: workers.max(1),
         }
     }
@@ -153,6 +156,7 @@ impl Planner for TmpcPlanner {
         }
         self.last_class = None;
         self.last_t_s = None;
+        self.last_trajectory = None;
     }
 
     fn plan(&mut self, input: &PlanningInput) -> Plan {
@@ -286,13 +290,14 @@ impl Planner for TmpcPlanner {
             .min_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)))
             .map(|(i, _)| i);
         let guidance_paths = trajs.len();
-        match chosen {
+        let plan = match chosen {
             Some(i) => {
                 self.last_class = candidates[i].class_id;
                 Plan {
                     trajectory: candidates[i].trajectory.clone(),
                     chosen: Some(i),
                     braking: false,
+                    committed: false,
                     candidates,
                     qp_times_s: qp_times,
                     guidance_paths,
@@ -306,7 +311,13 @@ impl Planner for TmpcPlanner {
                     .map(|s| &s.mpc)
                     .or(self.fallback.as_ref())
                     .expect("a planner slot");
-                let (states, inputs) = m.safest_braking(&problem(input, None, false));
+                let tried: Vec<&Trajectory> = candidates.iter().map(|c| &c.trajectory).collect();
+                let (states, inputs, committed) = m.safest_recovery(
+                    &problem(input, None, false),
+                    input.t_s,
+                    self.last_trajectory.as_ref(),
+                    &tried,
+                );
                 Plan {
                     trajectory: Trajectory {
                         t0_s: input.t_s,
@@ -316,11 +327,14 @@ impl Planner for TmpcPlanner {
                     },
                     chosen: None,
                     braking: true,
+                    committed,
                     candidates,
                     qp_times_s: qp_times,
                     guidance_paths,
                 }
             }
-        }
+        };
+        self.last_trajectory = Some(plan.trajectory.clone());
+        plan
     }
 }

@@ -176,6 +176,19 @@ pub struct PedestrianGroup {
     /// Every other pedestrian starts in the goal region and walks to the spawn region.
     #[serde(default)]
     pub alternate_sides: bool,
+    /// A stop on the way: each pedestrian halts where its straight line
+    /// from spawn to goal crosses `lateral_m`, for `duration_s`.
+    pub pause: Option<PauseSpec>,
+}
+
+/// Where on its crossing a pedestrian stops, and for how long.
+#[derive(Debug, Clone, Copy, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PauseSpec {
+    /// Lateral offset of the stop, m (sampled).
+    pub lateral_m: Range,
+    /// How long it stands, s (sampled).
+    pub duration_s: Range,
 }
 
 /// A cyclist population riding along the route.
@@ -245,6 +258,10 @@ impl Scenario {
             range(format!("pedestrians[{i}].goal.s_m"), g.goal.s_m, 0.0)?;
             range(format!("pedestrians[{i}].spawn.lateral_m"), g.spawn.lateral_m, f64::MIN)?;
             range(format!("pedestrians[{i}].goal.lateral_m"), g.goal.lateral_m, f64::MIN)?;
+            if let Some(q) = &g.pause {
+                range(format!("pedestrians[{i}].pause.lateral_m"), q.lateral_m, f64::MIN)?;
+                range(format!("pedestrians[{i}].pause.duration_s"), q.duration_s, 0.0)?;
+            }
         }
         for (i, g) in self.cyclists.iter().enumerate() {
             range(format!("cyclists[{i}].speed_mps"), g.speed_mps, 0.1)?;

@@ -233,6 +233,21 @@ impl SimWorld {
                 };
                 let l1 = uniform(&mut spawn, b.lateral_m);
                 let from = path.frenet_to_xy(s0, l0);
+                // Drawn only when configured, so scenarios without pauses
+                // keep their random streams.
+                let pause = g.pause.map(|q| {
+                    let lp = uniform(&mut spawn, q.lateral_m);
+                    let f = if (l1 - l0).abs() > 1e-9 {
+                        ((lp - l0) / (l1 - l0)).clamp(0.0, 1.0)
+                    } else {
+                        0.5
+                    };
+                    pedestrian::Pause {
+                        at: path.frenet_to_xy(s0 + f * (s1 - s0), l0 + f * (l1 - l0)),
+                        duration_s: uniform(&mut spawn, q.duration_s),
+                        until_s: None,
+                    }
+                });
                 pedestrians.push(Pedestrian {
                     id: id(),
                     position: from,
@@ -243,6 +258,7 @@ impl SimWorld {
                     start_time_s: uniform(&mut spawn, g.start_time_s),
                     repeat: g.behaviour == PedestrianBehaviour::Patrol,
                     phase: pedestrian::Phase::Waiting,
+                    pause,
                 });
             }
         }

@@ -16,7 +16,7 @@ pub mod chance;
 pub mod model;
 pub mod qp;
 
-use crate::planning::{Horizon, Prediction, Reference};
+use crate::planning::{Horizon, Prediction, Reference, Trajectory};
 use clarabel::solver::DefaultSettings;
 use model::{ix, Bicycle, Input, State, NU, NX};
 use qp::QpBuilder;
@@ -740,6 +740,81 @@ impl Mpc {
             }
         }
         best
+    }
+
+    /// When nothing is feasible at `t_s`: the safest braking trajectory,
+    /// unless it meets an obstacle's mean prediction and a way on stays
+    /// clear longer (or meets none): the previous plan continued from the
+    /// present state (its inputs from now on, braking once they run out),
+    /// or one of this cycle's `infeasible` candidate trajectories (rollouts
+    /// of their inputs: dynamically feasible, only short of the chance
+    /// margins). A pass under way is completed, and a walker stepping into
+    /// the side of the car is driven away from, rather than braked for in
+    /// its path. The flag says a way on won over braking.
+    pub fn safest_recovery(
+        &self,
+        pb: &MpcProblem,
+        t_s: f64,
+        previous: Option<&Trajectory>,
+        infeasible: &[&Trajectory],
+    ) -> (Vec<State>, Vec<Input>, bool) {
+        let (bs, bu) = self.safest_braking(pb);
+        let obs = self.select_obstacles(pb);
+        let braking = self.braking_score(pb, &obs, &bs);
+        if braking.1 == bs.len() {
+            return (bs, bu, false);
+        }
+        let mut ways: Vec<(Vec<State>, Vec<Input>)> = Vec::new();
+        if let Some(prev) = previous {
+            ways.push(self.continued(pb, t_s, prev));
+        }
+        for c in infeasible {
+            if c.states.len() == bs.len() && c.inputs.len() == bu.len() {
+                ways.push((c.states.clone(), c.inputs.clone()));
+            }
+        }
+        let mut best: Option<((bool, usize, f64), Vec<State>, Vec<Input>)> = None;
+        for (xs, us) in ways {
+            let score = self.braking_score(pb, &obs, &xs);
+            // Only on the road, and only when it meets a walker later than braking does.
+            if !score.0 || score.1 <= braking.1 {
+                continue;
+            }
+            if best.as_ref().is_none_or(|(b, _, _)| better(score, *b)) {
+                best = Some((score, xs, us));
+            }
+        }
+        match best {
+            Some((_, xs, us)) => (xs, us, true),
+            None => (bs, bu, false),
+        }
+    }
+
+    /// `prev`'s inputs from `t_s` on, applied from the present state, then
+    /// braking once they run out.
+    fn continued(&self, pb: &MpcProblem, t_s: f64, prev: &Trajectory) -> (Vec<State>, Vec<Input>) {
+        let dt = self.horizon.dt_s;
+        let t_end = prev.t0_s + prev.inputs.len() as f64 * dt;
+        let mut us = Vec::with_capacity(self.horizon.steps);
+        let mut v = pb.x0[ix::V];
+        for k in 0..self.horizon.steps {
+            let t = t_s + k as f64 * dt;
+            let u = if t + 1e-9 < t_end {
+                prev.input_at(t)
+            } else {
+                [
+                    if v > 0.0 {
+                        -self.params.brake_decel_mps2.min(v / dt)
+                    } else {
+                        0.0
+                    },
+                    0.0,
+                ]
+            };
+            v = (v + u[0] * dt).max(0.0);
+            us.push(u);
+        }
+        (self.model.rollout(&pb.x0, &us, dt), us)
     }
 
     /// (stays on the road, steps before the first contact with a mean

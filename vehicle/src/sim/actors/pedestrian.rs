@@ -70,8 +70,10 @@ pub struct SocialForceParams {
 pub enum Phase {
     /// Standing at the spawn point until the start time.
     Waiting,
-    /// Walking to the goal.
+    /// Walking to the goal (or to its pause point first).
     Walking,
+    /// Standing at its pause point until `Pause::until_s`.
+    Paused,
     /// Standing at the goal.
     Arrived,
 }
@@ -97,6 +99,19 @@ pub struct Pedestrian {
     pub repeat: bool,
     /// Phase.
     pub phase: Phase,
+    /// A stop on the way (a pedestrian who halts in the lane), if any.
+    pub pause: Option<Pause>,
+}
+
+/// A stop on a pedestrian's way to its goal.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Pause {
+    /// Where it stops, metres.
+    pub at: Vec2,
+    /// How long it stands there, seconds.
+    pub duration_s: f64,
+    /// When it walks on (set on arrival), seconds.
+    pub until_s: Option<f64>,
 }
 
 impl Pedestrian {
@@ -159,14 +174,27 @@ pub fn step(
         let noise = Vec2::new(StandardNormal.sample(rng), StandardNormal.sample(rng)).scale(p.noise_mps2);
         match ped.phase {
             Phase::Waiting if t_s >= ped.start_time_s => ped.phase = Phase::Walking,
-            Phase::Waiting | Phase::Arrived => {
+            Phase::Paused if ped.pause.and_then(|q| q.until_s).is_some_and(|u| t_s >= u) => {
+                ped.phase = Phase::Walking;
+                ped.pause = None;
+            }
+            Phase::Waiting | Phase::Arrived | Phase::Paused => {
                 ped.velocity = Vec2::default();
                 continue;
             }
             Phase::Walking => {}
         }
-        let to_goal = ped.goal.minus(ped.position);
-        if to_goal.norm() <= p.goal_tolerance_m {
+        if let Some(q) = &mut ped.pause {
+            if q.until_s.is_none() && ped.position.dist(q.at) <= p.goal_tolerance_m {
+                q.until_s = Some(t_s + q.duration_s);
+                ped.phase = Phase::Paused;
+                ped.velocity = Vec2::default();
+                continue;
+            }
+        }
+        let target = ped.pause.map_or(ped.goal, |q| q.at);
+        let to_goal = target.minus(ped.position);
+        if ped.pause.is_none() && to_goal.norm() <= p.goal_tolerance_m {
             if ped.repeat {
                 std::mem::swap(&mut ped.goal, &mut ped.origin);
             } else {
@@ -175,7 +203,7 @@ pub fn step(
                 continue;
             }
         }
-        let to_goal = ped.goal.minus(ped.position);
+        let to_goal = ped.pause.map_or(ped.goal, |q| q.at).minus(ped.position);
         let e = to_goal.scale(1.0 / to_goal.norm().max(1e-9));
         let mut f = e
             .scale(ped.desired_speed_mps)
@@ -274,6 +302,7 @@ mod tests {
             start_time_s: 0.0,
             repeat: false,
             phase: Phase::Waiting,
+            pause: None,
         }
     }
 
@@ -354,5 +383,35 @@ mod tests {
             step(&mut peds, &[], None, &params(), k as f64 * 0.01, 0.01, &mut rng);
         }
         assert!(peds[0].position.x > 0.3);
+    }
+
+    #[test]
+    fn a_pausing_pedestrian_stands_at_its_pause_point_then_walks_on() {
+        let mut peds = vec![ped(0, Vec2::new(0.0, 0.0), Vec2::new(6.0, 0.0), 1.4)];
+        peds[0].pause = Some(Pause {
+            at: Vec2::new(3.0, 0.0),
+            duration_s: 2.0,
+            until_s: None,
+        });
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let mut t = 0.0;
+        while peds[0].phase != Phase::Paused && t < 10.0 {
+            step(&mut peds, &[], None, &params(), t, 0.01, &mut rng);
+            t += 0.01;
+        }
+        let stopped_at = peds[0].position;
+        assert!(stopped_at.dist(Vec2::new(3.0, 0.0)) <= 0.3, "{stopped_at:?}");
+        let paused_t = t;
+        while t < paused_t + 1.9 {
+            step(&mut peds, &[], None, &params(), t, 0.01, &mut rng);
+            t += 0.01;
+        }
+        assert_eq!(peds[0].position, stopped_at, "it stands still for its pause");
+        while t < paused_t + 8.0 {
+            step(&mut peds, &[], None, &params(), t, 0.01, &mut rng);
+            t += 0.01;
+        }
+        assert_eq!(peds[0].phase, Phase::Arrived);
+        assert!(peds[0].position.dist(Vec2::new(6.0, 0.0)) <= 0.3);
     }
 }
