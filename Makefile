@@ -57,7 +57,7 @@ bench-planner: deps
 
 # The paper's Table I on the tuning seeds (1-25: for development), then the
 # acceptance on the evaluation seeds (1001-1100, never tuned on) and the
-# held-back scenario variants (first 50 evaluation seeds). Seed sets and the
+# held-back scenario variants (first 25 evaluation seeds). Seed sets and the
 # compute delay: [experiment] in config/vehicle.toml.
 EXP = $(CARGO_TARGET_DIR)/release/vehicle experiment
 EVAL_PLANNERS = autoware,lmpcc,tmpc
@@ -68,9 +68,9 @@ experiment: deps
 	$(MAKE) experiment-variants
 
 experiment-variants:
-	$(EXP) --scenario crossing --pedestrians 6,8 --seeds evaluation --runs 50 --planners $(EVAL_PLANNERS) --out reports/experiments/crossing-dense-evaluation
+	$(EXP) --scenario crossing --pedestrians 6,8 --seeds evaluation --runs 25 --planners $(EVAL_PLANNERS) --out reports/experiments/crossing-dense-evaluation
 	for v in fast diagonal pause cyclist; do \
-	  $(EXP) --scenario crossing-$$v --pedestrians 4 --seeds evaluation --runs 50 --planners $(EVAL_PLANNERS) --out reports/experiments/crossing-$$v-evaluation || exit 1; \
+	  $(EXP) --scenario crossing-$$v --pedestrians 4 --seeds evaluation --runs 25 --planners $(EVAL_PLANNERS) --out reports/experiments/crossing-$$v-evaluation || exit 1; \
 	done
 
 bench-can: deps

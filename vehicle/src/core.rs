@@ -1536,9 +1536,13 @@ mod tests {
         let truth = path.project(c.sim().ego().pose.p, None).s;
         assert!(truth > 35.0, "{truth}");
         let req = c.planning_request(t).expect("a plan is due at hand-back");
+        // The plan starts `plan_lead_ms` ahead: where the car, braking
+        // without a plan, will be by then.
+        let lead = cfg.planning.plan_lead_ms * 1e-3;
+        let ahead = c.sim().ego().speed_mps * lead;
         assert!(
-            (req.x0[5] - truth).abs() < 0.5,
-            "planner starts at {} m, the ego is at {truth} m",
+            (req.x0[5] - truth) > -0.5 && (req.x0[5] - truth) < ahead + 0.5,
+            "planner starts at {} m, the ego is at {truth} m and covers at most {ahead} m in the lead",
             req.x0[5]
         );
         assert!((c.progress_m - truth).abs() < 0.5);

@@ -171,8 +171,14 @@ fn an_experiment_run_is_deterministic() {
 #[test]
 fn without_pedestrians_tmpc_takes_path_length_over_reference_speed() {
     let r = run(1, 0, PlannerKind::Tmpc);
-    // crossing: 36 m at 2 m/s.
-    let ideal = 36.0 / 2.0;
+    // crossing: 36 m at 2 m/s, from rest at the MPC's acceleration limit
+    // (v / 2a lost), the first plan one compute delay after the start.
+    let cfg = config();
+    let delay = match cfg_delay() {
+        ComputeDelay::Fixed(s) => s,
+        _ => 0.0,
+    };
+    let ideal = 36.0 / 2.0 + 2.0 / (2.0 * cfg.planning.mpc.max_accel_mps2) + delay;
     assert!(r.reached && r.collisions == 0);
     assert!(r.duration_s <= 1.05 * ideal, "{} s against {ideal} s", r.duration_s);
 }

@@ -773,19 +773,22 @@ impl Mpc {
                 ways.push((c.states.clone(), c.inputs.clone()));
             }
         }
-        let mut best: Option<((bool, usize, f64), Vec<State>, Vec<Input>)> = None;
-        for (xs, us) in ways {
-            let score = self.braking_score(pb, &obs, &xs);
+        let mut best: Option<(BrakingScore, usize)> = None;
+        for (i, (xs, _)) in ways.iter().enumerate() {
+            let score = self.braking_score(pb, &obs, xs);
             // Only on the road, and only when it meets a walker later than braking does.
             if !score.0 || score.1 <= braking.1 {
                 continue;
             }
-            if best.as_ref().is_none_or(|(b, _, _)| better(score, *b)) {
-                best = Some((score, xs, us));
+            if best.is_none_or(|(b, _)| better(score, b)) {
+                best = Some((score, i));
             }
         }
         match best {
-            Some((_, xs, us)) => (xs, us, true),
+            Some((_, i)) => {
+                let (xs, us) = ways.swap_remove(i);
+                (xs, us, true)
+            }
             None => (bs, bu, false),
         }
     }
@@ -846,6 +849,9 @@ impl Mpc {
         (on_road, first_contact, least)
     }
 }
+
+/// (stays on the road, steps before the first contact, least clearance in m).
+type BrakingScore = (bool, usize, f64);
 
 /// Whether braking score `a` beats `b`: on the road first, then later
 /// contact, then wider clearance (1 cm steps, so noise keeps the order).
