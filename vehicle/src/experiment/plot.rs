@@ -1,6 +1,7 @@
 //! Experiment plots: each planner's trajectory among the pedestrians for one
 //! seed, and the speed profiles.
 use super::run::{ActiveOutput, RunResult};
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 use std::path::Path;
 use tandem_common::geometry::Vec2;
@@ -25,31 +26,13 @@ pub fn plot_runs(out: &Path, title: &str, edges: &[Vec<Vec2>], runs: &[&RunResul
     root.fill(&WHITE)?;
     let root = root.titled(title, ("sans-serif", 22))?;
     let (left, right) = root.split_horizontally(1000);
-    let pts = edges
-        .iter()
-        .flatten()
-        .copied()
-        .chain(runs.iter().flat_map(|r| r.trace.iter().map(|s| s.ego)));
-    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-    for p in pts {
-        (x0, x1, y0, y1) = (x0.min(p.x), x1.max(p.x), y0.min(p.y), y1.max(p.y));
-    }
-    let span = (x1 - x0).max(y1 - y0) + 4.0;
-    let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
-    let h = span * 0.55;
-    let mut map = ChartBuilder::on(&left)
-        .caption(
-            "ego rear axle (colour per planner), pedestrians grey",
-            ("sans-serif", 16),
-        )
-        .margin(10)
-        .x_label_area_size(35)
-        .y_label_area_size(45)
-        .build_cartesian_2d(cx - span / 2.0..cx + span / 2.0, cy - h / 2.0..cy + h / 2.0)?;
-    map.configure_mesh().x_desc("x [m]").y_desc("y [m]").draw()?;
-    for e in edges {
-        map.draw_series(LineSeries::new(e.iter().map(|p| (p.x, p.y)), BLACK.stroke_width(2)))?;
-    }
+    let egos: Vec<Vec2> = runs.iter().flat_map(|r| r.trace.iter().map(|s| s.ego)).collect();
+    let mut map = map_chart(
+        &left,
+        "ego rear axle (colour per planner), pedestrians grey",
+        edges,
+        &egos,
+    )?;
     if let Some(first) = runs.first() {
         let n = first.trace.first().map(|s| s.pedestrians.len()).unwrap_or(0);
         for i in 0..n {
@@ -113,6 +96,36 @@ pub fn plot_runs(out: &Path, title: &str, edges: &[Vec<Vec2>], runs: &[&RunResul
     Ok(())
 }
 
+/// A square x–y chart on `area` around the lane `edges` and the ego
+/// positions `egos`, with the mesh and the edges drawn.
+type MapChart<'a, 'b> = ChartContext<'a, BitMapBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+fn map_chart<'a, 'b>(
+    area: &'a DrawingArea<BitMapBackend<'b>, plotters::coord::Shift>,
+    caption: &str,
+    edges: &[Vec<Vec2>],
+    egos: &[Vec2],
+) -> Result<MapChart<'a, 'b>, Box<dyn std::error::Error>> {
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for p in edges.iter().flatten().chain(egos) {
+        (x0, x1, y0, y1) = (x0.min(p.x), x1.max(p.x), y0.min(p.y), y1.max(p.y));
+    }
+    let span = (x1 - x0).max(y1 - y0) + 4.0;
+    let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
+    let h = span * 0.55;
+    let mut map = ChartBuilder::on(area)
+        .caption(caption, ("sans-serif", 16))
+        .margin(10)
+        .x_label_area_size(35)
+        .y_label_area_size(45)
+        .build_cartesian_2d(cx - span / 2.0..cx + span / 2.0, cy - h / 2.0..cy + h / 2.0)?;
+    map.configure_mesh().x_desc("x [m]").y_desc("y [m]").draw()?;
+    for e in edges {
+        map.draw_series(LineSeries::new(e.iter().map(|p| (p.x, p.y)), BLACK.stroke_width(2)))?;
+    }
+    Ok(map)
+}
+
 fn output_colour(o: ActiveOutput) -> RGBColor {
     match o {
         ActiveOutput::NoPlan => RGBColor(0, 0, 0),
@@ -148,26 +161,13 @@ pub fn plot_collision(out: &Path, edges: &[Vec<Vec2>], r: &RunResult) -> PlotRes
     );
     let root = root.titled(&title, ("sans-serif", 18))?;
     let (left, right) = root.split_horizontally(1000);
-    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-    for p in edges.iter().flatten().chain(r.trace.iter().map(|s| &s.ego)) {
-        (x0, x1, y0, y1) = (x0.min(p.x), x1.max(p.x), y0.min(p.y), y1.max(p.y));
-    }
-    let span = (x1 - x0).max(y1 - y0) + 4.0;
-    let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
-    let h = span * 0.55;
-    let mut map = ChartBuilder::on(&left)
-        .caption(
-            "ego rear axle: blue guided, orange unguided, red braking, purple committed, green rule; pedestrians grey",
-            ("sans-serif", 16),
-        )
-        .margin(10)
-        .x_label_area_size(35)
-        .y_label_area_size(45)
-        .build_cartesian_2d(cx - span / 2.0..cx + span / 2.0, cy - h / 2.0..cy + h / 2.0)?;
-    map.configure_mesh().x_desc("x [m]").y_desc("y [m]").draw()?;
-    for e in edges {
-        map.draw_series(LineSeries::new(e.iter().map(|p| (p.x, p.y)), BLACK.stroke_width(2)))?;
-    }
+    let egos: Vec<Vec2> = r.trace.iter().map(|s| s.ego).collect();
+    let mut map = map_chart(
+        &left,
+        "ego rear axle: blue guided, orange unguided, red braking, purple committed, green rule; pedestrians grey",
+        edges,
+        &egos,
+    )?;
     let n = r.trace.first().map(|s| s.pedestrians.len()).unwrap_or(0);
     for i in 0..n {
         map.draw_series(LineSeries::new(
