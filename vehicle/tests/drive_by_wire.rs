@@ -150,19 +150,23 @@ fn driver_override_means_manual_until_released() {
     assert!(c.sim().ego().speed_mps > 0.5, "drives again");
 }
 
+/// The last steering frame (0x100) the driver sent since the last drain.
+fn last_steering_frame(c: &mut VehicleCore) -> CanFrame {
+    c.dbw_mut()
+        .unwrap()
+        .drain_traffic()
+        .into_iter()
+        .rfind(|f| f.id == 0x100)
+        .expect("a steering frame was sent")
+}
+
 /// Drives for 2 s, injects `bad` once, and returns the core 1 s later.
 fn inject_fault(bad: impl Fn(&Database, &CanFrame) -> CanFrame) -> VehicleCore {
     let mut c = core(true);
     let d = db(&cfg());
     let mut t = 0.0;
     run(&mut c, &mut t, 2.0, |_, _| {});
-    let last_steer = c
-        .dbw_mut()
-        .unwrap()
-        .drain_traffic()
-        .into_iter()
-        .rfind(|f| f.id == 0x100)
-        .unwrap();
+    let last_steer = last_steering_frame(&mut c);
     c.dbw_mut().unwrap().inject(bad(&d, &last_steer));
     run(&mut c, &mut t, 1.0, |_, _| {});
     c
@@ -197,13 +201,7 @@ fn a_faulted_box_refuses_a_grant_and_revokes_the_one_it_had() {
     let mut c = core(true);
     let mut t = 0.0;
     run(&mut c, &mut t, 0.05, |_, _| {});
-    let frozen = c
-        .dbw_mut()
-        .unwrap()
-        .drain_traffic()
-        .into_iter()
-        .rfind(|f| f.id == 0x100)
-        .unwrap();
+    let frozen = last_steering_frame(&mut c);
     c.dbw_mut().unwrap().inject(frozen);
     for _ in 0..10 {
         if c.mode() == Mode::SafeStop {
@@ -227,13 +225,7 @@ fn a_faulted_box_refuses_a_grant_and_revokes_the_one_it_had() {
     run(&mut c, &mut t, 1.0, |_, _| {});
     let out = c.on_grant_request(t, &acquire_request(t, "rct"));
     assert!(out.reply.granted, "{:?}", out.refusal);
-    let last_steer = c
-        .dbw_mut()
-        .unwrap()
-        .drain_traffic()
-        .into_iter()
-        .rfind(|f| f.id == 0x100)
-        .unwrap();
+    let last_steer = last_steering_frame(&mut c);
     c.dbw_mut().unwrap().inject(last_steer);
     run(&mut c, &mut t, 0.2, |_, _| {});
     assert_eq!(c.mode(), Mode::SafeStop);
