@@ -253,3 +253,58 @@ fn recovery_completes_a_pass_rather_than_stopping_in_a_walkers_path() {
     let (_, _, on) = recover(&[walker(12.0)], Some(&on_at_3));
     assert!(!on, "braking is clear: it brakes");
 }
+
+/// The safe-stop check. A car at 3 m/s, a walker crossing its lane on a
+/// line that a stop started now clears by 0.3 m beyond the margin. Driving
+/// on one step (0.6 m) before braking puts the stopped front bumper on the
+/// walker's line: a plan holding 3 m/s does not keep a safe stop from step
+/// 1, a stop from now is safe; with the walker 5 m further on, both are.
+#[test]
+fn a_stop_that_is_clear_now_is_lost_one_step_later() {
+    use tandem_vehicle::planning::mpc::{Mpc, MpcProblem};
+    let cfg = config();
+    let h = cfg.planning.horizon;
+    let ego = ego_geometry(&cfg.sim.ego);
+    let mpc = Mpc::new(cfg.planning.mpc, h, ego);
+    let margin = cfg.planning.decision.safe_stop_margin_m;
+    let reference = wide_road();
+    let v = 3.0;
+    let stop_m = v * v / (2.0 * cfg.planning.mpc.brake_decel_mps2);
+    let front_at_stop = stop_m + ego.length_m - ego.rear_overhang_m;
+    let walker = |x: f64| Prediction {
+        id: 1,
+        radius_m: 0.3,
+        dynamic: true,
+        mean: (0..=h.steps)
+            .map(|k| Vec2::new(x, -4.0 + 1.0 * k as f64 * h.dt_s))
+            .collect(),
+        cov: vec![Cov2::isotropic(0.01); h.steps + 1],
+    };
+    let holding: Vec<_> = (0..=h.steps)
+        .map(|k| {
+            let x = v * k as f64 * h.dt_s;
+            [x, 0.0, 0.0, v, 0.0, x]
+        })
+        .collect();
+    let check = |x_walker: f64| {
+        let obs = [walker(x_walker)];
+        let pb = MpcProblem {
+            x0: holding[0],
+            reference: &reference,
+            reference_speed_mps: v,
+            stop_s_m: None,
+            obstacles: &obs,
+            guidance: None,
+            reinitialise: false,
+        };
+        (
+            mpc.safe_stop_now(&pb, margin).is_some(),
+            mpc.keeps_safe_stop(&pb, &holding, h.dt_s, margin),
+        )
+    };
+    let near = front_at_stop + 0.3 + margin + 0.3;
+    assert_eq!(check(near), (true, false), "walker at x = {near:.2} m");
+    assert_eq!(check(near + 5.0), (true, true), "walker at x = {:.2} m", near + 5.0);
+    // On the line of a stop from now: neither.
+    assert_eq!(check(front_at_stop), (false, false));
+}

@@ -4,6 +4,7 @@
 //! trajectories and speed profiles to plots.
 //!
 //! Wiring, not algorithm: it reads the wall clock to time the planner.
+pub mod escape;
 pub mod plot;
 pub mod report;
 pub mod run;
@@ -208,7 +209,11 @@ pub fn write_results(
     );
     let collisions = format!(
         "\nFirst contact of each run with one (every contact: `collisions.csv`; plots: `collisions/`). \
-         Moving: ego speed above {} m/s.\n\n{}",
+         Moving: ego speed above {} m/s. Escape: in hindsight, from the moment the object last set off \
+         (stepped off the kerb, or walked on after a pause), the first of braking to a stop, holding the \
+         speed or speeding up to the top speed along the lane, after one replan period plus the compute \
+         delay, that would have kept the car clear of its true path; `none`: unavoidable along the lane \
+         (the simulated pedestrians do not react to the car). The `avoidable` column counts the others.\n\n{}",
         run::MOVING_SPEED_MPS,
         report::contacts_markdown(runs)
     );

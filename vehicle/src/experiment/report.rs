@@ -1,5 +1,6 @@
 //! Experiment results: the CSV of every run and the Table I summary.
-use super::run::{quantile, RunResult};
+use super::escape::Escape;
+use super::run::{quantile, CollisionRecord, RunResult};
 use std::fmt::Write;
 
 /// One row of the table: a planner at one pedestrian count.
@@ -19,6 +20,11 @@ pub struct Summary {
     pub collisions: usize,
     /// Runs with a collision while the ego was moving.
     pub collisions_moving: usize,
+    /// Runs with a contact some manoeuvre along the lane would have
+    /// escaped from the object's set-off on ([`Escape`](super::escape::Escape)).
+    pub collisions_avoidable: usize,
+    /// Runs with such an avoidable contact while the ego was moving.
+    pub collisions_moving_avoidable: usize,
     /// Runs that did not reach the goal in time.
     pub timeouts: usize,
     /// Average velocity, mean over runs, m/s.
@@ -71,6 +77,11 @@ pub fn summarise(runs: &[RunResult]) -> Vec<Summary> {
                 duration_std_s: std,
                 collisions: rs.iter().filter(|r| r.collisions > 0).count(),
                 collisions_moving: rs.iter().filter(|r| r.contacts.iter().any(|c| c.moving)).count(),
+                collisions_avoidable: rs.iter().filter(|r| r.contacts.iter().any(avoidable)).count(),
+                collisions_moving_avoidable: rs
+                    .iter()
+                    .filter(|r| r.contacts.iter().any(|c| c.moving && avoidable(c)))
+                    .count(),
                 timeouts: rs.iter().filter(|r| !r.reached).count(),
                 avg_speed_mps: rs.iter().map(|r| r.avg_speed_mps).sum::<f64>() / rs.len().max(1) as f64,
                 min_pedestrian_distance_m: rs
@@ -84,6 +95,10 @@ pub fn summarise(runs: &[RunResult]) -> Vec<Summary> {
             }
         })
         .collect()
+}
+
+fn avoidable(c: &CollisionRecord) -> bool {
+    c.escape != Escape::None
 }
 
 /// Every run as CSV.
@@ -127,13 +142,13 @@ pub fn runs_csv(runs: &[RunResult]) -> String {
 /// Every contact of every run as CSV, classified.
 pub fn contacts_csv(runs: &[RunResult]) -> String {
     let mut s = String::from(
-        "planner,pedestrians,seed,t_s,object_id,object_class,ego_speed_mps,moving,output,homotopy_class,plan_age_s,prediction_error_m\n",
+        "planner,pedestrians,seed,t_s,object_id,object_class,ego_speed_mps,moving,output,homotopy_class,plan_age_s,prediction_error_m,moving_for_s,escape\n",
     );
     for r in runs {
         for c in &r.contacts {
             let _ = writeln!(
                 s,
-                "{},{},{},{:.2},{},{},{:.2},{},{},{},{:.3},{:.2}",
+                "{},{},{},{:.2},{},{},{:.2},{},{},{},{:.3},{:.2},{:.2},{}",
                 r.planner,
                 r.pedestrians,
                 r.seed,
@@ -145,7 +160,9 @@ pub fn contacts_csv(runs: &[RunResult]) -> String {
                 c.output.name(),
                 c.homotopy_class,
                 c.plan_age_s,
-                c.prediction_error_m
+                c.prediction_error_m,
+                c.moving_for_s,
+                c.escape.name()
             );
         }
     }
@@ -155,7 +172,7 @@ pub fn contacts_csv(runs: &[RunResult]) -> String {
 /// The first contact of every run that had one, as a Markdown table.
 pub fn contacts_markdown(runs: &[RunResult]) -> String {
     let mut s = String::from(
-        "| planner | pedestrians | seed | t [s] | ego speed [m/s] | ego | output driving | homotopy class | prediction error [m] |\n|---|---|---|---|---|---|---|---|---|\n",
+        "| planner | pedestrians | seed | t [s] | ego speed [m/s] | ego | output driving | homotopy class | prediction error [m] | object moving for [s] | escape from its set-off |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     let mut any = false;
     for r in runs {
@@ -163,7 +180,7 @@ pub fn contacts_markdown(runs: &[RunResult]) -> String {
         any = true;
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {:.1} | {:.2} | {} | {} | {} | {:.2} |",
+            "| {} | {} | {} | {:.1} | {:.2} | {} | {} | {} | {:.2} | {:.1} | {} |",
             r.planner,
             r.pedestrians,
             r.seed,
@@ -176,7 +193,9 @@ pub fn contacts_markdown(runs: &[RunResult]) -> String {
             } else {
                 &c.homotopy_class
             },
-            c.prediction_error_m
+            c.prediction_error_m,
+            c.moving_for_s,
+            c.escape.name()
         );
     }
     if any {
@@ -198,12 +217,12 @@ fn min_dist(d: f64) -> String {
 /// the minimum pedestrian distance and planner times.
 pub fn markdown(rows: &[Summary]) -> String {
     let mut s = String::from(
-        "| pedestrians | planner | task duration [s] mean (std) | collisions | of which ego moving | time-outs | avg. velocity [m/s] | min. distance to pedestrians [m] | planner time p50 / p99 [ms] |\n|---|---|---|---|---|---|---|---|---|\n",
+        "| pedestrians | planner | task duration [s] mean (std) | collisions | of which ego moving | avoidable: all / moving | time-outs | avg. velocity [m/s] | min. distance to pedestrians [m] | planner time p50 / p99 [ms] |\n|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for r in rows {
         let _ = writeln!(
             s,
-            "| {} | {} | {:.1} ({:.1}) | {}/{} | {} | {}/{} | {:.2} | {} | {:.1} / {:.1} |",
+            "| {} | {} | {:.1} ({:.1}) | {}/{} | {} | {} / {} | {}/{} | {:.2} | {} | {:.1} / {:.1} |",
             r.pedestrians,
             r.planner,
             r.duration_mean_s,
@@ -211,6 +230,8 @@ pub fn markdown(rows: &[Summary]) -> String {
             r.collisions,
             r.runs,
             r.collisions_moving,
+            r.collisions_avoidable,
+            r.collisions_moving_avoidable,
             r.timeouts,
             r.runs,
             r.avg_speed_mps,

@@ -1,9 +1,12 @@
 //! One experiment run: a planner driving one seeded scenario to its goal.
 use crate::autonomy::{ego_geometry, make_planner, Autonomy};
 use crate::config::VehicleConfig;
+use crate::experiment::escape::{escape, set_off_time, Escape, EscapeParams, PoseSample};
 use crate::planning::{Plan, PlannerKind, Prediction, Reference};
 use crate::sim::actors::ActorClass;
+use crate::sim::collision::Footprint;
 use crate::world::{World, WorldError, WorldOptions};
+use std::collections::BTreeMap;
 use std::time::Instant;
 use tandem_common::geometry::Vec2;
 
@@ -156,6 +159,13 @@ pub struct CollisionRecord {
     /// driving plan's prediction put it at that time, m (NaN when the plan
     /// did not predict it).
     pub prediction_error_m: f64,
+    /// How long the object had been moving since it last set off (stepped
+    /// off the kerb or walked on after a pause), s.
+    pub moving_for_s: f64,
+    /// The first manoeuvre along the lane that, from the object's set-off
+    /// on, would have kept the ego clear of its true path
+    /// ([`escape`](crate::experiment::escape)); `None`: unavoidable.
+    pub escape: Escape,
 }
 
 /// Where `predictions` put object `id` at `t_s`, for a plan requested at
@@ -333,6 +343,9 @@ pub fn run_one(cfg: &VehicleConfig, opts: &RunOptions) -> Result<RunResult, Expe
     let mut distance = 0.0;
     let mut reached_t = None;
     let horizon_dt = cfg.planning.horizon.dt_s;
+    // Ground-truth histories for the hindsight classification of contacts.
+    let mut ego_track: Vec<PoseSample> = Vec::new();
+    let mut object_tracks: BTreeMap<u32, (Footprint, Vec<PoseSample>)> = BTreeMap::new();
     while !sim.timed_out() {
         let t = sim.t_s();
         if in_flight.as_ref().is_some_and(|f| t + 1e-9 >= f.ready_t_s) {
@@ -361,6 +374,32 @@ pub fn run_one(cfg: &VehicleConfig, opts: &RunOptions) -> Result<RunResult, Expe
                     (!c.guided && opts.planner != PlannerKind::Lmpcc && opts.planner != PlannerKind::Autoware) as usize;
                 max_slack = max_slack.max(c.max_slack_m);
             }
+            tracing::debug!(
+                t_s = t,
+                x0_s_m = req.x0[5],
+                v_mps = req.x0[3],
+                chosen = ?plan.chosen,
+                braking = plan.braking,
+                committed = plan.committed,
+                candidates = %plan
+                    .candidates
+                    .iter()
+                    .map(|c| format!(
+                        "{}{}:{}:{}:{:.1}",
+                        if c.guided { "g" } else { "f" },
+                        c.slot,
+                        c.class_label,
+                        match (c.feasible, c.safe_stop) {
+                            (false, _) => "infeasible",
+                            (true, Some(false)) => "no-safe-stop",
+                            (true, _) => "ok",
+                        },
+                        c.cost
+                    ))
+                    .collect::<Vec<_>>()
+                    .join(" "),
+                "plan"
+            );
             let delay = opts.compute_delay.of(wall_s);
             if delay <= 0.0 {
                 autonomy.accept(plan);
@@ -404,7 +443,25 @@ pub fn run_one(cfg: &VehicleConfig, opts: &RunOptions) -> Result<RunResult, Expe
                     (Some(a), Some(b)) => a.dist(b),
                     _ => f64::NAN,
                 },
+                moving_for_s: f64::NAN,
+                escape: Escape::None,
             });
+        }
+        ego_track.push(PoseSample {
+            t_s: sim.t_s(),
+            pose: now.pose,
+            speed_mps: now.speed_mps,
+        });
+        for o in sim.objects() {
+            object_tracks
+                .entry(o.id)
+                .or_insert_with(|| (o.footprint, Vec::new()))
+                .1
+                .push(PoseSample {
+                    t_s: sim.t_s(),
+                    pose: o.pose,
+                    speed_mps: o.velocity.norm(),
+                });
         }
         distance += now.pose.p.dist(before);
         progress = path.project(now.pose.p, Some((progress, 10.0))).s;
@@ -420,6 +477,26 @@ pub fn run_one(cfg: &VehicleConfig, opts: &RunOptions) -> Result<RunResult, Expe
         if progress >= goal_s {
             reached_t = Some(sim.t_s());
             break;
+        }
+    }
+    let escape_params = EscapeParams {
+        reaction_s: 1.0 / cfg.planning.replan_hz + opts.compute_delay.of(0.0),
+        brake_decel_mps2: cfg.planning.mpc.max_decel_mps2,
+        accel_mps2: cfg.planning.mpc.max_accel_mps2,
+        max_speed_mps: cfg.planning.mpc.max_speed_mps,
+        length_m: cfg.sim.ego.length_m,
+        width_m: cfg.sim.ego.width_m,
+        rear_overhang_m: cfg.sim.ego.rear_overhang_m,
+    };
+    for c in &mut contacts {
+        if let Some((footprint, track)) = object_tracks.get(&c.object_id) {
+            let others: Vec<(&Footprint, &[PoseSample])> = object_tracks
+                .iter()
+                .filter(|(id, _)| **id != c.object_id)
+                .map(|(_, (f, t))| (f, t.as_slice()))
+                .collect();
+            c.moving_for_s = c.t_s - set_off_time(track, c.t_s);
+            c.escape = escape(&ego_track, track, &others, footprint, c.t_s, &escape_params);
         }
     }
     if !opts.keep_trajectories && contacts.is_empty() {

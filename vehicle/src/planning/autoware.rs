@@ -223,6 +223,7 @@ impl Planner for AutowarePlanner {
                 feasible: true,
                 max_slack_m: 0.0,
                 failure: None,
+                safe_stop: None,
                 trajectory,
             }],
             qp_times_s: Vec::new(),

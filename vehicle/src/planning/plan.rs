@@ -87,6 +87,9 @@ pub struct Candidate {
     pub max_slack_m: f64,
     /// Why it failed, if it did.
     pub failure: Option<String>,
+    /// Whether it keeps a safe stop one cycle ahead or passes wide enough
+    /// to need none (`None`: not checked).
+    pub safe_stop: Option<bool>,
     /// The trajectory.
     pub trajectory: Trajectory,
 }
@@ -98,8 +101,9 @@ pub struct Plan {
     pub trajectory: Trajectory,
     /// Index of the chosen candidate; `None` with `braking`.
     pub chosen: Option<usize>,
-    /// Nothing was feasible: the braking trajectory (or, with `committed`,
-    /// the previous plan continued).
+    /// A braking trajectory drives: nothing was feasible (with
+    /// `committed`, the previous plan continued instead), or no feasible
+    /// plan kept a safe stop while one could still start now.
     pub braking: bool,
     /// Nothing was feasible and every braking trajectory would meet an
     /// obstacle's predicted path sooner than a way on (the previous plan
