@@ -572,7 +572,7 @@ impl VehicleConfig {
             .within(
                 "safe_stop_after_s",
                 d.safe_stop_after_s,
-                0.0,
+                1.0 / pl.replan_hz,
                 pl.horizon.dt_s * pl.horizon.steps as f64,
             )
             .non_negative("safe_stop_margin_m", d.safe_stop_margin_m)

@@ -255,10 +255,12 @@ fn recovery_completes_a_pass_rather_than_stopping_in_a_walkers_path() {
 }
 
 /// The safe-stop check. A car at 3 m/s, a walker crossing its lane on a
-/// line that a stop started now clears by 0.3 m beyond the margin. Driving
-/// on one step (0.6 m) before braking puts the stopped front bumper on the
-/// walker's line: a plan holding 3 m/s does not keep a safe stop from step
-/// 1, a stop from now is safe; with the walker 5 m further on, both are.
+/// line that a stop started now clears by about 0.3 m beyond the margin.
+/// Driving on one step (0.6 m) before braking puts the stopped front bumper
+/// on the walker's line: a plan holding 3 m/s does not keep a safe stop
+/// from step 1, a stop from now is safe; with the walker 5 m further on,
+/// both are; half a step on, the interpolated state still keeps one where
+/// a whole step does not.
 #[test]
 fn a_stop_that_is_clear_now_is_lost_one_step_later() {
     use tandem_vehicle::planning::mpc::{Mpc, MpcProblem};
@@ -286,7 +288,7 @@ fn a_stop_that_is_clear_now_is_lost_one_step_later() {
             [x, 0.0, 0.0, v, 0.0, x]
         })
         .collect();
-    let check = |x_walker: f64| {
+    let check_after = |x_walker: f64, after_s: f64| {
         let obs = [walker(x_walker)];
         let pb = MpcProblem {
             x0: holding[0],
@@ -299,12 +301,18 @@ fn a_stop_that_is_clear_now_is_lost_one_step_later() {
         };
         (
             mpc.safe_stop_now(&pb, margin).is_some(),
-            mpc.keeps_safe_stop(&pb, &holding, h.dt_s, margin),
+            mpc.keeps_safe_stop(&pb, &holding, after_s, margin),
         )
     };
+    let check = |x_walker: f64| check_after(x_walker, h.dt_s);
     let near = front_at_stop + 0.3 + margin + 0.3;
     assert_eq!(check(near), (true, false), "walker at x = {near:.2} m");
     assert_eq!(check(near + 5.0), (true, true), "walker at x = {:.2} m", near + 5.0);
     // On the line of a stop from now: neither.
     assert_eq!(check(front_at_stop), (false, false));
+    // Between steps the state is interpolated: 0.45 m to spare now, 0.15 m
+    // half a step (0.3 m) later, 0.15 m short a whole step later.
+    let mid = front_at_stop + 0.3 + margin + 0.45;
+    assert_eq!(check_after(mid, h.dt_s / 2.0), (true, true), "half a step");
+    assert_eq!(check_after(mid, h.dt_s), (true, false), "a whole step");
 }

@@ -5,10 +5,11 @@
 //! contact: stepping off the kerb, or walking on after a pause) does not
 //! depend on what the ego does. Knowing that path, could the ego have stayed
 //! clear from the set-off on, after a reaction time, by braking to a stop,
-//! holding its speed or speeding up to the planner's top speed along its
-//! heading? If none of the three stays clear, the object walked into a car
-//! that no planner could have moved out of its way along the lane: the
-//! contact was unavoidable once it set off. Every other object's true path
+//! holding its speed or speeding up to the planner's top speed, straight
+//! along its heading then (the lane, on the straight crossing roads)? If
+//! none of the three stays clear, the object walked into a car that no
+//! planner could have moved out of its way along the lane: the contact was
+//! unavoidable once it set off. Every other object's true path
 //! counts too: stopping short of one walker in another's path is no escape.
 //! Swerving is not tried, so
 //! "unavoidable" here is along the lane only.
@@ -52,6 +53,8 @@ pub enum Escape {
     SpeedUp,
     /// None: unavoidable along the lane once the object set off.
     None,
+    /// Not classified (the object's track is missing).
+    Unknown,
 }
 
 impl Escape {
@@ -62,6 +65,7 @@ impl Escape {
             Self::Hold => "hold",
             Self::SpeedUp => "speed-up",
             Self::None => "none",
+            Self::Unknown => "unknown",
         }
     }
 }
@@ -100,7 +104,7 @@ fn travelled(m: Escape, v0: f64, t: f64, p: &EscapeParams) -> f64 {
     let after = t - r;
     let d0 = v0 * r;
     match m {
-        Escape::Hold | Escape::None => d0 + v0 * after,
+        Escape::Hold | Escape::None | Escape::Unknown => d0 + v0 * after,
         Escape::Brake => {
             let stop = v0 / p.brake_decel_mps2.max(1e-9);
             let tb = after.min(stop);
@@ -129,7 +133,7 @@ pub fn escape(
 ) -> Escape {
     let t0 = set_off_time(object, contact_t_s);
     let Some(e0) = ego.iter().find(|s| s.t_s >= t0 - 1e-9) else {
-        return Escape::None;
+        return Escape::Unknown;
     };
     let h = Vec2::new(e0.pose.yaw.cos(), e0.pose.yaw.sin());
     let body = Footprint::Box {
@@ -223,12 +227,15 @@ mod tests {
 
     #[test]
     fn stopping_short_of_one_walker_in_anothers_path_is_no_escape() {
-        // Braking escapes the walker 20 m ahead, but stops the car on the
-        // line of a second walker crossing at x = 7 m from 3.5 s.
+        // Braking escapes the walker 20 m ahead (set off at 1 s: the car
+        // stops with its front at 6.4 m), but a second walker crosses at
+        // x = 6.2 m from 3.5 s, into the stopped car; holding 2 m/s clears
+        // both.
         let ahead = walker(20.0, 1.0);
-        let behind = walker(7.0, 3.5);
-        let e = escape(&ego(2.0), &ahead, &[(&DISC, &behind)], &DISC, 9.0, &params());
-        assert_ne!(e, Escape::Brake);
+        let second = walker(6.2, 3.5);
+        assert_eq!(escape(&ego(2.0), &ahead, &[], &DISC, 9.0, &params()), Escape::Brake);
+        let e = escape(&ego(2.0), &ahead, &[(&DISC, &second)], &DISC, 9.0, &params());
+        assert_eq!(e, Escape::Hold);
     }
 
     #[test]

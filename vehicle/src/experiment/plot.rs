@@ -133,6 +133,7 @@ fn output_colour(o: ActiveOutput) -> RGBColor {
         ActiveOutput::Unguided => COLOURS[1],
         ActiveOutput::Braking => COLOURS[3],
         ActiveOutput::Committed => COLOURS[4],
+        ActiveOutput::Yield => RGBColor(140, 86, 75),
         ActiveOutput::Rule => COLOURS[2],
     }
 }
@@ -148,7 +149,7 @@ pub fn plot_collision(out: &Path, edges: &[Vec<Vec2>], r: &RunResult) -> PlotRes
     let root = BitMapBackend::new(out, (1600, 650)).into_drawing_area();
     root.fill(&WHITE)?;
     let title = format!(
-        "{} with {} pedestrians, seed {}: contact at {:.1} s, ego {:.2} m/s ({}), driving: {} {}, prediction error {:.2} m",
+        "{} with {} pedestrians, seed {}: contact at {:.1} s, ego {:.2} m/s ({}), driving: {} {}, prediction error {:.2} m, object moving {:.1} s, escape: {}",
         r.planner,
         r.pedestrians,
         r.seed,
@@ -157,14 +158,16 @@ pub fn plot_collision(out: &Path, edges: &[Vec<Vec2>], r: &RunResult) -> PlotRes
         if contact.moving { "moving" } else { "stopped" },
         contact.output.name(),
         contact.homotopy_class,
-        contact.prediction_error_m
+        contact.prediction_error_m,
+        contact.moving_for_s,
+        contact.escape.name()
     );
     let root = root.titled(&title, ("sans-serif", 18))?;
     let (left, right) = root.split_horizontally(1000);
     let egos: Vec<Vec2> = r.trace.iter().map(|s| s.ego).collect();
     let mut map = map_chart(
         &left,
-        "ego rear axle: blue guided, orange unguided, red braking, purple committed, green rule; pedestrians grey",
+        "ego rear axle: blue guided, orange unguided, brown yield, red braking, purple committed, green rule; pedestrians grey",
         edges,
         &egos,
     )?;

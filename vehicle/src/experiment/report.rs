@@ -97,6 +97,8 @@ pub fn summarise(runs: &[RunResult]) -> Vec<Summary> {
         .collect()
 }
 
+/// Avoidable: some manoeuvre escaped it (unclassified contacts count as
+/// avoidable, so a missing track never flatters the planner).
 fn avoidable(c: &CollisionRecord) -> bool {
     c.escape != Escape::None
 }

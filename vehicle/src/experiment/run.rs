@@ -100,9 +100,11 @@ pub enum ActiveOutput {
     Unguided,
     /// Nothing was feasible: the braking trajectory.
     Braking,
-    /// Nothing was feasible and braking would meet a walker's path: the
-    /// previous plan continued.
+    /// Nothing was feasible and a way on scored better than braking: the
+    /// previous plan continued, or an infeasible candidate's rollout.
     Committed,
+    /// Feasible plans existed but none kept a safe stop: braking to yield.
+    Yield,
     /// The rule-based planner's plan.
     Rule,
 }
@@ -113,6 +115,7 @@ impl ActiveOutput {
         match plan {
             None => Self::NoPlan,
             Some(p) if p.committed => Self::Committed,
+            Some(p) if p.yielding => Self::Yield,
             Some(p) if p.braking => Self::Braking,
             Some(_) if planner == PlannerKind::Autoware => Self::Rule,
             Some(p) if p.chosen().is_some_and(|c| c.guided) => Self::Guided,
@@ -128,6 +131,7 @@ impl ActiveOutput {
             Self::Unguided => "unguided",
             Self::Braking => "braking",
             Self::Committed => "committed",
+            Self::Yield => "yield",
             Self::Rule => "rule",
         }
     }
@@ -444,7 +448,7 @@ pub fn run_one(cfg: &VehicleConfig, opts: &RunOptions) -> Result<RunResult, Expe
                     _ => f64::NAN,
                 },
                 moving_for_s: f64::NAN,
-                escape: Escape::None,
+                escape: Escape::Unknown,
             });
         }
         ego_track.push(PoseSample {
@@ -479,8 +483,13 @@ pub fn run_one(cfg: &VehicleConfig, opts: &RunOptions) -> Result<RunResult, Expe
             break;
         }
     }
+    // The measured delay varies per cycle: take the run's largest.
+    let reaction_delay_s = match opts.compute_delay {
+        ComputeDelay::Measured => planner_ms.iter().copied().fold(0.0, f64::max) / 1e3,
+        d => d.of(0.0),
+    };
     let escape_params = EscapeParams {
-        reaction_s: 1.0 / cfg.planning.replan_hz + opts.compute_delay.of(0.0),
+        reaction_s: 1.0 / cfg.planning.replan_hz + reaction_delay_s,
         brake_decel_mps2: cfg.planning.mpc.max_decel_mps2,
         accel_mps2: cfg.planning.mpc.max_accel_mps2,
         max_speed_mps: cfg.planning.mpc.max_speed_mps,

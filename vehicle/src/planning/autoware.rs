@@ -208,6 +208,7 @@ impl Planner for AutowarePlanner {
             chosen: Some(0),
             braking: false,
             committed: false,
+            yielding: false,
             candidates: vec![Candidate {
                 slot: 0,
                 guided: false,

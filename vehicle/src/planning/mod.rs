@@ -119,8 +119,9 @@ pub struct DecisionParams {
     /// the next plan could take over that stays clear of the predicted
     /// paths, standstill included.
     pub safe_stop_check: bool,
-    /// When the next plan can take over at the earliest (replan period
-    /// plus compute delay), s.
+    /// When the next plan can take over at the earliest, s after this
+    /// plan's start (which is already one `plan_lead_ms` ahead of its
+    /// request): one replan period; at least `1 / replan_hz`.
     pub safe_stop_after_s: f64,
     /// Clearance beyond the bodies the safe stop keeps from each mean
     /// prediction, m.

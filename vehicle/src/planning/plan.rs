@@ -102,12 +102,16 @@ pub struct Plan {
     /// Index of the chosen candidate; `None` with `braking`.
     pub chosen: Option<usize>,
     /// A braking trajectory drives: nothing was feasible (with
-    /// `committed`, the previous plan continued instead), or no feasible
-    /// plan kept a safe stop while one could still start now.
+    /// `committed`, the previous plan continued instead), or, with
+    /// `yielding`, no feasible plan kept a safe stop while one could still
+    /// start now.
     pub braking: bool,
-    /// Nothing was feasible and every braking trajectory would meet an
-    /// obstacle's predicted path sooner than a way on (the previous plan
-    /// continued, or an infeasible candidate's rollout): that is driven.
+    /// The braking is a yield: feasible plans existed but none kept a safe
+    /// stop ([`super::mpc::Mpc::keeps_safe_stop`]).
+    pub yielding: bool,
+    /// Nothing was feasible and a way on (the previous plan continued, or
+    /// an infeasible candidate's rollout) scored better than every braking
+    /// trajectory against the predicted paths: that is driven.
     pub committed: bool,
     /// Every slot's result.
     pub candidates: Vec<Candidate>,
@@ -128,6 +132,7 @@ impl Plan {
         match self.chosen() {
             Some(c) => c.class_label.clone(),
             None if self.committed => "committed".into(),
+            None if self.yielding => "yield".into(),
             None if self.braking => "braking".into(),
             None => String::new(),
         }

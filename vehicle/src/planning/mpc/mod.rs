@@ -731,27 +731,27 @@ impl Mpc {
     /// (their constant-velocity paths are not assumed to yield).
     pub fn safest_braking(&self, pb: &MpcProblem) -> (Vec<State>, Vec<Input>) {
         let obs = self.select_obstacles(pb);
-        self.safest_braking_from(pb, &obs, &pb.x0, 0, 0.0).0
+        self.safest_braking_from(pb, &obs, &pb.x0, 0.0, 0.0).0
     }
 
-    /// [`Self::safest_braking`] from `x0`, reached `k0` steps into the
-    /// horizon (the predictions are read from step `k0` on), with the
-    /// obstacles grown by `margin_m`; returns its score too.
+    /// [`Self::safest_braking`] from `x0`, reached `steps0` (fractional)
+    /// steps into the horizon (the predictions are read from there on),
+    /// with the obstacles grown by `margin_m`; returns its score too.
     fn safest_braking_from(
         &self,
         pb: &MpcProblem,
         obs: &[&Prediction],
         x0: &State,
-        k0: usize,
+        steps0: f64,
         margin_m: f64,
     ) -> ((Vec<State>, Vec<Input>), BrakingScore) {
         let p = &self.params;
         let mut best = self.braking(x0);
-        let mut best_score = self.braking_score_from(pb, obs, &best.0, k0, margin_m);
+        let mut best_score = self.braking_score_from(pb, obs, &best.0, steps0, margin_m);
         for &f in &p.braking_decel_fractions {
             for rate in [0.0, p.braking_steering_rate_radps, -p.braking_steering_rate_radps] {
                 let t = self.braking_with(x0, p.brake_decel_mps2 * f, rate);
-                let score = self.braking_score_from(pb, obs, &t.0, k0, margin_m);
+                let score = self.braking_score_from(pb, obs, &t.0, steps0, margin_m);
                 if better(score, best_score) {
                     (best, best_score) = (t, score);
                 }
@@ -764,7 +764,7 @@ impl Mpc {
     /// obstacle's mean prediction, m (negative: overlap).
     pub fn mean_clearance(&self, pb: &MpcProblem, states: &[State]) -> f64 {
         let obs = self.select_obstacles(pb);
-        self.braking_score_from(pb, &obs, states, 0, 0.0).least_clearance_m
+        self.braking_score_from(pb, &obs, states, 0.0, 0.0).least_clearance_m
     }
 
     /// The safest braking trajectory from `pb.x0` if it keeps clear of
@@ -772,7 +772,7 @@ impl Mpc {
     /// included, and on the road: a stop that is safe to start now.
     pub fn safe_stop_now(&self, pb: &MpcProblem, margin_m: f64) -> Option<(Vec<State>, Vec<Input>)> {
         let obs = self.select_obstacles(pb);
-        let (t, score) = self.safest_braking_from(pb, &obs, &pb.x0, 0, margin_m);
+        let (t, score) = self.safest_braking_from(pb, &obs, &pb.x0, 0.0, margin_m);
         (score.on_road && score.contact.is_none()).then_some(t)
     }
 
@@ -783,8 +783,7 @@ impl Mpc {
     /// grown by `margin_m` to the horizon's end, standstill included. A plan
     /// without one commits the car to a pass it cannot abandon: if the next
     /// cycle finds no way on, it brakes into a walker's path. Between steps
-    /// the state is interpolated and the predictions read at the step
-    /// before (early by less than a step; the margin covers it).
+    /// the state and the predictions are interpolated.
     pub fn keeps_safe_stop(&self, pb: &MpcProblem, states: &[State], after_s: f64, margin_m: f64) -> bool {
         let Some(last) = states.len().checked_sub(1) else {
             return false;
@@ -799,7 +798,7 @@ impl Mpc {
             None => states[k0],
         };
         let obs = self.select_obstacles(pb);
-        let (_, score) = self.safest_braking_from(pb, &obs, &x, k0, margin_m);
+        let (_, score) = self.safest_braking_from(pb, &obs, &x, f, margin_m);
         score.on_road && score.contact.is_none()
     }
 
@@ -823,7 +822,7 @@ impl Mpc {
         let (bs, bu) = self.safest_braking(pb);
         let obs = self.select_obstacles(pb);
         let braking = self.braking_score(pb, &obs, &bs);
-        if braking.contact.is_none() {
+        if braking.on_road && braking.contact.is_none() {
             return (bs, bu, false);
         }
         let mut ways: Vec<(Vec<State>, Vec<Input>)> = Vec::new();
@@ -840,7 +839,7 @@ impl Mpc {
             let score = self.braking_score(pb, &obs, xs);
             // Only a way that beats braking: clear where braking meets a
             // walker, or meeting one slower or later.
-            if !better(score, braking) {
+            if !score.on_road || !better(score, braking) {
                 continue;
             }
             if best.is_none_or(|(b, _)| better(score, b)) {
@@ -900,17 +899,19 @@ impl Mpc {
     /// How a fallback trajectory fares against the obstacles' mean
     /// predictions ([`BrakingScore`]).
     fn braking_score(&self, pb: &MpcProblem, obs: &[&Prediction], xs: &[State]) -> BrakingScore {
-        self.braking_score_from(pb, obs, xs, 0, 0.0)
+        self.braking_score_from(pb, obs, xs, 0.0, 0.0)
     }
 
-    /// [`Self::braking_score`] of `xs` starting `k0` steps into the
-    /// horizon, obstacles grown by `margin_m`; steps count from `xs[0]`.
+    /// [`Self::braking_score`] of `xs` starting `steps0` (fractional)
+    /// steps into the horizon, obstacles grown by `margin_m`; steps count
+    /// from `xs[0]`. Past the horizon an obstacle stays where its
+    /// prediction ends. A NaN distance counts as contact.
     fn braking_score_from(
         &self,
         pb: &MpcProblem,
         obs: &[&Prediction],
         xs: &[State],
-        k0: usize,
+        steps0: f64,
         margin_m: f64,
     ) -> BrakingScore {
         let mut score = BrakingScore {
@@ -930,8 +931,9 @@ impl Mpc {
                 }
             }
             for o in obs {
-                let mu = o.mean[(k0 + k).min(o.mean.len() - 1)];
+                let mu = mean_at(o, steps0 + k as f64);
                 let d = self.body_distance(x, mu) - o.radius_m - margin_m;
+                let d = if d.is_nan() { f64::NEG_INFINITY } else { d };
                 score.least_clearance_m = score.least_clearance_m.min(d);
                 if d < 0.0 && score.contact.is_none() {
                     score.contact = Some(Contact {
@@ -942,6 +944,18 @@ impl Mpc {
             }
         }
         score
+    }
+}
+
+/// `o`'s mean prediction at (fractional) step `k`, linear between steps,
+/// held at the horizon's end.
+fn mean_at(o: &Prediction, k: f64) -> Vec2 {
+    let last = o.mean.len() - 1;
+    let k = k.clamp(0.0, last as f64);
+    let i = (k.floor() as usize).min(last);
+    match o.mean.get(i + 1) {
+        Some(next) => o.mean[i].plus(next.minus(o.mean[i]).scale(k - i as f64)),
+        None => o.mean[i],
     }
 }
 
