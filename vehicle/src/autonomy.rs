@@ -387,7 +387,6 @@ mod tests {
             chosen: None,
             braking: false,
             committed: false,
-            yielding: false,
             candidates: vec![],
             qp_times_s: vec![],
             guidance_paths: 0,

@@ -568,15 +568,7 @@ impl VehicleConfig {
                 "no planner at all: at least 1, or planning.decision.fallback = true".into()
             })
             .require("guided_planners", d.guided_planners <= 16, || "at most 16".into())
-            .above_within("consistency_discount", d.consistency_discount, 0.0, 1.0)
-            .within(
-                "safe_stop_after_s",
-                d.safe_stop_after_s,
-                1.0 / pl.replan_hz,
-                pl.horizon.dt_s * pl.horizon.steps as f64,
-            )
-            .non_negative("safe_stop_margin_m", d.safe_stop_margin_m)
-            .non_negative("safe_stop_pass_clearance_m", d.safe_stop_pass_clearance_m);
+            .above_within("consistency_discount", d.consistency_discount, 0.0, 1.0);
 
         let g = &pl.guidance;
         ck.section("planning.guidance")
@@ -790,18 +782,6 @@ mod tests {
             (
                 "planning.decision.consistency_discount=0",
                 "planning.decision.consistency_discount",
-            ),
-            (
-                "planning.decision.safe_stop_after_s=60",
-                "planning.decision.safe_stop_after_s",
-            ),
-            (
-                "planning.decision.safe_stop_margin_m=-0.1",
-                "planning.decision.safe_stop_margin_m",
-            ),
-            (
-                "planning.decision.safe_stop_pass_clearance_m=nan",
-                "planning.decision.safe_stop_pass_clearance_m",
             ),
             ("planning.guidance.samples=0", "planning.guidance.samples"),
             (

@@ -133,7 +133,6 @@ fn output_colour(o: ActiveOutput) -> RGBColor {
         ActiveOutput::Unguided => COLOURS[1],
         ActiveOutput::Braking => COLOURS[3],
         ActiveOutput::Committed => COLOURS[4],
-        ActiveOutput::Yield => RGBColor(140, 86, 75),
         ActiveOutput::Rule => COLOURS[2],
     }
 }
@@ -167,7 +166,7 @@ pub fn plot_collision(out: &Path, edges: &[Vec<Vec2>], r: &RunResult) -> PlotRes
     let egos: Vec<Vec2> = r.trace.iter().map(|s| s.ego).collect();
     let mut map = map_chart(
         &left,
-        "ego rear axle: blue guided, orange unguided, brown yield, red braking, purple committed, green rule; pedestrians grey",
+        "ego rear axle: blue guided, orange unguided, red braking, purple committed, green rule; pedestrians grey",
         edges,
         &egos,
     )?;

@@ -100,11 +100,10 @@ pub enum ActiveOutput {
     Unguided,
     /// Nothing was feasible: the braking trajectory.
     Braking,
-    /// Nothing was feasible and a way on scored better than braking: the
+    /// Nothing was feasible and braking would meet a walker's path: the
     /// previous plan continued, or an infeasible candidate's rollout.
     Committed,
-    /// Feasible plans existed but none kept a safe stop: braking to yield.
-    Yield,
+
     /// The rule-based planner's plan.
     Rule,
 }
@@ -115,7 +114,6 @@ impl ActiveOutput {
         match plan {
             None => Self::NoPlan,
             Some(p) if p.committed => Self::Committed,
-            Some(p) if p.yielding => Self::Yield,
             Some(p) if p.braking => Self::Braking,
             Some(_) if planner == PlannerKind::Autoware => Self::Rule,
             Some(p) if p.chosen().is_some_and(|c| c.guided) => Self::Guided,
@@ -131,7 +129,6 @@ impl ActiveOutput {
             Self::Unguided => "unguided",
             Self::Braking => "braking",
             Self::Committed => "committed",
-            Self::Yield => "yield",
             Self::Rule => "rule",
         }
     }
@@ -393,11 +390,7 @@ pub fn run_one(cfg: &VehicleConfig, opts: &RunOptions) -> Result<RunResult, Expe
                         if c.guided { "g" } else { "f" },
                         c.slot,
                         c.class_label,
-                        match (c.feasible, c.safe_stop) {
-                            (false, _) => "infeasible",
-                            (true, Some(false)) => "no-safe-stop",
-                            (true, _) => "ok",
-                        },
+                        if c.feasible { "ok" } else { "infeasible" },
                         c.cost
                     ))
                     .collect::<Vec<_>>()

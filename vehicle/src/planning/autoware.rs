@@ -208,7 +208,6 @@ impl Planner for AutowarePlanner {
             chosen: Some(0),
             braking: false,
             committed: false,
-            yielding: false,
             candidates: vec![Candidate {
                 slot: 0,
                 guided: false,
@@ -224,7 +223,6 @@ impl Planner for AutowarePlanner {
                 feasible: true,
                 max_slack_m: 0.0,
                 failure: None,
-                safe_stop: None,
                 trajectory,
             }],
             qp_times_s: Vec::new(),

@@ -115,18 +115,4 @@ pub struct DecisionParams {
     pub fallback: bool,
     /// Cost factor for the class chosen last cycle.
     pub consistency_discount: f64,
-    /// Prefer plans that keep a safe stop: a braking trajectory from where
-    /// the next plan could take over that stays clear of the predicted
-    /// paths, standstill included.
-    pub safe_stop_check: bool,
-    /// When the next plan can take over at the earliest, s after this
-    /// plan's start (which is already one `plan_lead_ms` ahead of its
-    /// request): one replan period; at least `1 / replan_hz`.
-    pub safe_stop_after_s: f64,
-    /// Clearance beyond the bodies the safe stop keeps from each mean
-    /// prediction, m.
-    pub safe_stop_margin_m: f64,
-    /// A plan whose body clears every mean prediction by this much needs no
-    /// safe stop, m: only tight passes must keep a way out.
-    pub safe_stop_pass_clearance_m: f64,
 }

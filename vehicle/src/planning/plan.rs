@@ -87,9 +87,6 @@ pub struct Candidate {
     pub max_slack_m: f64,
     /// Why it failed, if it did.
     pub failure: Option<String>,
-    /// Whether it keeps a safe stop one cycle ahead or passes wide enough
-    /// to need none (`None`: not checked).
-    pub safe_stop: Option<bool>,
     /// The trajectory.
     pub trajectory: Trajectory,
 }
@@ -101,17 +98,12 @@ pub struct Plan {
     pub trajectory: Trajectory,
     /// Index of the chosen candidate; `None` with `braking`.
     pub chosen: Option<usize>,
-    /// A braking trajectory drives: nothing was feasible (with
-    /// `committed`, the previous plan continued instead), or, with
-    /// `yielding`, no feasible plan kept a safe stop while one could still
-    /// start now.
+    /// Nothing was feasible: the braking trajectory (or, with `committed`,
+    /// the previous plan continued).
     pub braking: bool,
-    /// The braking is a yield: feasible plans existed but none kept a safe
-    /// stop ([`super::mpc::Mpc::keeps_safe_stop`]).
-    pub yielding: bool,
-    /// Nothing was feasible and a way on (the previous plan continued, or
-    /// an infeasible candidate's rollout) scored better than every braking
-    /// trajectory against the predicted paths: that is driven.
+    /// Nothing was feasible and every braking trajectory would meet an
+    /// obstacle's predicted path sooner than a way on (the previous plan
+    /// continued, or an infeasible candidate's rollout): that is driven.
     pub committed: bool,
     /// Every slot's result.
     pub candidates: Vec<Candidate>,
@@ -132,7 +124,6 @@ impl Plan {
         match self.chosen() {
             Some(c) => c.class_label.clone(),
             None if self.committed => "committed".into(),
-            None if self.yielding => "yield".into(),
             None if self.braking => "braking".into(),
             None => String::new(),
         }

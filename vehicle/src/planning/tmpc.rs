@@ -5,7 +5,7 @@
 //! LMPCC (no guidance, only the non-guided planner), so the baselines share
 //! the objective, constraints and solver exactly.
 use super::guidance::{classify, GuidanceInput, GuidanceParams, GuidancePlanner, HomotopyClass};
-use super::mpc::model::{ix, Input, State};
+use super::mpc::model::ix;
 use super::mpc::{EgoGeometry, Mpc, MpcParams, MpcProblem, MpcSolution};
 use super::plan::{Candidate, Plan, Planner, PlanningInput, Trajectory};
 use super::{DecisionParams, Horizon};
@@ -73,30 +73,6 @@ impl TmpcPlanner {
             last_trajectory: None,
             workers: workers.max(1),
         }
-    }
-
-    /// Marks each feasible candidate with whether it keeps a safe stop
-    /// ([`Mpc::keeps_safe_stop`]) `safe_stop_after_s` ahead, or needs none:
-    /// it clears every mean prediction by `safe_stop_pass_clearance_m`.
-    fn check_safe_stops(&self, input: &PlanningInput, candidates: &mut [Candidate]) {
-        let Some(m) = self.slots.first().map(|s| &s.mpc).or(self.fallback.as_ref()) else {
-            return;
-        };
-        let d = &self.decision;
-        let pb = problem(input, None, false);
-        for c in candidates.iter_mut().filter(|c| c.feasible) {
-            let states = &c.trajectory.states;
-            c.safe_stop = Some(
-                m.mean_clearance(&pb, states) >= d.safe_stop_pass_clearance_m
-                    || m.keeps_safe_stop(&pb, states, d.safe_stop_after_s, d.safe_stop_margin_m),
-            );
-        }
-    }
-
-    /// [`Mpc::safe_stop_now`] with the decision's margin.
-    fn stop_now(&self, input: &PlanningInput) -> Option<(Vec<State>, Vec<Input>)> {
-        let m = self.slots.first().map(|s| &s.mpc).or(self.fallback.as_ref())?;
-        m.safe_stop_now(&problem(input, None, false), self.decision.safe_stop_margin_m)
     }
 
     fn ego_radius(&self) -> f64 {
@@ -290,7 +266,6 @@ impl Planner for TmpcPlanner {
                 feasible: sol.feasible,
                 max_slack_m: sol.max_slack_m,
                 failure: sol.failure.clone(),
-                safe_stop: None,
                 trajectory: Trajectory {
                     t0_s: input.t_s,
                     dt_s: self.horizon.dt_s,
@@ -299,11 +274,7 @@ impl Planner for TmpcPlanner {
                 },
             });
         }
-        if self.decision.safe_stop_check {
-            self.check_safe_stops(input, &mut candidates);
-        }
-        // Decision: among the feasible, those keeping a safe stop first,
-        // then the lowest cost, last class discounted.
+        // Decision: lowest cost among the feasible, last class discounted.
         let chosen = candidates
             .iter()
             .enumerate()
@@ -314,35 +285,11 @@ impl Planner for TmpcPlanner {
                 } else {
                     1.0
                 };
-                (i, c.safe_stop == Some(false), c.cost * k)
+                (i, c.cost * k)
             })
-            .min_by(|a, b| a.1.cmp(&b.1).then(a.2.total_cmp(&b.2)).then(a.0.cmp(&b.0)))
-            .map(|(i, _, _)| i);
+            .min_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)))
+            .map(|(i, _)| i);
         let guidance_paths = trajs.len();
-        // Every feasible plan commits the car to a pass it could not abandon
-        // one cycle from now, but a stop started now is still clear: stop.
-        if chosen.is_some_and(|i| candidates[i].safe_stop == Some(false)) {
-            if let Some((states, inputs)) = self.stop_now(input) {
-                self.last_class = None;
-                let plan = Plan {
-                    trajectory: Trajectory {
-                        t0_s: input.t_s,
-                        dt_s: self.horizon.dt_s,
-                        states,
-                        inputs,
-                    },
-                    chosen: None,
-                    braking: true,
-                    committed: false,
-                    yielding: true,
-                    candidates,
-                    qp_times_s: qp_times,
-                    guidance_paths,
-                };
-                self.last_trajectory = Some(plan.trajectory.clone());
-                return plan;
-            }
-        }
         let plan = match chosen {
             Some(i) => {
                 self.last_class = candidates[i].class_id;
@@ -351,7 +298,6 @@ impl Planner for TmpcPlanner {
                     chosen: Some(i),
                     braking: false,
                     committed: false,
-                    yielding: false,
                     candidates,
                     qp_times_s: qp_times,
                     guidance_paths,
@@ -382,7 +328,6 @@ impl Planner for TmpcPlanner {
                     chosen: None,
                     braking: true,
                     committed,
-                    yielding: false,
                     candidates,
                     qp_times_s: qp_times,
                     guidance_paths,

@@ -175,8 +175,6 @@ pub struct Mpc {
     disc_offsets: Vec<f64>,
     disc_radius_m: f64,
     centre_offset_m: f64,
-    /// Half length and half width of the body rectangle, m.
-    half_body_m: (f64, f64),
     kappa: f64,
     last: Option<MpcSolution>,
 }
@@ -245,7 +243,6 @@ impl Mpc {
             disc_offsets,
             disc_radius_m,
             centre_offset_m: ego.centre_offset_m(),
-            half_body_m: (0.5 * ego.length_m, 0.5 * ego.width_m),
             kappa: chance::probit(1.0 - params.risk),
             last: None,
         }
@@ -722,90 +719,32 @@ impl Mpc {
 
     /// Of the braking trajectories (`brake_decel_mps2` times each of
     /// `braking_decel_fractions`, the wheel held or turned either way at
-    /// `braking_steering_rate_radps`), the safest by [`better`]: on the
-    /// road, then clear of the obstacles' mean predictions, then meeting
-    /// one at the lowest speed, then latest, then by the widest clearance.
-    /// Every
+    /// `braking_steering_rate_radps`), the one that stays clear of the
+    /// obstacles' mean predictions longest, then by the widest clearance;
+    /// a trajectory leaving the road loses to one that stays on it. Every
     /// one ends at standstill: when nothing is feasible the vehicle still
     /// stops, but not where a walking pedestrian's path is about to be
     /// (their constant-velocity paths are not assumed to yield).
     pub fn safest_braking(&self, pb: &MpcProblem) -> (Vec<State>, Vec<Input>) {
         let obs = self.select_obstacles(pb);
-        self.safest_braking_from(pb, &obs, &pb.x0, 0.0, 0.0).0
-    }
-
-    /// [`Self::safest_braking`] from `x0`, reached `steps0` (fractional)
-    /// steps into the horizon (the predictions are read from there on),
-    /// with the obstacles grown by `margin_m`; returns its score too.
-    fn safest_braking_from(
-        &self,
-        pb: &MpcProblem,
-        obs: &[&Prediction],
-        x0: &State,
-        steps0: f64,
-        margin_m: f64,
-    ) -> ((Vec<State>, Vec<Input>), BrakingScore) {
         let p = &self.params;
-        let mut best = self.braking(x0);
-        let mut best_score = self.braking_score_from(pb, obs, &best.0, steps0, margin_m);
+        let mut best = self.braking(&pb.x0);
+        let mut best_score = self.braking_score(pb, &obs, &best.0);
         for &f in &p.braking_decel_fractions {
             for rate in [0.0, p.braking_steering_rate_radps, -p.braking_steering_rate_radps] {
-                let t = self.braking_with(x0, p.brake_decel_mps2 * f, rate);
-                let score = self.braking_score_from(pb, obs, &t.0, steps0, margin_m);
+                let t = self.braking_with(&pb.x0, p.brake_decel_mps2 * f, rate);
+                let score = self.braking_score(pb, &obs, &t.0);
                 if better(score, best_score) {
                     (best, best_score) = (t, score);
                 }
             }
         }
-        (best, best_score)
-    }
-
-    /// Least clearance of the body along `states` (from `pb.x0`) to any
-    /// obstacle's mean prediction, m (negative: overlap).
-    pub fn mean_clearance(&self, pb: &MpcProblem, states: &[State]) -> f64 {
-        let obs = self.select_obstacles(pb);
-        self.braking_score_from(pb, &obs, states, 0.0, 0.0).least_clearance_m
-    }
-
-    /// The safest braking trajectory from `pb.x0` if it keeps clear of
-    /// every obstacle's mean prediction grown by `margin_m`, standstill
-    /// included, and on the road: a stop that is safe to start now.
-    pub fn safe_stop_now(&self, pb: &MpcProblem, margin_m: f64) -> Option<(Vec<State>, Vec<Input>)> {
-        let obs = self.select_obstacles(pb);
-        let (t, score) = self.safest_braking_from(pb, &obs, &pb.x0, 0.0, margin_m);
-        (score.on_road && score.contact.is_none()).then_some(t)
-    }
-
-    /// Whether `states` (a plan from `pb.x0`, one per horizon step) keeps
-    /// a safe stop: from its state `after_s` ahead, where the next plan
-    /// could take over at the earliest, one of the braking trajectories
-    /// stays on the road and clear of every obstacle's mean prediction
-    /// grown by `margin_m` to the horizon's end, standstill included. A plan
-    /// without one commits the car to a pass it cannot abandon: if the next
-    /// cycle finds no way on, it brakes into a walker's path. Between steps
-    /// the state and the predictions are interpolated.
-    pub fn keeps_safe_stop(&self, pb: &MpcProblem, states: &[State], after_s: f64, margin_m: f64) -> bool {
-        let Some(last) = states.len().checked_sub(1) else {
-            return false;
-        };
-        let f = (after_s / self.horizon.dt_s).clamp(0.0, last as f64);
-        let k0 = (f.floor() as usize).min(last);
-        let x: State = match states.get(k0 + 1) {
-            Some(next) => {
-                let w = f - k0 as f64;
-                std::array::from_fn(|j| states[k0][j] + w * (next[j] - states[k0][j]))
-            }
-            None => states[k0],
-        };
-        let obs = self.select_obstacles(pb);
-        let (_, score) = self.safest_braking_from(pb, &obs, &x, f, margin_m);
-        score.on_road && score.contact.is_none()
+        best
     }
 
     /// When nothing is feasible at `t_s`: the safest braking trajectory,
-    /// unless it meets an obstacle's mean prediction and a way on scores
-    /// better ([`better`]: meets none, or meets one slower or later): the
-    /// previous plan continued from the
+    /// unless it meets an obstacle's mean prediction and a way on stays
+    /// clear longer (or meets none): the previous plan continued from the
     /// present state (its inputs from now on, braking once they run out),
     /// or one of this cycle's `infeasible` candidate trajectories (rollouts
     /// of their inputs: dynamically feasible, only short of the chance
@@ -822,7 +761,7 @@ impl Mpc {
         let (bs, bu) = self.safest_braking(pb);
         let obs = self.select_obstacles(pb);
         let braking = self.braking_score(pb, &obs, &bs);
-        if braking.on_road && braking.contact.is_none() {
+        if braking.1 == bs.len() {
             return (bs, bu, false);
         }
         let mut ways: Vec<(Vec<State>, Vec<Input>)> = Vec::new();
@@ -837,9 +776,8 @@ impl Mpc {
         let mut best: Option<(BrakingScore, usize)> = None;
         for (i, (xs, _)) in ways.iter().enumerate() {
             let score = self.braking_score(pb, &obs, xs);
-            // Only a way that beats braking: clear where braking meets a
-            // walker, or meeting one slower or later.
-            if !score.on_road || !better(score, braking) {
+            // Only on the road, and only when it meets a walker later than braking does.
+            if !score.0 || score.1 <= braking.1 {
                 continue;
             }
             if best.is_none_or(|(b, _)| better(score, b)) {
@@ -882,43 +820,12 @@ impl Mpc {
         (self.model.rollout(&pb.x0, &us, dt), us)
     }
 
-    /// Distance from the body rectangle at state `x` to the point `q`, m
-    /// (0 inside). The fallback checks use the body itself: the discs
-    /// over-cover it (by 0.4 m at the front with three), which the QP needs
-    /// for smooth constraints but which would rule out stops that are clear.
-    fn body_distance(&self, x: &State, q: Vec2) -> f64 {
-        let (h, n) = heading_vec(x[ix::PSI]);
-        let centre = Vec2::new(x[0], x[1]).plus(h.scale(self.centre_offset_m));
-        let d = q.minus(centre);
-        let (hl, hw) = self.half_body_m;
-        let dx = (h.dot(d).abs() - hl).max(0.0);
-        let dy = (n.dot(d).abs() - hw).max(0.0);
-        dx.hypot(dy)
-    }
-
-    /// How a fallback trajectory fares against the obstacles' mean
-    /// predictions ([`BrakingScore`]).
-    fn braking_score(&self, pb: &MpcProblem, obs: &[&Prediction], xs: &[State]) -> BrakingScore {
-        self.braking_score_from(pb, obs, xs, 0.0, 0.0)
-    }
-
-    /// [`Self::braking_score`] of `xs` starting `steps0` (fractional)
-    /// steps into the horizon, obstacles grown by `margin_m`; steps count
-    /// from `xs[0]`. Past the horizon an obstacle stays where its
-    /// prediction ends. A NaN distance counts as contact.
-    fn braking_score_from(
-        &self,
-        pb: &MpcProblem,
-        obs: &[&Prediction],
-        xs: &[State],
-        steps0: f64,
-        margin_m: f64,
-    ) -> BrakingScore {
-        let mut score = BrakingScore {
-            on_road: true,
-            contact: None,
-            least_clearance_m: f64::INFINITY,
-        };
+    /// (stays on the road, steps before the first contact with a mean
+    /// prediction, least clearance in m) of a trajectory.
+    fn braking_score(&self, pb: &MpcProblem, obs: &[&Prediction], xs: &[State]) -> (bool, usize, f64) {
+        let mut on_road = true;
+        let mut first_contact = xs.len();
+        let mut least = f64::INFINITY;
         for (k, x) in xs.iter().enumerate().skip(1) {
             let (right, left) = pb.reference.bounds_at(x[ix::S]);
             let r = pb.reference.path.point_at(x[ix::S]);
@@ -927,73 +834,30 @@ impl Mpc {
                 let c = self.disc(x, off).0;
                 let lat = nrm.dot(c.minus(r));
                 if lat + self.disc_radius_m > left || lat - self.disc_radius_m < right {
-                    score.on_road = false;
+                    on_road = false;
                 }
-            }
-            for o in obs {
-                let mu = mean_at(o, steps0 + k as f64);
-                let d = self.body_distance(x, mu) - o.radius_m - margin_m;
-                let d = if d.is_nan() { f64::NEG_INFINITY } else { d };
-                score.least_clearance_m = score.least_clearance_m.min(d);
-                if d < 0.0 && score.contact.is_none() {
-                    score.contact = Some(Contact {
-                        step: k,
-                        speed_mps: x[ix::V].max(0.0),
-                    });
+                for o in obs {
+                    let mu = o.mean[k.min(o.mean.len() - 1)];
+                    let d = c.dist(mu) - o.radius_m - self.disc_radius_m;
+                    least = least.min(d);
+                    if d < 0.0 {
+                        first_contact = first_contact.min(k);
+                    }
                 }
             }
         }
-        score
+        (on_road, first_contact, least)
     }
 }
 
-/// `o`'s mean prediction at (fractional) step `k`, linear between steps,
-/// held at the horizon's end.
-fn mean_at(o: &Prediction, k: f64) -> Vec2 {
-    let last = o.mean.len() - 1;
-    let k = k.clamp(0.0, last as f64);
-    let i = (k.floor() as usize).min(last);
-    match o.mean.get(i + 1) {
-        Some(next) => o.mean[i].plus(next.minus(o.mean[i]).scale(k - i as f64)),
-        None => o.mean[i],
-    }
-}
+/// (stays on the road, steps before the first contact, least clearance in m).
+type BrakingScore = (bool, usize, f64);
 
-/// The first step at which a fallback trajectory meets a mean prediction.
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct Contact {
-    /// Steps from the trajectory's start.
-    step: usize,
-    /// Ego speed there, m/s.
-    speed_mps: f64,
-}
-
-/// How a fallback trajectory fares against the obstacles' mean predictions.
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct BrakingScore {
-    /// Every disc stays inside the road corridor.
-    on_road: bool,
-    /// The first contact, if any.
-    contact: Option<Contact>,
-    /// Least clearance to any mean prediction, m (negative: overlap).
-    least_clearance_m: f64,
-}
-
-/// Whether fallback score `a` beats `b`: on the road first; then no
-/// contact; between two contacts the slower one (0.1 m/s steps: standing
-/// still when a walker arrives beats meeting them at speed, whatever
-/// comes first), then the later one; then the wider clearance (1 cm
-/// steps, so noise keeps the order).
-fn better(a: BrakingScore, b: BrakingScore) -> bool {
-    let q = |x: f64, step: f64| (x / step).floor() as i64;
-    let key = |s: BrakingScore| {
-        let contact = match s.contact {
-            None => (1, 0, 0),
-            Some(c) => (0, -q(c.speed_mps, 0.1), c.step as i64),
-        };
-        (s.on_road, contact, q(s.least_clearance_m, 0.01))
-    };
-    key(a) > key(b)
+/// Whether braking score `a` beats `b`: on the road first, then later
+/// contact, then wider clearance (1 cm steps, so noise keeps the order).
+fn better(a: (bool, usize, f64), b: (bool, usize, f64)) -> bool {
+    let q = |x: f64| (x * 100.0).floor();
+    (a.0, a.1, q(a.2)) > (b.0, b.1, q(b.2))
 }
 
 /// `a` shifted by whole turns to lie within π of `near`.
