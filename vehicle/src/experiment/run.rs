@@ -103,7 +103,6 @@ pub enum ActiveOutput {
     /// Nothing was feasible and braking would meet a walker's path: the
     /// previous plan continued, or an infeasible candidate's rollout.
     Committed,
-
     /// The rule-based planner's plan.
     Rule,
 }
@@ -164,8 +163,9 @@ pub struct CollisionRecord {
     /// off the kerb or walked on after a pause), s.
     pub moving_for_s: f64,
     /// The first manoeuvre along the lane that, from the object's set-off
-    /// on, would have kept the ego clear of its true path
-    /// ([`escape`](crate::experiment::escape)); `None`: unavoidable.
+    /// on, would have kept the ego clear of every object's true path
+    /// ([`escape`](crate::experiment::escape)); `None`: unavoidable,
+    /// `Unknown`: not classified.
     pub escape: Escape,
 }
 
