@@ -210,6 +210,7 @@ impl VehicleConfig {
             obstacle_strength_m2ps2, obstacle_range_m, vehicle_strength_m2ps2, vehicle_range_m,
             contact_stiffness_per_s2, radius_m, height_m, goal_tolerance_m));
         ck.non_negative("noise_mps2", p.noise_mps2)
+            .non_negative("gap_acceptance_s", p.gap_acceptance_s)
             .above_within("field_of_view_half_deg", p.field_of_view_half_deg, 0.0, 180.0)
             .within("out_of_view_weight", p.out_of_view_weight, 0.0, 1.0)
             .within("max_speed_factor", p.max_speed_factor, 1.0, 10.0);

@@ -38,6 +38,9 @@ pub struct Scenario {
     /// Whether pedestrians react to the vehicle (overrides the default of
     /// `[sim.pedestrians]`; default there: off, they do not yield).
     pub pedestrians_react_to_vehicle: Option<bool>,
+    /// Gap acceptance of pedestrians about to set off, seconds (overrides
+    /// `[sim.pedestrians] gap_acceptance_s`; default there: 0, off).
+    pub pedestrians_gap_acceptance_s: Option<f64>,
     /// Static obstacles.
     #[serde(default)]
     pub obstacles: Vec<ObstacleSpec>,
@@ -250,6 +253,9 @@ impl Scenario {
         }
         if !(self.reference_speed_mps > 0.0 && self.reference_speed_mps.is_finite()) {
             return Err(field("reference_speed_mps".into(), "must be positive"));
+        }
+        if self.pedestrians_gap_acceptance_s.is_some_and(|g| !(g >= 0.0 && g.is_finite())) {
+            return Err(field("pedestrians_gap_acceptance_s".into(), "must be 0 (off) or positive"));
         }
         for (i, g) in self.pedestrians.iter().enumerate() {
             range(format!("pedestrians[{i}].speed_mps"), g.speed_mps, 0.1)?;

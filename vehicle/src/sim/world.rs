@@ -275,6 +275,9 @@ impl SimWorld {
         if let Some(r) = scenario.pedestrians_react_to_vehicle {
             ped_params.react_to_vehicle = r;
         }
+        if let Some(g) = scenario.pedestrians_gap_acceptance_s {
+            ped_params.gap_acceptance_s = g;
+        }
         let params = SimParams {
             pedestrians: ped_params,
             ..params
@@ -435,9 +438,17 @@ impl SimWorld {
         let ego0 = self.ego.state().pose;
         self.ego.step(dt_s, cmd);
         let (ego_pose, ego_fp) = self.ego_footprint();
-        let vehicle = pedestrian::Repeller {
-            pose: ego_pose,
-            footprint: ego_fp,
+        let e = self.ego.state();
+        let (c, sn) = (e.pose.yaw.cos(), e.pose.yaw.sin());
+        let vehicle = pedestrian::Vehicle {
+            body: pedestrian::Repeller {
+                pose: ego_pose,
+                footprint: ego_fp,
+            },
+            velocity: Vec2::new(
+                e.speed_mps * c - e.lateral_speed_mps * sn,
+                e.speed_mps * sn + e.lateral_speed_mps * c,
+            ),
         };
         pedestrian::step(
             &mut self.pedestrians,

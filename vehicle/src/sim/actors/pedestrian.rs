@@ -18,6 +18,16 @@
 //! do not yield, the worst case for the planner. When on, the vehicle's
 //! footprint repels like an obstacle with its own strength and range.
 //!
+//! Gap acceptance is optional too and off by default (`gap_acceptance_s` 0):
+//! a pedestrian then steps off the kerb (or walks on after a pause) the
+//! moment its time comes, even into the side of a passing car. When on, it
+//! looks first: it sets off only if walking straight on at its desired speed
+//! would keep it clear of the vehicle, assumed to hold its velocity, for the
+//! next `gap_acceptance_s` seconds, and otherwise keeps standing and looks
+//! again next step. Real pedestrians cross on gaps this way (the Highway
+//! Capacity Manual's critical gap: crossing time plus a start-up time).
+//! Once walking, a pedestrian is committed and does not look again.
+//!
 //! All pedestrians are updated synchronously from the state at the start of
 //! the step, in id order, so a run is deterministic for a given seed.
 use crate::sim::collision::Footprint;
@@ -55,6 +65,10 @@ pub struct SocialForceParams {
     pub vehicle_strength_m2ps2: f64,
     /// Vehicle potential range, metres (when reacting).
     pub vehicle_range_m: f64,
+    /// Time ahead a pedestrian about to set off checks that its straight walk
+    /// stays clear of the vehicle, seconds; 0 turns the check off (default:
+    /// they step off whatever the car does).
+    pub gap_acceptance_s: f64,
     /// Body contact stiffness per unit mass, 1/s² (pushes overlapping bodies apart).
     pub contact_stiffness_per_s2: f64,
     /// Footprint radius, metres.
@@ -156,12 +170,45 @@ pub struct Repeller {
     pub footprint: Footprint,
 }
 
-/// Advances all pedestrians by `dt_s` at time `t_s`. `vehicle` is the ego
-/// footprint, used only when `react_to_vehicle` is on.
+/// The ego vehicle as pedestrians see it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Vehicle {
+    /// Body footprint and its pose.
+    pub body: Repeller,
+    /// Velocity of the body, m/s.
+    pub velocity: Vec2,
+}
+
+/// Clearance a pedestrian keeps from the vehicle when judging a gap, metres.
+const GAP_CLEARANCE_M: f64 = 0.5;
+
+/// Whether `ped`, walking straight towards `target` at its desired speed,
+/// stays clear of `vehicle` (holding its velocity) for `horizon_s` seconds.
+fn gap_is_open(ped: &Pedestrian, target: Vec2, vehicle: &Vehicle, p: &SocialForceParams, horizon_s: f64) -> bool {
+    let to = target.minus(ped.position);
+    let walk = to.scale(ped.desired_speed_mps / to.norm().max(1e-9));
+    let dt = 0.1;
+    let steps = (horizon_s / dt).ceil() as usize;
+    (0..=steps).all(|k| {
+        let t = (k as f64 * dt).min(horizon_s);
+        // Never beyond the target: it stops there.
+        let along = (ped.desired_speed_mps * t).min(to.norm());
+        let at = ped.position.plus(walk.scale(along / ped.desired_speed_mps.max(1e-9)));
+        let pose = Pose2 {
+            p: vehicle.body.pose.p.plus(vehicle.velocity.scale(t)),
+            yaw: vehicle.body.pose.yaw,
+        };
+        let (d, _) = vehicle.body.footprint.distance_and_direction(pose, at);
+        d > p.radius_m + GAP_CLEARANCE_M
+    })
+}
+
+/// Advances all pedestrians by `dt_s` at time `t_s`. `vehicle` is the ego,
+/// used only when `react_to_vehicle` or gap acceptance is on.
 pub fn step(
     peds: &mut [Pedestrian],
     obstacles: &[Repeller],
-    vehicle: Option<Repeller>,
+    vehicle: Option<Vehicle>,
     p: &SocialForceParams,
     t_s: f64,
     dt_s: f64,
@@ -172,9 +219,17 @@ pub fn step(
         // Noise is drawn for everyone every step so one pedestrian's phase
         // does not shift the random stream of the others.
         let noise = Vec2::new(StandardNormal.sample(rng), StandardNormal.sample(rng)).scale(p.noise_mps2);
+        let looks_clear = |ped: &Pedestrian, target: Vec2| match vehicle {
+            Some(v) if p.gap_acceptance_s > 0.0 => gap_is_open(ped, target, &v, p, p.gap_acceptance_s),
+            _ => true,
+        };
         match ped.phase {
-            Phase::Waiting if t_s >= ped.start_time_s => ped.phase = Phase::Walking,
-            Phase::Paused if ped.pause.and_then(|q| q.until_s).is_some_and(|u| t_s >= u) => {
+            Phase::Waiting if t_s >= ped.start_time_s && looks_clear(ped, ped.pause.map_or(ped.goal, |q| q.at)) => {
+                ped.phase = Phase::Walking
+            }
+            Phase::Paused
+                if ped.pause.and_then(|q| q.until_s).is_some_and(|u| t_s >= u) && looks_clear(ped, ped.goal) =>
+            {
                 ped.phase = Phase::Walking;
                 ped.pause = None;
             }
@@ -251,7 +306,7 @@ pub fn step(
             repel(o, p.obstacle_strength_m2ps2, p.obstacle_range_m);
         }
         if let (true, Some(v)) = (p.react_to_vehicle, vehicle) {
-            repel(&v, p.vehicle_strength_m2ps2, p.vehicle_range_m);
+            repel(&v.body, p.vehicle_strength_m2ps2, p.vehicle_range_m);
         }
         f = f.plus(noise);
         let mut vel = ped.velocity.plus(f.scale(dt_s));
@@ -284,6 +339,7 @@ mod tests {
             react_to_vehicle: false,
             vehicle_strength_m2ps2: 20.0,
             vehicle_range_m: 0.5,
+            gap_acceptance_s: 0.0,
             contact_stiffness_per_s2: 1500.0,
             radius_m: 0.3,
             height_m: 1.75,
@@ -383,6 +439,54 @@ mod tests {
             step(&mut peds, &[], None, &params(), k as f64 * 0.01, 0.01, &mut rng);
         }
         assert!(peds[0].position.x > 0.3);
+    }
+
+    /// A car 4.5 m long driving along y = 0 at `speed` with its centre at `x`.
+    fn car(x: f64, speed: f64) -> Vehicle {
+        Vehicle {
+            body: Repeller {
+                pose: Pose2 {
+                    p: Vec2::new(x, 0.0),
+                    yaw: 0.0,
+                },
+                footprint: Footprint::Box {
+                    half_length_m: 2.25,
+                    half_width_m: 0.9,
+                },
+            },
+            velocity: Vec2::new(speed, 0.0),
+        }
+    }
+
+    /// Steps a kerb-side walker (crossing y = -2.5 → 5 at x = 0, due at t = 0)
+    /// for one second beside `vehicle`; true if it stepped off.
+    fn steps_off(gap_s: f64, vehicle: Vehicle) -> bool {
+        let p = SocialForceParams {
+            gap_acceptance_s: gap_s,
+            noise_mps2: 0.0,
+            ..params()
+        };
+        let mut peds = vec![ped(0, Vec2::new(0.0, -2.5), Vec2::new(0.0, 5.0), 1.5)];
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        for k in 0..100 {
+            step(&mut peds, &[], Some(vehicle), &p, k as f64 * 0.01, 0.01, &mut rng);
+        }
+        peds[0].position.y > -2.4
+    }
+
+    #[test]
+    fn with_gap_acceptance_a_walker_waits_for_the_car_beside_it_and_not_for_one_far_away() {
+        // Off: it steps into the side of the passing car (the worst case).
+        assert!(steps_off(0.0, car(0.0, 2.0)));
+        // On: beside it, or about to arrive, it waits; the car keeps moving
+        // in this test, so one second later it is still waiting.
+        assert!(!steps_off(3.0, car(0.0, 2.0)), "car alongside");
+        assert!(!steps_off(3.0, car(-6.0, 2.0)), "car arriving within the gap");
+        assert!(!steps_off(3.0, car(0.0, 0.0)), "stopped across its path");
+        // Far away, already past, or stopped short of its path: it goes.
+        assert!(steps_off(3.0, car(-30.0, 2.0)), "car far away");
+        assert!(steps_off(3.0, car(6.0, 2.0)), "car gone by");
+        assert!(steps_off(3.0, car(-5.0, 0.0)), "car stopped short of its path");
     }
 
     #[test]
