@@ -6,6 +6,13 @@
 use serde::de::DeserializeOwned;
 use std::path::{Path, PathBuf};
 
+/// Placeholder of a field that a configuration file defines once in another
+/// section and its loader copies in (the serde default of skipped fields).
+/// NaN, so a copy that was forgotten fails validation.
+pub fn set_at_load() -> f64 {
+    f64::NAN
+}
+
 /// A configuration that could not be loaded.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {

@@ -11,17 +11,33 @@
 //! - [`stats`]: latency summaries.
 //! - [`plot`]: the font set-up of every plot.
 //! - [`media`]: the latency pixel code, the WebRTC codec set and GStreamer pipelines.
+//! - [`sync`]: the poison-tolerant mutex lock every thread uses.
+//!
+//! Features: with none, the crate is pure and I/O-free (config, geometry,
+//! lanelet2, tracking, stats, time, sync), which is all the algorithm crates
+//! may use; `wire` adds msg, codec, keys, qos and session (Zenoh), `media`
+//! the media contracts (GStreamer, WebRTC), `cli` the command-line pieces,
+//! `plot` the plot set-up.
+#[cfg(feature = "cli")]
 pub mod cli;
+#[cfg(feature = "wire")]
 pub mod codec;
 pub mod config;
 pub mod geometry;
+#[cfg(feature = "wire")]
 pub mod keys;
 pub mod lanelet2;
+#[cfg(feature = "media")]
 pub mod media;
+#[cfg(feature = "wire")]
 pub mod msg;
+#[cfg(feature = "plot")]
 pub mod plot;
+#[cfg(feature = "wire")]
 pub mod qos;
+#[cfg(feature = "wire")]
 pub mod session;
 pub mod stats;
+pub mod sync;
 pub mod time;
 pub mod tracking;

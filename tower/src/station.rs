@@ -18,6 +18,7 @@ use tandem_common::msg::{
     grant_request::Action, mode_name, DriveCommand, GrantReply, GrantRequest, Mode, Status, VehicleState,
 };
 use tandem_common::stats::LatencyRecorder;
+use tandem_common::sync::lock;
 use tandem_common::{keys, session, time::wall_ns};
 use tracing::{info, warn};
 use zenoh::sample::SampleKind;
@@ -138,10 +139,6 @@ impl Loss {
             Loss::CommandsNotApplied => "commands not applied (token no longer accepted)",
         }
     }
-}
-
-fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
-    m.lock().unwrap_or_else(|p| p.into_inner())
 }
 
 /// The overlay line of the video windows: what a remote driver needs at a glance.

@@ -16,10 +16,11 @@ use crate::sim::sensors::camera::{GroundRaster, GroundRasterParams};
 use crate::teleop::TokenBucket;
 use crate::world::{World, WorldOptions};
 use anyhow::Context;
-use std::sync::{Arc, Mutex, MutexGuard};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tandem_common::codec::{self, header};
 use tandem_common::msg::{mode_name, DriveCommand, GrantReply, GrantRequest};
+use tandem_common::sync::lock;
 use tandem_common::{keys, session, time::wall_ns};
 use tracing::{debug, info, warn};
 use zenoh::Wait;
@@ -104,12 +105,6 @@ type Shared = Arc<Mutex<VehicleCore>>;
 
 /// The synthetic cameras see the world at this rate (their frame rate).
 const SCENE_HZ: f64 = 30.0;
-
-fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
-    // A panic while holding the lock cannot leave the core half-updated in a
-    // way that matters more than stopping: keep using it.
-    m.lock().unwrap_or_else(|p| p.into_inner())
-}
 
 /// Runs the agent until the goal (with `exit_at_goal`), the duration, or a
 /// termination signal.

@@ -11,6 +11,7 @@ use crate::dbw::driver::{DbwCommand, DriverParams, MoveboxDriver};
 use crate::dbw::CanFrame;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
+use tandem_common::stats::{quantile, sorted};
 
 /// A bus named on the command line: `udp`, `udp:PORT`, `socketcan:IFACE`.
 pub fn parse_bus(spec: &str) -> Result<BusConfig, String> {
@@ -113,13 +114,12 @@ pub struct BusBench {
     pub lost: u64,
 }
 
-fn quantiles(mut v: Vec<f64>) -> [f64; 3] {
+fn quantiles(v: Vec<f64>) -> [f64; 3] {
     if v.is_empty() {
         return [0.0; 3];
     }
-    v.sort_by(f64::total_cmp);
-    let q = |f: f64| v[((v.len() - 1) as f64 * f).round() as usize];
-    [q(0.5), q(0.99), *v.last().unwrap()]
+    let v = sorted(v);
+    [quantile(&v, 0.5), quantile(&v, 0.99), quantile(&v, 1.0)]
 }
 
 /// Runs the driver at 100 Hz on its own timer thread for `cycles` cycles on

@@ -91,13 +91,6 @@ pub struct WorldConfig {
     pub origin_lon_deg: Option<f64>,
 }
 
-/// Placeholder of a field that `config/vehicle.toml` defines once elsewhere
-/// and [`VehicleConfig::load`] copies in (serde default of the skipped
-/// fields). NaN, so a copy that was forgotten fails validation.
-pub(crate) fn set_at_load() -> f64 {
-    f64::NAN
-}
-
 impl VehicleConfig {
     /// Loads `path` with `--set` overrides, resolves relative paths, fills in
     /// the values defined once in another section (vehicle geometry from

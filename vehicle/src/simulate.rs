@@ -7,6 +7,7 @@ use crate::sim::sensors::Lidar;
 use crate::world::{World, WorldError, WorldOptions};
 use std::collections::BTreeMap;
 use std::time::Instant;
+use tandem_common::stats::{quantile, sorted};
 
 /// The outcome of one headless run.
 #[derive(Debug, Clone, serde::Serialize)]
@@ -98,7 +99,7 @@ pub fn lidar_scan_times(
         times.push(start.elapsed().as_secs_f64() * 1000.0);
         returns = scans.first().map(|s| s.returns()).unwrap_or(returns);
     }
-    times.sort_by(f64::total_cmp);
-    let q = |f: f64| times[((times.len() - 1) as f64 * f).round() as usize];
-    Ok((q(0.5), q(0.95), *times.last().unwrap_or(&0.0), returns))
+    let times = sorted(times);
+    let q = |f: f64| quantile(&times, f);
+    Ok((q(0.5), q(0.95), q(1.0), returns))
 }

@@ -5,6 +5,7 @@ use super::{DriverInput, InputSource, OperatorRequest};
 use crossterm::event::{self, Event, KeyCode, KeyEventKind};
 use std::sync::{Arc, Mutex};
 use tandem_common::msg::VehicleState;
+use tandem_common::sync::lock;
 
 /// Help line printed when keyboard driving starts.
 pub const HELP: &str =
@@ -63,7 +64,7 @@ impl Keyboard {
                     continue;
                 }
                 tracing::debug!(key = ?k.code, modifiers = ?k.modifiers, "key");
-                let mut g = s.lock().unwrap_or_else(|p| p.into_inner());
+                let mut g = lock(&s);
                 let i = &mut g.input;
                 match k.code {
                     KeyCode::Left => {
@@ -100,10 +101,10 @@ impl InputSource for Keyboard {
     }
 
     fn sample(&mut self, _t_s: f64, _state: Option<&VehicleState>) -> DriverInput {
-        self.shared.lock().unwrap_or_else(|p| p.into_inner()).input
+        lock(&self.shared).input
     }
 
     fn requests(&mut self) -> Vec<OperatorRequest> {
-        std::mem::take(&mut self.shared.lock().unwrap_or_else(|p| p.into_inner()).requests)
+        std::mem::take(&mut lock(&self.shared).requests)
     }
 }

@@ -5,6 +5,7 @@ use gstreamer as gst;
 use std::sync::{Arc, Mutex};
 use tandem_common::media::gst::{GstError, Pipeline};
 use tandem_common::media::webrtc::{OPUS_CLOCK_RATE_HZ, OPUS_PAYLOAD_TYPE};
+use tandem_common::sync::lock;
 
 /// A running audio receiver; stops when dropped.
 pub struct AudioOut {
@@ -42,7 +43,7 @@ impl AudioOut {
                 .new_sample(move |s| {
                     let sample = s.pull_sample().map_err(|_| gst::FlowError::Eos)?;
                     if let Some(map) = sample.buffer().and_then(|b| b.map_readable().ok()) {
-                        let mut r = report.lock().unwrap_or_else(|p| p.into_inner());
+                        let mut r = lock(&report);
                         for c in map.as_slice().chunks_exact(2) {
                             let v = f64::from(i16::from_le_bytes([c[0], c[1]])) / 32768.0;
                             acc.0 += v * v;

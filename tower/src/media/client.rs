@@ -23,6 +23,7 @@ use std::time::{Duration, Instant};
 use tandem_common::codec::{self, header};
 use tandem_common::media::webrtc::{gathered_local_sdp, receiving_media_engine, video_codec_of_mime};
 use tandem_common::msg::{media_signal::Body, MediaRequest, MediaSignal, MediaStats};
+use tandem_common::sync::lock;
 use tandem_common::{keys, session, time::wall_ns};
 use tracing::{debug, info, warn};
 use webrtc::media_stream::track_remote::{TrackRemote, TrackRemoteEvent};
@@ -48,10 +49,6 @@ pub struct MediaClientOptions {
     pub record_dir: Option<PathBuf>,
     /// Write the latency report here (periodically and at the end).
     pub report_dir: Option<PathBuf>,
-}
-
-fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
-    m.lock().unwrap_or_else(|p| p.into_inner())
 }
 
 /// What every task of the client shares.

@@ -17,6 +17,7 @@ use std::sync::{Arc, Mutex};
 use tandem_common::media::gst::{GstError, Pipeline};
 use tandem_common::media::pixel_code;
 use tandem_common::media::webrtc::VideoCodec;
+use tandem_common::sync::lock;
 use tandem_common::time::wall_ns;
 
 /// How a decoder shows and keeps what it decodes.
@@ -114,7 +115,7 @@ impl CameraDecoder {
                         }
                         _ => None,
                     };
-                    meter.lock().unwrap_or_else(|p| p.into_inner()).on_frame(stamp, now_us);
+                    lock(&meter).on_frame(stamp, now_us);
                     Ok(gst::FlowSuccess::Ok)
                 })
                 .build(),

@@ -36,10 +36,10 @@ struct PursuitLookAhead {
 fn pursuit_look_ahead<'de, D: serde::Deserializer<'de>>(d: D) -> Result<PurePursuitParams, D::Error> {
     let l = <PursuitLookAhead as serde::Deserialize>::deserialize(d)?;
     Ok(PurePursuitParams {
-        wheelbase_m: crate::config::set_at_load(),
+        wheelbase_m: tandem_common::config::set_at_load(),
         lookahead_min_m: l.lookahead_min_m,
         lookahead_gain_s: l.lookahead_gain_s,
-        max_steering_rad: crate::config::set_at_load(),
+        max_steering_rad: tandem_common::config::set_at_load(),
     })
 }
 

@@ -22,7 +22,7 @@ pub struct TrajectoryTrackerParams {
     /// Road-wheel angle limit, rad: the drive-by-wire box's
     /// `dbw.ecu_emulator.max_steering_rad`, filled in by
     /// [`VehicleConfig::load`](crate::config::VehicleConfig::load).
-    #[serde(skip_deserializing, default = "crate::config::set_at_load")]
+    #[serde(skip_deserializing, default = "tandem_common::config::set_at_load")]
     pub max_steering_rad: f64,
     /// Acceleration limit of the output (feedback included), m/s².
     pub max_accel_mps2: f64,

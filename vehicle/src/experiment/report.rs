@@ -1,7 +1,8 @@
 //! Experiment results: the CSV of every run and the Table I summary.
 use super::escape::Escape;
-use super::run::{quantile, CollisionRecord, RunResult};
+use super::run::{CollisionRecord, RunResult};
 use std::fmt::Write;
+use tandem_common::stats::quantile;
 
 /// One row of the table: a planner at one pedestrian count.
 #[derive(Debug, Clone, serde::Serialize)]

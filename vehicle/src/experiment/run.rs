@@ -9,6 +9,7 @@ use crate::world::{World, WorldError, WorldOptions};
 use std::collections::BTreeMap;
 use std::time::Instant;
 use tandem_common::geometry::Vec2;
+use tandem_common::stats::quantile;
 
 /// Why a run could not start.
 #[derive(Debug, thiserror::Error)]
@@ -289,14 +290,6 @@ impl RunResult {
         self.planner_max_ms = sorted.last().copied().unwrap_or(f64::NAN);
         Ok(())
     }
-}
-
-/// Quantile `q` of sorted `v` (nearest rank), NaN when empty.
-pub fn quantile(sorted: &[f64], q: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
 }
 
 /// A plan computed and waiting for its compute delay to pass, with the

@@ -23,6 +23,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tandem_common::media::webrtc::{gathered_local_sdp, media_engine, opus_parameters};
+use tandem_common::sync::lock;
 use tokio::sync::broadcast;
 use tracing::{debug, info};
 use webrtc::media_stream::track_local::static_sample::TrackLocalStaticSample;
@@ -153,7 +154,7 @@ impl PeerConnectionEventHandler for Events {
                 k.request_keyframe();
             }
         }
-        *self.state.lock().unwrap_or_else(|p| p.into_inner()) = state;
+        *lock(&self.state) = state;
     }
 }
 
@@ -402,7 +403,7 @@ impl TowerPeer {
 
     /// The connection state.
     pub fn state(&self) -> RTCPeerConnectionState {
-        *self.state.lock().unwrap_or_else(|p| p.into_inner())
+        *lock(&self.state)
     }
 
     /// Closes the connection.
@@ -434,7 +435,7 @@ async fn send_track(t: PendingTrack, pt: u8, state: Arc<Mutex<RTCPeerConnectionS
         return;
     };
     // Nothing can be protected before DTLS is up: wait for the connection.
-    while *state.lock().unwrap_or_else(|p| p.into_inner()) != RTCPeerConnectionState::Connected {
+    while *lock(&state) != RTCPeerConnectionState::Connected {
         tokio::time::sleep(Duration::from_millis(5)).await;
     }
     // Frames queued while connecting are stale.

@@ -5,6 +5,7 @@ use crate::sim::actors::ObjectTruth;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use tandem_common::geometry::Pose2;
+use tandem_common::sync::lock;
 
 /// One snapshot.
 #[derive(Debug, Clone, Default)]
@@ -42,11 +43,11 @@ impl SceneFeed {
 
     /// Replaces the snapshot.
     pub fn publish(&self, scene: Scene) {
-        *self.scene.lock().unwrap_or_else(|p| p.into_inner()) = Arc::new(scene);
+        *lock(&self.scene) = Arc::new(scene);
     }
 
     /// The newest snapshot.
     pub fn latest(&self) -> Arc<Scene> {
-        self.scene.lock().unwrap_or_else(|p| p.into_inner()).clone()
+        lock(&self.scene).clone()
     }
 }

@@ -21,6 +21,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tandem_common::codec::{self, header};
 use tandem_common::msg::{media_signal::Body, CameraStats, MediaSignal, MediaStats};
+use tandem_common::sync::lock;
 use tandem_common::{keys, session, time::wall_ns};
 use tracing::{info, warn};
 use webrtc::peer_connection::RTCPeerConnectionState;
@@ -56,7 +57,7 @@ pub struct MediaService {
 impl MediaService {
     /// Counters so far.
     pub fn counters(&self) -> MediaCounters {
-        self.counters.lock().unwrap_or_else(|p| p.into_inner()).clone()
+        lock(&self.counters).clone()
     }
 }
 
@@ -152,12 +153,7 @@ pub async fn spawn(
 }
 
 fn count(counters: &Mutex<MediaCounters>, reason: &str) {
-    *counters
-        .lock()
-        .unwrap_or_else(|p| p.into_inner())
-        .rejected
-        .entry(reason.to_owned())
-        .or_insert(0) += 1;
+    *lock(counters).rejected.entry(reason.to_owned()).or_insert(0) += 1;
 }
 
 impl State {
@@ -242,7 +238,7 @@ impl State {
                 match TowerPeer::offer(&self.cfg, &self.vid, tid, sid, &feeds.video, &req.cameras, audio).await {
                     Ok((peer, sdp)) => {
                         self.peers.insert(tid.to_owned(), peer);
-                        self.counters.lock().unwrap_or_else(|p| p.into_inner()).sessions += 1;
+                        lock(&self.counters).sessions += 1;
                         info!(tower = tid, session = sid, "media offer sent");
                         let m = self.signal(sid, Body::OfferSdp(sdp));
                         self.send(tid, m).await;
@@ -286,7 +282,7 @@ impl State {
                     (true, Some(feed)) => {
                         let min = Duration::from_millis(u64::from(self.cfg.keyframe_request_min_interval_ms));
                         let forced = feed.control.request_keyframe_at_most_every(min);
-                        let mut c = self.counters.lock().unwrap_or_else(|p| p.into_inner());
+                        let mut c = lock(&self.counters);
                         c.keyframe_requests += 1;
                         c.keyframes_forced += u64::from(forced);
                     }

@@ -21,6 +21,7 @@ use std::time::{Duration, Instant};
 use tandem_common::media::gst::{GstError, Pipeline};
 use tandem_common::media::pixel_code::{self, PixelStamp};
 use tandem_common::media::webrtc::VideoCodec;
+use tandem_common::sync::lock;
 use tandem_common::time::wall_ns;
 use tokio::sync::broadcast;
 use tracing::{debug, warn};
@@ -63,7 +64,7 @@ impl FeedControl {
     /// into keyframes). Returns whether it did.
     pub fn request_keyframe_at_most_every(&self, min_interval: std::time::Duration) -> bool {
         let now = std::time::Instant::now();
-        let mut last = self.requested.lock().unwrap_or_else(|p| p.into_inner());
+        let mut last = lock(&self.requested);
         if last.is_some_and(|t| now.duration_since(t) < min_interval) {
             return false;
         }

@@ -254,8 +254,14 @@ impl Scenario {
         if !(self.reference_speed_mps > 0.0 && self.reference_speed_mps.is_finite()) {
             return Err(field("reference_speed_mps".into(), "must be positive"));
         }
-        if self.pedestrians_gap_acceptance_s.is_some_and(|g| !(g >= 0.0 && g.is_finite())) {
-            return Err(field("pedestrians_gap_acceptance_s".into(), "must be 0 (off) or positive"));
+        if self
+            .pedestrians_gap_acceptance_s
+            .is_some_and(|g| !(g >= 0.0 && g.is_finite()))
+        {
+            return Err(field(
+                "pedestrians_gap_acceptance_s".into(),
+                "must be 0 (off) or positive",
+            ));
         }
         for (i, g) in self.pedestrians.iter().enumerate() {
             range(format!("pedestrians[{i}].speed_mps"), g.speed_mps, 0.1)?;

@@ -34,7 +34,7 @@ impl InProcessHub {
 
     /// Attaches a node named `name`; it receives frames sent after this call.
     pub fn node(&self, name: &str) -> InProcessBus {
-        let mut s = self.inner.0.lock().unwrap_or_else(|p| p.into_inner());
+        let mut s = tandem_common::sync::lock(&self.inner.0);
         s.queues.push(VecDeque::new());
         InProcessBus {
             hub: self.clone(),
@@ -47,7 +47,7 @@ impl InProcessHub {
 impl CanBus for InProcessBus {
     fn send(&mut self, frame: &CanFrame) -> Result<(), BusError> {
         let (lock, cv) = &*self.hub.inner;
-        let mut s = lock.lock().unwrap_or_else(|p| p.into_inner());
+        let mut s = tandem_common::sync::lock(&lock);
         for (i, q) in s.queues.iter_mut().enumerate() {
             if i != self.index {
                 q.push_back(*frame);
@@ -60,7 +60,7 @@ impl CanBus for InProcessBus {
     fn recv_timeout(&mut self, timeout: Duration) -> Result<Option<CanFrame>, BusError> {
         let (lock, cv) = &*self.hub.inner;
         let deadline = Instant::now() + timeout;
-        let mut s = lock.lock().unwrap_or_else(|p| p.into_inner());
+        let mut s = tandem_common::sync::lock(&lock);
         loop {
             if let Some(f) = s.queues[self.index].pop_front() {
                 return Ok(Some(f));

@@ -37,7 +37,7 @@ pub struct MpcParams {
     /// Road-wheel angle bound, rad: the drive-by-wire box's
     /// `dbw.ecu_emulator.max_steering_rad`, filled in by
     /// [`VehicleConfig::load`](crate::config::VehicleConfig::load).
-    #[serde(skip_deserializing, default = "crate::config::set_at_load")]
+    #[serde(skip_deserializing, default = "tandem_common::config::set_at_load")]
     pub max_steering_rad: f64,
     /// Steering-rate bound, rad/s.
     pub max_steering_rate_radps: f64,

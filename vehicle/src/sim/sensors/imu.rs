@@ -45,7 +45,7 @@ pub struct ImuParams {
     pub roughness_mps2_per_mps: f64,
     /// Wheelbase for the pitch-rate lever, metres: `sim.ego.wheelbase_m`,
     /// filled in by [`VehicleConfig::load`](crate::config::VehicleConfig::load).
-    #[serde(skip_deserializing, default = "crate::config::set_at_load")]
+    #[serde(skip_deserializing, default = "tandem_common::config::set_at_load")]
     pub wheelbase_m: f64,
 }
 

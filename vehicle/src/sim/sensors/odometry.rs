@@ -24,10 +24,10 @@ pub struct OdometryParams {
     pub steering_noise_rad: f64,
     /// Track width, metres: `sim.ego.track_m`, filled in by
     /// [`VehicleConfig::load`](crate::config::VehicleConfig::load).
-    #[serde(skip_deserializing, default = "crate::config::set_at_load")]
+    #[serde(skip_deserializing, default = "tandem_common::config::set_at_load")]
     pub track_m: f64,
     /// Wheelbase, metres: `sim.ego.wheelbase_m`, filled in at load.
-    #[serde(skip_deserializing, default = "crate::config::set_at_load")]
+    #[serde(skip_deserializing, default = "tandem_common::config::set_at_load")]
     pub wheelbase_m: f64,
 }
 
