@@ -49,7 +49,7 @@ fn out_path() -> PathBuf {
 fn toyota_path() -> PathBuf {
     let dir = std::env::var_os("TANDEM_SHARED_DATA")
         .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data"));
+        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data"));
     dir.join("dbc/toyota_2017_ref_pt.dbc")
 }
 
@@ -157,7 +157,7 @@ fn toyota_vectors(db: &Database, rng: &mut ChaCha8Rng) -> (Vec<Value>, Vec<Value
 #[test]
 fn dbc_vectors_written_for_the_cantools_crosscheck() {
     let mut rng = ChaCha8Rng::seed_from_u64(SEED);
-    let movebox_path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/dbc/movebox.dbc");
+    let movebox_path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/dbc/movebox.dbc");
     let movebox_path = movebox_path.canonicalize().unwrap();
     let movebox = Database::load(&movebox_path).unwrap();
     let mb = movebox_vectors(&movebox, &mut rng);

@@ -610,7 +610,7 @@ mod tests {
     use super::*;
 
     fn shipped() -> PathBuf {
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/vehicle.toml")
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/vehicle.toml")
     }
 
     #[test]

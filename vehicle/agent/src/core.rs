@@ -962,7 +962,7 @@ mod tests {
 
     fn cfg() -> VehicleConfig {
         VehicleConfig::load(
-            &Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/vehicle.toml"),
+            &Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/vehicle.toml"),
             &[],
         )
         .unwrap()

@@ -12,7 +12,7 @@ use tandem_vehicle::planning::{Cov2, PlannerKind, PlanningInput, Prediction, Ref
 
 fn config() -> VehicleConfig {
     VehicleConfig::load(
-        &Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/vehicle.toml"),
+        &Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/vehicle.toml"),
         &[],
     )
     .expect("config")

@@ -922,7 +922,7 @@ mod tests {
     use super::*;
 
     fn movebox_path() -> PathBuf {
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/dbc/movebox.dbc")
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/dbc/movebox.dbc")
     }
 
     fn movebox() -> Database {

@@ -12,7 +12,7 @@ fn main() {
     println!("cargo:rerun-if-env-changed=TANDEM_SHARED_DATA");
     let dir = std::env::var_os("TANDEM_SHARED_DATA")
         .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from("../../shared/data"));
+        .unwrap_or_else(|| PathBuf::from("../../../shared/data"));
     let dbc = dir.join("dbc/toyota_2017_ref_pt.dbc");
     println!("cargo:rerun-if-changed={}", dbc.display());
     if let Ok(abs) = dbc.canonicalize() {

@@ -9,7 +9,7 @@ use tandem_vehicle::planning::{Cov2, Horizon, Prediction, Reference};
 
 fn params() -> MpcParams {
     let cfg = tandem_vehicle::config::VehicleConfig::load(
-        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/vehicle.toml"),
+        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/vehicle.toml"),
         &[],
     )
     .expect("config");

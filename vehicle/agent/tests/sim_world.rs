@@ -9,7 +9,7 @@ use tandem_vehicle::sim::{Observations, SimWorld};
 use tandem_vehicle::world::{World, WorldOptions};
 
 fn config(overrides: &[&str]) -> VehicleConfig {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/vehicle.toml");
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/vehicle.toml");
     let o: Vec<String> = overrides.iter().map(|s| s.to_string()).collect();
     VehicleConfig::load(&path, &o).unwrap()
 }
@@ -29,7 +29,7 @@ fn world(cfg: &VehicleConfig, scenario: &str, pedestrians: Option<usize>, seed: 
 }
 
 fn scenarios() -> Vec<String> {
-    let dir: PathBuf = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/scenarios");
+    let dir: PathBuf = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/scenarios");
     let mut v: Vec<String> = std::fs::read_dir(dir)
         .unwrap()
         .filter_map(|e| {

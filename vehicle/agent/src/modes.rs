@@ -193,7 +193,7 @@ mod tests {
     /// row per event, one column per mode; a cell is the resulting mode or
     /// `-` (refused or ignored).
     fn documented_table() -> Vec<(String, Vec<String>)> {
-        let doc = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../ARCHITECTURE.md")).unwrap();
+        let doc = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../../ARCHITECTURE.md")).unwrap();
         let start = doc.find("### Mode transitions").expect("ARCHITECTURE.md has the table");
         doc[start..]
             .lines()

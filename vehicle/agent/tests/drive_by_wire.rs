@@ -18,7 +18,7 @@ use tandem_vehicle::world::World;
 const DT: f64 = 0.01;
 
 fn cfg() -> VehicleConfig {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/vehicle.toml");
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/vehicle.toml");
     VehicleConfig::load(&path, &["sim.sensors.lidar.enabled=false".into()]).unwrap()
 }
 
