@@ -3,8 +3,8 @@
 use crate::core::CoreParams;
 use crate::dbw::bus::BusConfig;
 use crate::dbw::driver::DriverParams;
+use crate::dbw::ecu::EcuParams;
 use crate::planning::PlanningConfig;
-use crate::sim::ecu::EcuParams;
 use crate::sim::SimParams;
 use std::path::{Path, PathBuf};
 use tandem_common::config::{self, Check, ConfigError};

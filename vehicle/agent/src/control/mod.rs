@@ -11,11 +11,4 @@ pub use path_tracker::{PathTracker, TrackerParams};
 pub use speed_pi::{SpeedPi, SpeedPiParams};
 pub use trajectory_tracker::{TrajectoryTracker, TrajectoryTrackerParams};
 
-/// Targets for the actuators (drive-by-wire or the simulated vehicle).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct ActuatorCommand {
-    /// Road-wheel angle, radians, positive left.
-    pub steering_rad: f64,
-    /// Longitudinal acceleration, m/s²; negative brakes.
-    pub accel_mps2: f64,
-}
+pub use tandem_types::ActuatorCommand;

@@ -7,10 +7,13 @@
 //! - [`driver`]: the agent's driver: cyclic commands, status checks, health.
 //! - [`bus`]: the [`CanBus`](bus::CanBus) trait and its in-process, UDP and
 //!   SocketCAN backends.
+//! - [`ecu`]: the box side, an emulator of the Movebox ECU (lives with its
+//!   protocol, so the simulator needs no drive-by-wire code).
 //! - [`sim_link`]: driver → in-process bus → ECU emulator, per control cycle.
 pub mod bus;
 pub mod dbc;
 pub mod driver;
+pub mod ecu;
 pub mod frame;
 pub mod movebox;
 pub mod sim_link;

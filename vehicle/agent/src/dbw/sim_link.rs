@@ -7,12 +7,10 @@
 use super::bus::{CanBus, InProcessBus, InProcessHub};
 use super::dbc::Database;
 use super::driver::{DbwCommand, DriverParams, MoveboxDriver};
+use super::ecu::{EcuEmulator, EcuParams};
 use super::CanFrame;
-use crate::control::ActuatorCommand;
-use crate::sim::ecu::{EcuEmulator, EcuParams};
-use crate::sim::sensors::odometry::wheel_speeds;
-use crate::sim::EgoState;
 use std::sync::Arc;
+use tandem_types::{ActuatorCommand, EgoState};
 
 /// The chain.
 #[derive(Debug)]
@@ -61,7 +59,7 @@ impl SimDbwLink {
             self.driver.on_frame(now_s, &f);
             self.ecu.on_frame(now_s, &f);
         }
-        let w = wheel_speeds(ego, self.track_m, self.wheelbase_m);
+        let w = ego.wheel_speeds(self.track_m, self.wheelbase_m);
         for f in self.ecu.status_frames(ego, w) {
             // The in-process bus cannot fail.
             let _ = self.ecu_node.send(&f);

@@ -1,7 +1,7 @@
 //! What every planner takes and returns.
-use super::mpc::model::{ix, Input, State};
+use super::mpc::model::State;
 use super::{Prediction, Reference};
-use tandem_common::geometry::Vec2;
+pub use tandem_types::Trajectory;
 
 /// One planning cycle's input.
 #[derive(Debug, Clone, Copy)]
@@ -19,53 +19,6 @@ pub struct PlanningInput<'a> {
     pub stop_s_m: Option<f64>,
     /// Predicted obstacles.
     pub obstacles: &'a [Prediction],
-}
-
-/// A timed state trajectory with the inputs between its states.
-#[derive(Debug, Clone, PartialEq, Default)]
-pub struct Trajectory {
-    /// Time of `states[0]`, s.
-    pub t0_s: f64,
-    /// Step, s.
-    pub dt_s: f64,
-    /// States at t0 + k·dt.
-    pub states: Vec<State>,
-    /// Inputs (acceleration, steering rate) applied over each step.
-    pub inputs: Vec<Input>,
-}
-
-impl Trajectory {
-    /// Linearly interpolated state at time `t_s` (clamped to the ends).
-    pub fn state_at(&self, t_s: f64) -> State {
-        let n = self.states.len();
-        if n == 0 {
-            return [0.0; 6];
-        }
-        let x = ((t_s - self.t0_s) / self.dt_s).clamp(0.0, (n - 1) as f64);
-        let i = (x.floor() as usize).min(n.saturating_sub(2));
-        if n == 1 {
-            return self.states[0];
-        }
-        let f = x - i as f64;
-        std::array::from_fn(|j| self.states[i][j] + f * (self.states[i + 1][j] - self.states[i][j]))
-    }
-
-    /// Input applied at time `t_s` (zero outside).
-    pub fn input_at(&self, t_s: f64) -> Input {
-        let k = ((t_s - self.t0_s) / self.dt_s).floor();
-        if k < 0.0 || self.inputs.is_empty() {
-            return [0.0, 0.0];
-        }
-        self.inputs[(k as usize).min(self.inputs.len() - 1)]
-    }
-
-    /// Positions of the point `offset_m` ahead of the rear axle.
-    pub fn points(&self, offset_m: f64) -> Vec<Vec2> {
-        self.states
-            .iter()
-            .map(|x| Vec2::new(x[0] + offset_m * x[ix::PSI].cos(), x[1] + offset_m * x[ix::PSI].sin()))
-            .collect()
-    }
 }
 
 /// One planner slot's result.

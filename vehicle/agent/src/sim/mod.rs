@@ -7,14 +7,12 @@
 //! - [`ego`]: the ego vehicle (actuators, kinematic or single-track dynamics).
 //! - [`actors`]: pedestrians (social force) and cyclists.
 //! - [`collision`]: exact footprint collision checking and minimum distances.
-//! - [`ecu`]: the drive-by-wire box's emulator (Movebox protocol over CAN).
 //! - [`sensors`]: LiDAR, GNSS, IMU, wheel odometry, simulated object detector,
 //!   synthetic camera images.
 //! - [`cabin_audio`]: synthetic cabin sound tied to speed.
 pub mod actors;
 pub mod cabin_audio;
 pub mod collision;
-pub mod ecu;
 pub mod ego;
 pub mod scenario;
 pub mod sensors;

@@ -6,31 +6,7 @@
 //! (m, ṡ = v, the LMPCC progress variable). Input u = [a, ω]: acceleration
 //! (m/s²) and steering rate (rad/s).
 
-/// Number of states.
-pub const NX: usize = 6;
-/// Number of inputs.
-pub const NU: usize = 2;
-
-/// State vector.
-pub type State = [f64; NX];
-/// Input vector.
-pub type Input = [f64; NU];
-
-/// Index of each state.
-pub mod ix {
-    /// x, m.
-    pub const X: usize = 0;
-    /// y, m.
-    pub const Y: usize = 1;
-    /// Heading, rad.
-    pub const PSI: usize = 2;
-    /// Speed, m/s.
-    pub const V: usize = 3;
-    /// Road-wheel angle, rad.
-    pub const DELTA: usize = 4;
-    /// Progress along the reference, m.
-    pub const S: usize = 5;
-}
+pub use tandem_types::trajectory::{ix, Input, State, NU, NX};
 
 /// The kinematic bicycle.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -56,24 +56,7 @@ impl EgoParams {
     }
 }
 
-/// Ground truth of the ego vehicle.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct EgoState {
-    /// Rear-axle pose.
-    pub pose: Pose2,
-    /// Longitudinal speed, m/s (never negative).
-    pub speed_mps: f64,
-    /// Lateral speed of the rear axle, m/s, positive left (0 for the kinematic model).
-    pub lateral_speed_mps: f64,
-    /// Yaw rate, rad/s.
-    pub yaw_rate_radps: f64,
-    /// Longitudinal acceleration over the last step, m/s².
-    pub accel_mps2: f64,
-    /// Lateral acceleration over the last step, m/s², positive left.
-    pub lateral_accel_mps2: f64,
-    /// Road-wheel angle, radians, positive left.
-    pub steering_rad: f64,
-}
+pub use tandem_types::EgoState;
 
 #[derive(Debug, Clone)]
 enum Dynamics {

@@ -1307,7 +1307,9 @@ mod tests {
     use std::path::Path;
 
     fn map(name: &str) -> LaneletMap {
-        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/maps").join(name);
+        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../config/maps")
+            .join(name);
         LaneletMap::load(&path, None).unwrap()
     }
 

@@ -31,18 +31,6 @@ pub struct OdometryParams {
     pub wheelbase_m: f64,
 }
 
-/// True wheel speeds FL, FR, RL, RR of the vehicle in state `ego`, m/s.
-pub fn wheel_speeds(ego: &EgoState, track_m: f64, wheelbase_m: f64) -> [f64; 4] {
-    let (v, r) = (ego.speed_mps, ego.yaw_rate_radps);
-    let half = 0.5 * track_m;
-    [
-        (v - r * half).hypot(r * wheelbase_m),
-        (v + r * half).hypot(r * wheelbase_m),
-        v - r * half,
-        v + r * half,
-    ]
-}
-
 /// One odometry sample.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct OdometrySample {
@@ -85,7 +73,7 @@ impl Odometry {
             return None;
         }
         self.next_s += 1.0 / self.p.rate_hz;
-        let truth = wheel_speeds(ego, self.p.track_m, self.p.wheelbase_m);
+        let truth = ego.wheel_speeds(self.p.track_m, self.p.wheelbase_m);
         let mut out = [0.0; 4];
         for i in 0..4 {
             let n: f64 = StandardNormal.sample(&mut self.rng);

@@ -18,14 +18,13 @@
 //! healthy, `DriverOverride` while the emulated safety driver's input
 //! (`SIM_DRIVER_INPUT`, simulation only) is active: the emulated driver
 //! brakes the car to a standstill and every command is ignored.
-use crate::control::ActuatorCommand;
-use crate::dbw::dbc::Database;
-use crate::dbw::movebox::{self, counter_advanced, gear, ControlMode, Faults};
-use crate::dbw::CanFrame;
-use crate::sim::EgoState;
+use super::dbc::Database;
+use super::movebox::{self, counter_advanced, gear, ControlMode, Faults};
+use super::CanFrame;
 use std::sync::Arc;
+use tandem_types::{ActuatorCommand, EgoState};
 
-/// ECU emulator parameters (`[sim.ecu]` in `config/vehicle.toml`).
+/// ECU emulator parameters (`[dbw.ecu_emulator]` in `config/vehicle.toml`).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct EcuParams {

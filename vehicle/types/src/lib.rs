@@ -1,0 +1,16 @@
+//! The in-process contracts every vehicle subsystem speaks: pure data, no
+//! behaviour beyond what the data itself defines. The simulator, the
+//! planners, the controllers and the drive-by-wire chain depend on this crate
+//! and not on each other, so none of them has to import another to exchange
+//! a value.
+//!
+//! - [`EgoState`]: the ego vehicle's motion, measured or simulated.
+//! - [`ActuatorCommand`]: road-wheel angle and acceleration targets.
+//! - [`Trajectory`] over the planning model's [`State`] and [`Input`].
+pub mod actuator;
+pub mod ego;
+pub mod trajectory;
+
+pub use actuator::ActuatorCommand;
+pub use ego::EgoState;
+pub use trajectory::{ix, Input, State, Trajectory, NU, NX};
