@@ -5,19 +5,50 @@
 //! can plan inline ([`Autonomy::command`] with a planner present) or hand
 //! out [`PlanRequest`]s for a planner that runs elsewhere (the agent's
 //! planning thread) and take the plans back with [`Autonomy::accept`].
-use crate::control::{ActuatorCommand, TrajectoryTracker};
-use crate::planning::autoware::AutowarePlanner;
+use crate::control::{ActuatorCommand, TrajectoryTracker, TrajectoryTrackerParams};
+use crate::planning::autoware::{AutowareParams, AutowarePlanner};
+use crate::planning::guidance::GuidanceParams;
 use crate::planning::mpc::model::State;
-use crate::planning::mpc::EgoGeometry;
+use crate::planning::mpc::{EgoGeometry, MpcParams};
 use crate::planning::tmpc::TmpcPlanner;
 use crate::planning::{
-    predict, ActorState, DecisionParams, Plan, Planner, PlannerKind, PlanningConfig, PlanningInput, Prediction,
-    Reference,
+    predict, ActorState, DecisionParams, Horizon, Plan, Planner, PlannerKind, PlanningInput, Prediction,
+    PredictionParams, Reference,
 };
 use crate::sim::actors::{ActorClass, ObjectTruth};
 use crate::sim::collision::Footprint;
 use crate::sim::{EgoParams, EgoState, SimWorld};
 use tandem_common::geometry::Vec2;
+
+/// `[planning]` of `config/vehicle.toml`: the planning loop (planner, rate,
+/// lead) and the parameters of the planners and the tracker it runs.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlanningConfig {
+    /// The planner `vehicle run` drives with.
+    pub planner: PlannerKind,
+    /// Replanning rate, Hz.
+    pub replan_hz: f64,
+    /// How far ahead of its request a plan starts, ms: the planner plans
+    /// from where the car will be when the plan can take over (its compute
+    /// time later), and the obstacles from where they will be. 0: from the
+    /// request instant.
+    pub plan_lead_ms: f64,
+    /// Horizon.
+    pub horizon: Horizon,
+    /// Predictions.
+    pub prediction: PredictionParams,
+    /// Every MPC slot.
+    pub mpc: MpcParams,
+    /// Parallel planners and decision.
+    pub decision: DecisionParams,
+    /// The guidance planner.
+    pub guidance: GuidanceParams,
+    /// The rule-based baseline.
+    pub autoware: AutowareParams,
+    /// Following the plan between replans.
+    pub tracking: TrajectoryTrackerParams,
+}
 
 /// The ego body from the simulator's (or the car's) parameters.
 pub fn ego_geometry(e: &EgoParams) -> EgoGeometry {

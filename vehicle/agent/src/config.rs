@@ -4,7 +4,7 @@ use crate::core::CoreParams;
 use crate::dbw::bus::BusConfig;
 use crate::dbw::driver::DriverParams;
 use crate::dbw::ecu::EcuParams;
-use crate::planning::PlanningConfig;
+use crate::autonomy::PlanningConfig;
 use crate::sim::SimParams;
 use std::path::{Path, PathBuf};
 use tandem_common::config::{self, Check, ConfigError};

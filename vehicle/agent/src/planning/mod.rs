@@ -76,35 +76,6 @@ impl std::str::FromStr for PlannerKind {
     }
 }
 
-/// `[planning]` of `config/vehicle.toml`.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize, serde::Serialize)]
-#[serde(deny_unknown_fields)]
-pub struct PlanningConfig {
-    /// The planner `vehicle run` drives with.
-    pub planner: PlannerKind,
-    /// Replanning rate, Hz.
-    pub replan_hz: f64,
-    /// How far ahead of its request a plan starts, ms: the planner plans
-    /// from where the car will be when the plan can take over (its compute
-    /// time later), and the obstacles from where they will be. 0: from the
-    /// request instant.
-    pub plan_lead_ms: f64,
-    /// Horizon.
-    pub horizon: Horizon,
-    /// Predictions.
-    pub prediction: PredictionParams,
-    /// Every MPC slot.
-    pub mpc: mpc::MpcParams,
-    /// Parallel planners and decision.
-    pub decision: DecisionParams,
-    /// The guidance planner.
-    pub guidance: guidance::GuidanceParams,
-    /// The rule-based baseline.
-    pub autoware: autoware::AutowareParams,
-    /// Following the plan between replans.
-    pub tracking: crate::control::TrajectoryTrackerParams,
-}
-
 /// `[planning.decision]`.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
