@@ -7,7 +7,7 @@
 //! {q : aᵀ(q − μ) ≥ aᵀ(p − μ) − r} exactly ε, which bounds the collision
 //! probability P(‖p − o‖ < r) by ε (the disc of radius r around p lies in
 //! that half-plane).
-use crate::planning::Cov2;
+use crate::Cov2;
 use tandem_common::geometry::Vec2;
 
 /// Φ⁻¹(q), the standard normal quantile, for q in (0, 1).

@@ -3,8 +3,8 @@
 //! actuator lag, plus proportional feedback on speed, lateral and heading
 //! error to the plan.
 use super::ActuatorCommand;
-use crate::planning::mpc::model::ix;
-use crate::planning::plan::Trajectory;
+use tandem_types::ix;
+use tandem_types::Trajectory;
 use tandem_common::geometry::{wrap_angle, Pose2, Vec2};
 
 /// `[planning.tracking]`.
@@ -21,7 +21,7 @@ pub struct TrajectoryTrackerParams {
     pub k_heading: f64,
     /// Road-wheel angle limit, rad: the drive-by-wire box's
     /// `dbw.ecu_emulator.max_steering_rad`, filled in by
-    /// [`VehicleConfig::load`](crate::config::VehicleConfig::load).
+    /// the agent's `VehicleConfig::load`.
     #[serde(skip_deserializing, default = "tandem_common::config::set_at_load")]
     pub max_steering_rad: f64,
     /// Acceleration limit of the output (feedback included), m/s².

@@ -32,7 +32,7 @@
 //! it stays in the corridor, and it misses every tube (checked exactly: the
 //! relative motion is linear between prediction steps).
 use super::homotopy::{obstacle_at, visit_breakpoints, winding_angle_timed};
-use crate::planning::{Prediction, Reference};
+use crate::{Prediction, Reference};
 use tandem_common::geometry::{Polyline, Vec2};
 
 /// The smallest time between the two ends of an edge, s.
@@ -637,7 +637,7 @@ impl<'a> Prm<'a> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::planning::Cov2;
+    use crate::Cov2;
 
     fn ped(id: u32, mean: Vec<Vec2>) -> Prediction {
         let n = mean.len();

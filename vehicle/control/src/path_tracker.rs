@@ -18,7 +18,7 @@ pub struct TrackerParams {
     /// Pure-pursuit steering. The file gives the look-ahead only; the
     /// wheelbase (`sim.ego.wheelbase_m`) and the steering limit (the box's,
     /// `dbw.ecu_emulator.max_steering_rad`) are filled in by
-    /// [`VehicleConfig::load`](crate::config::VehicleConfig::load).
+    /// the agent's `VehicleConfig::load`.
     #[serde(deserialize_with = "pursuit_look_ahead")]
     pub pursuit: PurePursuitParams,
     /// Speed PI.

@@ -10,7 +10,7 @@
 //! Convention: positive winding is counter-clockwise. Passing an obstacle on
 //! its left (the obstacle ends up on the ego's right) turns the vector from
 //! the obstacle to the ego clockwise: [`Side::Left`] is a negative winding.
-use crate::planning::Prediction;
+use crate::Prediction;
 use tandem_common::geometry::Vec2;
 
 /// How a trajectory passes one obstacle.

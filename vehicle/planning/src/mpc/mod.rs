@@ -16,7 +16,7 @@ pub mod chance;
 pub mod model;
 pub mod qp;
 
-use crate::planning::{Horizon, Prediction, Reference, Trajectory};
+use crate::{Horizon, Prediction, Reference, Trajectory};
 use clarabel::solver::DefaultSettings;
 use model::{ix, Bicycle, Input, State, NU, NX};
 use qp::QpBuilder;
@@ -36,7 +36,7 @@ pub struct MpcParams {
     pub max_decel_mps2: f64,
     /// Road-wheel angle bound, rad: the drive-by-wire box's
     /// `dbw.ecu_emulator.max_steering_rad`, filled in by
-    /// [`VehicleConfig::load`](crate::config::VehicleConfig::load).
+    /// the agent's `VehicleConfig::load`.
     #[serde(skip_deserializing, default = "tandem_common::config::set_at_load")]
     pub max_steering_rad: f64,
     /// Steering-rate bound, rad/s.

@@ -33,7 +33,7 @@ pub mod spline;
 
 pub use homotopy::{classify, winding_angle, winding_angle_timed, HomotopyClass, Side};
 
-use crate::planning::{Horizon, Prediction, Reference};
+use crate::{Horizon, Prediction, Reference};
 use prm::{Corridor, Kind, Limits, Node, Prm, Tubes, MIN_EDGE_DT_S};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;

@@ -39,7 +39,7 @@ pub struct AutowareParams {
     pub lookahead_gain_s: f64,
     /// Road-wheel angle limit, rad: the drive-by-wire box's
     /// `dbw.ecu_emulator.max_steering_rad`, filled in by
-    /// [`VehicleConfig::load`](crate::config::VehicleConfig::load).
+    /// the agent's `VehicleConfig::load`.
     #[serde(skip_deserializing, default = "tandem_common::config::set_at_load")]
     pub max_steering_rad: f64,
     /// Steering-rate limit, rad/s.
