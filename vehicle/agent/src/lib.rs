@@ -31,7 +31,7 @@ pub mod headless;
 pub mod media;
 pub mod modes;
 pub use tandem_planning as planning;
-pub mod sim;
+pub use tandem_sim as sim;
 pub mod simulate;
 pub mod teleop;
 pub mod world;

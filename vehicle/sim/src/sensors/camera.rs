@@ -34,8 +34,8 @@
 //! side by side can be drawn in the wrong order; shadows are a dark patch
 //! under each object, not cast by the sun; line types are inferred from the
 //! map's topology (the loaded map keeps no way tags), see [`GroundRaster`].
-use crate::sim::actors::{ActorClass, ObjectTruth};
-use crate::sim::collision::Footprint;
+use crate::actors::{ActorClass, ObjectTruth};
+use crate::collision::Footprint;
 use std::collections::{HashMap, HashSet};
 use tandem_common::geometry::{Pose2, Vec2};
 use tandem_common::lanelet2::{Lanelet, LaneletMap};

@@ -8,7 +8,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
-use crate::sim::ego::EgoState;
+use crate::ego::EgoState;
 
 /// Odometry parameters (`[sim.sensors.odometry]`).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize, serde::Serialize)]
@@ -23,7 +23,7 @@ pub struct OdometryParams {
     /// Steering angle noise, radians (1σ).
     pub steering_noise_rad: f64,
     /// Track width, metres: `sim.ego.track_m`, filled in by
-    /// [`VehicleConfig::load`](crate::config::VehicleConfig::load).
+    /// the agent's `VehicleConfig::load`.
     #[serde(skip_deserializing, default = "tandem_common::config::set_at_load")]
     pub track_m: f64,
     /// Wheelbase, metres: `sim.ego.wheelbase_m`, filled in at load.

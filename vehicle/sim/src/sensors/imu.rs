@@ -14,7 +14,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
-use crate::sim::ego::EgoState;
+use crate::ego::EgoState;
 
 /// Standard gravity, m/s².
 const G_MPS2: f64 = 9.806_65;
@@ -44,7 +44,7 @@ pub struct ImuParams {
     /// Vibration excitation per unit speed, m/s² per m/s.
     pub roughness_mps2_per_mps: f64,
     /// Wheelbase for the pitch-rate lever, metres: `sim.ego.wheelbase_m`,
-    /// filled in by [`VehicleConfig::load`](crate::config::VehicleConfig::load).
+    /// filled in by the agent's `VehicleConfig::load`.
     #[serde(skip_deserializing, default = "tandem_common::config::set_at_load")]
     pub wheelbase_m: f64,
 }

@@ -1,13 +1,13 @@
 //! Road users other than the ego vehicle: [pedestrians](pedestrian) moved by
 //! the social-force model and [cyclists](cyclist) as kinematic bicycles
-//! following paths. Static obstacles are in [`crate::sim::obstacles`].
+//! following paths. Static obstacles are in [`crate::obstacles`].
 pub mod cyclist;
 pub mod pedestrian;
 
 pub use cyclist::{Cyclist, CyclistParams};
 pub use pedestrian::{Pedestrian, SocialForceParams};
 
-use crate::sim::collision::Footprint;
+use crate::collision::Footprint;
 use tandem_common::geometry::{Pose2, Vec2};
 
 /// Class of a simulated object, as a detector would label it.

@@ -5,7 +5,7 @@
 //! arc length along the route's reference path, `lateral_m` the offset to
 //! its left (negative: right). Ranges `[lo, hi]` are sampled uniformly with
 //! the scenario's seed.
-use crate::sim::actors::ActorClass;
+use crate::actors::ActorClass;
 use std::path::{Path, PathBuf};
 use tandem_common::config::{self, ConfigError};
 

@@ -7,12 +7,12 @@
 //! [`SimWorld::new`], split into one independent stream per subsystem
 //! (spawning, pedestrians, each sensor), so enabling a sensor does not change
 //! how the pedestrians walk. Same seed, same run, bit for bit.
-use crate::control::ActuatorCommand;
-use crate::sim::actors::{pedestrian, ActorClass, Cyclist, CyclistParams, ObjectTruth, Pedestrian, SocialForceParams};
-use crate::sim::collision::{CollisionEvent, CollisionMonitor, Footprint};
-use crate::sim::ego::{Ego, EgoParams, EgoState};
-use crate::sim::scenario::{ObstacleKind, PedestrianBehaviour, Range, Region, Scenario};
-use crate::sim::sensors::{
+use tandem_types::ActuatorCommand;
+use crate::actors::{pedestrian, ActorClass, Cyclist, CyclistParams, ObjectTruth, Pedestrian, SocialForceParams};
+use crate::collision::{CollisionEvent, CollisionMonitor, Footprint};
+use crate::ego::{Ego, EgoParams, EgoState};
+use crate::scenario::{ObstacleKind, PedestrianBehaviour, Range, Region, Scenario};
+use crate::sensors::{
     DetectionFrame, Gnss, GnssFix, Imu, ImuSample, Lidar, LidarScan, Odometry, OdometrySample, SceneObject, SceneShape,
     SensorParams, SimulatedObjectDetector,
 };

@@ -8,7 +8,7 @@ pub mod actuators;
 pub mod kinematic;
 pub mod single_track;
 
-use crate::control::ActuatorCommand;
+use tandem_types::ActuatorCommand;
 pub use actuators::{ActuatorParams, Actuators};
 pub use single_track::{SingleTrack, SingleTrackParams};
 use tandem_common::geometry::Pose2;

@@ -7,8 +7,8 @@
 //!
 //! Known limits: no occlusion, no field-of-view limit (360°), no
 //! class confusion.
-use crate::sim::actors::{ActorClass, ObjectTruth};
-use crate::sim::collision::Footprint;
+use crate::actors::{ActorClass, ObjectTruth};
+use crate::collision::Footprint;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Poisson, StandardNormal};

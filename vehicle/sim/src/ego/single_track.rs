@@ -245,7 +245,7 @@ impl SingleTrack {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sim::ego::kinematic;
+    use crate::ego::kinematic;
 
     /// Prius-class values as shipped in `config/vehicle.toml`.
     fn prius() -> SingleTrackParams {

@@ -30,7 +30,7 @@
 //!
 //! All pedestrians are updated synchronously from the state at the start of
 //! the step, in id order, so a run is deterministic for a given seed.
-use crate::sim::collision::Footprint;
+use crate::collision::Footprint;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use tandem_common::geometry::{Pose2, Vec2};

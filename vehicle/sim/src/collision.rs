@@ -6,7 +6,7 @@
 //! The [`CollisionMonitor`] records one event when a contact starts (time,
 //! object, class, relative speed) and the minimum distance to every object
 //! over a run.
-use crate::sim::actors::{ActorClass, ObjectTruth};
+use crate::actors::{ActorClass, ObjectTruth};
 use parry2d_f64::na::{Isometry2, Point2, Vector2};
 use parry2d_f64::query::{self, PointQuery};
 use parry2d_f64::shape::{Ball, Cuboid};

@@ -10,7 +10,7 @@
 //!
 //! Non-finite targets never reach the vehicle: a non-finite steering target
 //! holds the current angle and a non-finite acceleration brakes fully.
-use crate::control::ActuatorCommand;
+use tandem_types::ActuatorCommand;
 
 /// Actuator limits and lags (`[sim.ego.actuators]` in `config/vehicle.toml`).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize, serde::Serialize)]
