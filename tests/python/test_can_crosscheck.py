@@ -1,8 +1,8 @@
-"""Cross-check of our DBC codec (vehicle/src/dbw/dbc.rs, on the `can-dbc`
+"""Cross-check of our DBC codec (vehicle/dbw/src/dbc.rs, on the `can-dbc`
 parser) against the Python `cantools` package, an independent DBC parser and
 codec.
 
-Our side is the vectors file that the Rust test `vehicle/tests/dbc_vectors.rs`
+Our side is the vectors file that the Rust test `vehicle/dbw/tests/dbc_vectors.rs`
 writes on every run (`$CARGO_TARGET_DIR/dbc-vectors.json`; `make test` runs
 nextest before this). For the Movebox protocol, cantools must encode the same
 physical values to the same bytes and decode our bytes back to the values
@@ -42,7 +42,7 @@ def vectors_path():
         if p.is_file():
             return p
     pytest.skip("no DBC test vectors in " + ", ".join(str(p) for p in candidates)
-                + f": they are written by the Rust test vehicle/tests/dbc_vectors.rs ({REGENERATE})")
+                + f": they are written by the Rust test vehicle/dbw/tests/dbc_vectors.rs ({REGENERATE})")
 
 
 @pytest.fixture(scope="module")

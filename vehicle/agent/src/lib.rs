@@ -25,7 +25,7 @@ pub mod can_tools;
 pub mod config;
 pub use tandem_control as control;
 pub mod core;
-pub mod dbw;
+pub use tandem_dbw as dbw;
 pub mod experiment;
 pub mod headless;
 pub mod media;

@@ -6,7 +6,7 @@
 //! with AF_CAN and an interface of that name (the project's VM has neither,
 //! and its tests skip with a message saying so).
 use super::{BusError, CanBus};
-use crate::dbw::CanFrame;
+use crate::CanFrame;
 use socketcan::{CanSocket, EmbeddedFrame, ExtendedId, Id, Socket, StandardId};
 use std::time::Duration;
 

@@ -14,7 +14,7 @@
 //! Known limits: IPv4 only; remote, error and CAN FD frames are refused as
 //! malformed; no flow control beyond the socket buffers.
 use super::{BusError, CanBus};
-use crate::dbw::CanFrame;
+use crate::CanFrame;
 use socket2::{Domain, Protocol, SockAddr, Socket, Type};
 use std::net::{Ipv4Addr, SocketAddr, SocketAddrV4, UdpSocket};
 use std::time::Duration;

@@ -2,7 +2,7 @@
 //! sent by one node is appended to every other node's queue, in send order.
 //! Deterministic and thread-safe, with no threads of its own.
 use super::{BusError, CanBus};
-use crate::dbw::CanFrame;
+use crate::CanFrame;
 use std::collections::VecDeque;
 use std::sync::{Arc, Condvar, Mutex};
 use std::time::{Duration, Instant};

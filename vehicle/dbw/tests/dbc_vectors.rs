@@ -20,8 +20,8 @@ use std::path::{Path, PathBuf};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde_json::{json, Map, Value};
-use tandem_vehicle::dbw::dbc::{Database, MessageDef, SignalDef};
-use tandem_vehicle::dbw::CanFrame;
+use tandem_dbw::dbc::{Database, MessageDef, SignalDef};
+use tandem_dbw::CanFrame;
 
 const SEED: u64 = 0x7A4D_E3C0_DBC0_0001;
 const RANDOM_PER_MESSAGE: usize = 5;
