@@ -28,7 +28,7 @@ pub mod core;
 pub use tandem_dbw as dbw;
 pub mod experiment;
 pub mod headless;
-pub mod media;
+pub use tandem_vehicle_media as media;
 pub mod modes;
 pub use tandem_planning as planning;
 pub use tandem_sim as sim;

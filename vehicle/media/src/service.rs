@@ -14,7 +14,7 @@ use super::congestion::QualityLadder;
 use super::peer::TowerPeer;
 use super::scene::SceneFeed;
 use super::video_feed::VideoFeed;
-use crate::sim::sensors::camera::GroundRaster;
+use tandem_sim::sensors::camera::GroundRaster;
 use std::collections::{BTreeMap, HashMap};
 use std::sync::atomic::Ordering;
 use std::sync::{Arc, Mutex};

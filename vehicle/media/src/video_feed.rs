@@ -11,7 +11,7 @@
 use super::config::{CameraConfig, CameraSource, MediaConfig};
 use super::congestion::LEVELS;
 use super::scene::SceneFeed;
-use crate::sim::sensors::camera::{CameraParams, CameraRenderer, GroundRaster};
+use tandem_sim::sensors::camera::{CameraParams, CameraRenderer, GroundRaster};
 use bytes::Bytes;
 use gstreamer as gst;
 use gstreamer::prelude::*;

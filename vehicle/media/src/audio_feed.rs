@@ -1,13 +1,13 @@
 //! The cabin microphone: PCM in, Opus packets out.
 //!
 //! The synthetic source renders engine and road noise from the simulated
-//! vehicle's speed in real time ([`crate::sim::cabin_audio`]) and pushes it
+//! vehicle's speed in real time ([`tandem_sim::cabin_audio`]) and pushes it
 //! into `appsrc → audioconvert → opusenc → appsink`; a real microphone is an
 //! ALSA, PulseAudio or any GStreamer source in front of the same encoder.
 use super::config::{AudioSource, MediaConfig};
 use super::scene::SceneFeed;
 use super::video_feed::{EncodedFrame, FeedError};
-use crate::sim::cabin_audio::{CabinAudio, CabinAudioParams};
+use tandem_sim::cabin_audio::{CabinAudio, CabinAudioParams};
 use bytes::Bytes;
 use gstreamer as gst;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
