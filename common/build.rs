@@ -21,10 +21,13 @@ fn shared_data() {
 
 fn main() {
     shared_data();
-    // The generated messages belong to the `wire` feature.
-    if std::env::var_os("CARGO_FEATURE_WIRE").is_none() {
-        return;
-    }
+    #[cfg(feature = "wire")]
+    messages();
+}
+
+/// The generated messages belong to the `wire` feature.
+#[cfg(feature = "wire")]
+fn messages() {
     let proto_dir = PathBuf::from("proto");
     let files = ["proto/tandem/v1/tandem.proto"];
     for f in &files {

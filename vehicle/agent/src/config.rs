@@ -1,10 +1,10 @@
 //! `config/vehicle.toml`: the agent's identity, rates, world and core
 //! parameters. Paths inside are relative to the file.
+use crate::autonomy::PlanningConfig;
 use crate::core::CoreParams;
 use crate::dbw::bus::BusConfig;
 use crate::dbw::driver::DriverParams;
 use crate::dbw::ecu::EcuParams;
-use crate::autonomy::PlanningConfig;
 use crate::sim::SimParams;
 use std::path::{Path, PathBuf};
 use tandem_common::config::{self, Check, ConfigError};

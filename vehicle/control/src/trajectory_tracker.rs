@@ -3,9 +3,9 @@
 //! actuator lag, plus proportional feedback on speed, lateral and heading
 //! error to the plan.
 use super::ActuatorCommand;
+use tandem_common::geometry::{wrap_angle, Pose2, Vec2};
 use tandem_types::ix;
 use tandem_types::Trajectory;
-use tandem_common::geometry::{wrap_angle, Pose2, Vec2};
 
 /// `[planning.tracking]`.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize, serde::Serialize)]

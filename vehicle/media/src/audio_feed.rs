@@ -7,13 +7,13 @@
 use super::config::{AudioSource, MediaConfig};
 use super::scene::SceneFeed;
 use super::video_feed::{EncodedFrame, FeedError};
-use tandem_sim::cabin_audio::{CabinAudio, CabinAudioParams};
 use bytes::Bytes;
 use gstreamer as gst;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use tandem_common::media::gst::Pipeline;
+use tandem_sim::cabin_audio::{CabinAudio, CabinAudioParams};
 use tokio::sync::broadcast;
 use tracing::warn;
 

@@ -1,11 +1,11 @@
 //! The latest picture of the simulated world for the synthetic camera and
 //! microphone: the physics loop writes it while anyone watches, the feeds
 //! read the newest one.
-use tandem_sim::actors::ObjectTruth;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use tandem_common::geometry::Pose2;
 use tandem_common::sync::lock;
+use tandem_sim::actors::ObjectTruth;
 
 /// One snapshot.
 #[derive(Debug, Clone, Default)]

@@ -14,7 +14,6 @@ use super::congestion::QualityLadder;
 use super::peer::TowerPeer;
 use super::scene::SceneFeed;
 use super::video_feed::VideoFeed;
-use tandem_sim::sensors::camera::GroundRaster;
 use std::collections::{BTreeMap, HashMap};
 use std::sync::atomic::Ordering;
 use std::sync::{Arc, Mutex};
@@ -23,6 +22,7 @@ use tandem_common::codec::{self, header};
 use tandem_common::msg::{media_signal::Body, CameraStats, MediaSignal, MediaStats};
 use tandem_common::sync::lock;
 use tandem_common::{keys, session, time::wall_ns};
+use tandem_sim::sensors::camera::GroundRaster;
 use tracing::{info, warn};
 use webrtc::peer_connection::RTCPeerConnectionState;
 

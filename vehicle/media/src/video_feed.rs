@@ -11,7 +11,6 @@
 use super::config::{CameraConfig, CameraSource, MediaConfig};
 use super::congestion::LEVELS;
 use super::scene::SceneFeed;
-use tandem_sim::sensors::camera::{CameraParams, CameraRenderer, GroundRaster};
 use bytes::Bytes;
 use gstreamer as gst;
 use gstreamer::prelude::*;
@@ -23,6 +22,7 @@ use tandem_common::media::pixel_code::{self, PixelStamp};
 use tandem_common::media::webrtc::VideoCodec;
 use tandem_common::sync::lock;
 use tandem_common::time::wall_ns;
+use tandem_sim::sensors::camera::{CameraParams, CameraRenderer, GroundRaster};
 use tokio::sync::broadcast;
 use tracing::{debug, warn};
 

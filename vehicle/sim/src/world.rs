@@ -7,7 +7,6 @@
 //! [`SimWorld::new`], split into one independent stream per subsystem
 //! (spawning, pedestrians, each sensor), so enabling a sensor does not change
 //! how the pedestrians walk. Same seed, same run, bit for bit.
-use tandem_types::ActuatorCommand;
 use crate::actors::{pedestrian, ActorClass, Cyclist, CyclistParams, ObjectTruth, Pedestrian, SocialForceParams};
 use crate::collision::{CollisionEvent, CollisionMonitor, Footprint};
 use crate::ego::{Ego, EgoParams, EgoState};
@@ -20,6 +19,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tandem_common::geometry::{wrap_angle, Polyline, Pose2, Vec2};
 use tandem_common::lanelet2::{LaneletMap, MapError, RoadBoundaries};
+use tandem_types::ActuatorCommand;
 
 /// Size of an obstacle kind, metres.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize, serde::Serialize)]

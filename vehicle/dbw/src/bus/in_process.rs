@@ -47,7 +47,7 @@ impl InProcessHub {
 impl CanBus for InProcessBus {
     fn send(&mut self, frame: &CanFrame) -> Result<(), BusError> {
         let (lock, cv) = &*self.hub.inner;
-        let mut s = tandem_common::sync::lock(&lock);
+        let mut s = tandem_common::sync::lock(lock);
         for (i, q) in s.queues.iter_mut().enumerate() {
             if i != self.index {
                 q.push_back(*frame);
@@ -60,7 +60,7 @@ impl CanBus for InProcessBus {
     fn recv_timeout(&mut self, timeout: Duration) -> Result<Option<CanFrame>, BusError> {
         let (lock, cv) = &*self.hub.inner;
         let deadline = Instant::now() + timeout;
-        let mut s = tandem_common::sync::lock(&lock);
+        let mut s = tandem_common::sync::lock(lock);
         loop {
             if let Some(f) = s.queues[self.index].pop_front() {
                 return Ok(Some(f));

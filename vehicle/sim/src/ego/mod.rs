@@ -8,10 +8,10 @@ pub mod actuators;
 pub mod kinematic;
 pub mod single_track;
 
-use tandem_types::ActuatorCommand;
 pub use actuators::{ActuatorParams, Actuators};
 pub use single_track::{SingleTrack, SingleTrackParams};
 use tandem_common::geometry::Pose2;
+use tandem_types::ActuatorCommand;
 
 /// Which dynamics model drives the ego vehicle.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
