@@ -148,7 +148,8 @@ pub async fn run(opts: AgentOptions) -> anyhow::Result<RunSummary> {
         )),
         false => None,
     };
-    let mut vehicle_core = VehicleCore::new(&vid, &map_name, core_params, world.sim, seed);
+    info!(inputs = %cfg.autonomy.describe(), "autonomy inputs");
+    let mut vehicle_core = VehicleCore::new(&vid, &map_name, core_params, world.sim, seed).with_inputs(cfg.autonomy);
     if let Some(planner) = planner {
         let speed = world.scenario.reference_speed_mps;
         let autonomy = Autonomy::new(cfg.planning, None, reference.clone(), speed, Some(goal_s));

@@ -6,19 +6,19 @@
 //! out [`PlanRequest`]s for a planner that runs elsewhere (the agent's
 //! planning thread) and take the plans back with [`Autonomy::accept`].
 use crate::control::{ActuatorCommand, TrajectoryTracker, TrajectoryTrackerParams};
+use crate::planning::actors_from_objects;
 use crate::planning::autoware::{AutowareParams, AutowarePlanner};
 use crate::planning::guidance::GuidanceParams;
 use crate::planning::mpc::model::State;
 use crate::planning::mpc::{EgoGeometry, MpcParams};
 use crate::planning::tmpc::TmpcPlanner;
 use crate::planning::{
-    predict, ActorState, DecisionParams, Horizon, Plan, Planner, PlannerKind, PlanningInput, Prediction,
-    PredictionParams, Reference,
+    predict, DecisionParams, Horizon, Plan, Planner, PlannerKind, PlanningInput, Prediction, PredictionParams,
+    Reference,
 };
-use crate::sim::actors::{ActorClass, ObjectTruth};
-use crate::sim::collision::Footprint;
-use crate::sim::{EgoParams, EgoState, SimWorld};
+use crate::sim::EgoParams;
 use tandem_common::geometry::Vec2;
+use tandem_types::{EgoState, Object};
 
 /// `[planning]` of `config/vehicle.toml`: the planning loop (planner, rate,
 /// lead) and the parameters of the planners and the tracker it runs.
@@ -58,55 +58,6 @@ pub fn ego_geometry(e: &EgoParams) -> EgoGeometry {
         width_m: e.width_m,
         rear_overhang_m: e.rear_overhang_m,
     }
-}
-
-/// Discs the planners see for each object: one per pedestrian or cyclist,
-/// a row along each box obstacle. Ids of the extra discs of a box are
-/// `id · 1000 + i`.
-pub fn actors_from_truth(objects: &[ObjectTruth]) -> Vec<ActorState> {
-    let mut out = Vec::with_capacity(objects.len());
-    for o in objects {
-        let dynamic = matches!(o.class, ActorClass::Pedestrian | ActorClass::Cyclist);
-        match o.footprint {
-            Footprint::Disc { radius_m } => out.push(ActorState {
-                id: o.id,
-                position: o.pose.p,
-                velocity: o.velocity,
-                radius_m,
-                dynamic,
-            }),
-            Footprint::Box {
-                half_length_m,
-                half_width_m,
-            } if dynamic => out.push(ActorState {
-                id: o.id,
-                position: o.pose.p,
-                velocity: o.velocity,
-                radius_m: half_length_m.hypot(half_width_m),
-                dynamic,
-            }),
-            Footprint::Box {
-                half_length_m,
-                half_width_m,
-            } => {
-                let n = ((half_length_m / half_width_m.max(0.1)).ceil() as usize).clamp(1, 12);
-                let seg = 2.0 * half_length_m / n as f64;
-                let r = (0.5 * seg).hypot(half_width_m);
-                let h = Vec2::new(o.pose.yaw.cos(), o.pose.yaw.sin());
-                for i in 0..n {
-                    let along = -half_length_m + (i as f64 + 0.5) * seg;
-                    out.push(ActorState {
-                        id: if n == 1 { o.id } else { o.id * 1000 + i as u32 },
-                        position: o.pose.p.plus(h.scale(along)),
-                        velocity: Vec2::new(0.0, 0.0),
-                        radius_m: r,
-                        dynamic: false,
-                    });
-                }
-            }
-        }
-    }
-    out
 }
 
 /// Builds the planner `kind` (`None` for the path tracker). `workers`
@@ -245,7 +196,7 @@ impl Autonomy {
     /// `t_s + planning.plan_lead_ms`: the ego state forecast along the plan
     /// being driven (offset by the present tracking error), the actors moved
     /// on at their velocities.
-    pub fn request(&mut self, t_s: f64, ego: &EgoState, objects: &[ObjectTruth]) -> Option<PlanRequest> {
+    pub fn request(&mut self, t_s: f64, ego: &EgoState, objects: &[Object]) -> Option<PlanRequest> {
         if !self.due(t_s) {
             return None;
         }
@@ -261,7 +212,7 @@ impl Autonomy {
             self.progress_m,
         ];
         let x0 = forecast(self.plan.as_ref(), now, t_s, lead, self.cfg.mpc.brake_decel_mps2);
-        let mut actors = actors_from_truth(objects);
+        let mut actors = actors_from_objects(objects);
         for a in actors.iter_mut().filter(|a| a.dynamic) {
             a.position = a.position.plus(a.velocity.scale(lead));
         }
@@ -334,12 +285,12 @@ impl Autonomy {
         self.progress_m
     }
 
-    /// Actuator targets at `t_s`, planning inline first when due and the
-    /// planner is here. Without a plan yet: brake.
-    pub fn command(&mut self, t_s: f64, world: &SimWorld) -> ActuatorCommand {
+    /// Actuator targets at `t_s` for the ego state `ego`, planning inline
+    /// first (around `objects()`) when due and the planner is here. Without a
+    /// plan yet: brake.
+    pub fn command(&mut self, t_s: f64, ego: &EgoState, objects: impl FnOnce() -> Vec<Object>) -> ActuatorCommand {
         if self.planner.is_some() && self.due(t_s) {
-            let ego = *world.ego();
-            if let Some(req) = self.request(t_s, &ego, &world.objects()) {
+            if let Some(req) = self.request(t_s, ego, &objects()) {
                 let planner = self.planner.as_mut().expect("planner");
                 let plan = Self::run(
                     planner.as_mut(),
@@ -351,7 +302,7 @@ impl Autonomy {
                 self.plan = Some(plan);
             }
         }
-        self.track(t_s, world.ego())
+        self.track(t_s, ego)
     }
 
     /// Tracks the current plan.

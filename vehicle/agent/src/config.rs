@@ -24,6 +24,8 @@ pub struct VehicleConfig {
     pub dbw: DbwConfig,
     /// Vehicle core parameters.
     pub core: CoreParams,
+    /// What the autonomy is fed.
+    pub autonomy: crate::inputs::AutonomyInputs,
     /// Motion planning.
     pub planning: PlanningConfig,
     /// Camera video and cabin audio to the towers.

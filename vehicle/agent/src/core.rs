@@ -10,6 +10,7 @@ use crate::control::{ActuatorCommand, PathTracker, TrackerParams};
 use crate::dbw::driver::{DbwCommand, Health};
 use crate::dbw::movebox::gear;
 use crate::dbw::sim_link::SimDbwLink;
+use crate::inputs::AutonomyInputs;
 use crate::modes::{Event, ModeMachine};
 use crate::planning::Plan;
 use crate::sim::{Observations, SimWorld};
@@ -87,6 +88,7 @@ pub struct VehicleCore {
     dbw: Option<SimDbwLink>,
     tracker: PathTracker,
     autonomy: Option<Autonomy>,
+    inputs: AutonomyInputs,
     planner_name: String,
     planner_ms: f64,
     grants: GrantManager,
@@ -191,6 +193,7 @@ impl VehicleCore {
             dbw: None,
             tracker: PathTracker::new(params.autonomy),
             autonomy: None,
+            inputs: AutonomyInputs::default(),
             planner_name: "tracker".into(),
             planner_ms: 0.0,
             grants: GrantManager::new(params.grant_expiry_ms as u64, grant_seed),
@@ -299,6 +302,17 @@ impl VehicleCore {
         self
     }
 
+    /// Feeds the autonomy from `inputs` (default: the simulator's ground truth).
+    pub fn with_inputs(mut self, inputs: AutonomyInputs) -> Self {
+        self.inputs = inputs;
+        self
+    }
+
+    /// What the autonomy is fed.
+    pub fn inputs(&self) -> AutonomyInputs {
+        self.inputs
+    }
+
     /// Drives autonomously with a planner instead of the path tracker.
     /// `planner_name` is what the status reports.
     pub fn with_planner(mut self, autonomy: Autonomy, planner_name: &str) -> Self {
@@ -321,8 +335,8 @@ impl VehicleCore {
         if !self.autonomy.as_ref()?.due(now_s) {
             return None;
         }
-        let ego = *self.sim.ego();
-        let objects = self.sim.objects();
+        let ego = self.inputs.ego(&self.sim);
+        let objects = self.inputs.objects(&self.sim);
         let a = self.autonomy.as_mut()?;
         let r = a.request(now_s, &ego, &objects);
         if r.is_some() {
@@ -689,8 +703,10 @@ impl VehicleCore {
             },
             Mode::SafeStop => self.actuators = self.safe_stop_command(),
             Mode::Autonomous | Mode::AssistanceRequested if self.autonomy.is_some() => {
+                let ego = self.inputs.ego(&self.sim);
+                let (inputs, sim) = (self.inputs, &self.sim);
                 let a = self.autonomy.as_mut().expect("autonomy");
-                self.actuators = a.command(now_s, &self.sim);
+                self.actuators = a.command(now_s, &ego, || inputs.objects(sim));
                 let remaining = self.path.length() - self.progress_m;
                 if remaining <= self.params.autonomy.goal_tolerance_m
                     && state.speed_mps <= self.params.standstill_speed_mps
@@ -1329,7 +1345,7 @@ mod tests {
         );
     }
 
-    /// (The drive-by-wire health guard: `vehicle/tests/drive_by_wire.rs`.)
+    /// (The drive-by-wire health guard: `vehicle/agent/tests/drive_by_wire.rs`.)
     #[test]
     fn acquire_from_safe_stop_waits_for_standstill() {
         let (mut c, _) = core();

@@ -8,6 +8,7 @@
 //! - [`control`]: path tracking (pure pursuit + speed PI) and the tracker of
 //!   planned trajectories.
 //! - [`autonomy`]: predictions, the planner at its rate, tracking in between.
+//! - [`inputs`]: what the autonomy is fed (today the simulator's ground truth, labelled as an oracle).
 //! - [`teleop`]: control grant, command validation, staged deadman.
 //! - [`dbw`]: drive-by-wire over CAN (Movebox DBC, codec, bus backends, driver).
 //! - [`modes`]: operating modes.
@@ -28,6 +29,7 @@ pub mod core;
 pub use tandem_dbw as dbw;
 pub mod experiment;
 pub mod headless;
+pub mod inputs;
 pub use tandem_vehicle_media as media;
 pub mod modes;
 pub use tandem_planning as planning;

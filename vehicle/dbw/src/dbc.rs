@@ -946,7 +946,7 @@ mod tests {
         let db = movebox();
         assert_eq!(db.nodes(), ["TANDEM", "MOVEBOX"]);
         assert_eq!(db.messages().len(), 8);
-        // Simulation only: the emulated safety driver (vehicle/src/sim/ecu.rs).
+        // Simulation only: the emulated safety driver (vehicle/dbw/src/ecu.rs).
         let sim = db.message("SIM_DRIVER_INPUT").unwrap();
         assert_eq!((sim.id, sim.len, sim.sender.as_deref()), (0x300, 8, None));
         assert!(sim.comment.as_deref().unwrap().starts_with("Simulation only"));

@@ -18,7 +18,7 @@ pub mod reference;
 pub mod tmpc;
 
 pub use plan::{Candidate, Plan, Planner, PlanningInput, Trajectory};
-pub use prediction::{predict, ActorState, Cov2, Prediction, PredictionParams};
+pub use prediction::{actors_from_objects, predict, ActorState, Cov2, Prediction, PredictionParams};
 pub use reference::Reference;
 
 /// The planning horizon.

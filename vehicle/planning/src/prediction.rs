@@ -5,6 +5,7 @@
 //! (isotropic, per-axis) velocity uncertainty: the spread of a constant but
 //! unknown velocity. Static obstacles keep Σ_0.
 use tandem_common::geometry::Vec2;
+use tandem_types::{Footprint, Object};
 
 /// A 2×2 symmetric covariance, m².
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -71,6 +72,55 @@ pub struct ActorState {
     pub radius_m: f64,
     /// Moving actor (pedestrian, cyclist) rather than a static obstacle.
     pub dynamic: bool,
+}
+
+/// Discs the planners see for each object: one per pedestrian or cyclist,
+/// a row along each box obstacle. Ids of the extra discs of a box are
+/// `id · 1000 + i`.
+pub fn actors_from_objects(objects: &[Object]) -> Vec<ActorState> {
+    let mut out = Vec::with_capacity(objects.len());
+    for o in objects {
+        let dynamic = o.class.is_dynamic();
+        match o.footprint {
+            Footprint::Disc { radius_m } => out.push(ActorState {
+                id: o.id,
+                position: o.pose.p,
+                velocity: o.velocity,
+                radius_m,
+                dynamic,
+            }),
+            Footprint::Box {
+                half_length_m,
+                half_width_m,
+            } if dynamic => out.push(ActorState {
+                id: o.id,
+                position: o.pose.p,
+                velocity: o.velocity,
+                radius_m: half_length_m.hypot(half_width_m),
+                dynamic,
+            }),
+            Footprint::Box {
+                half_length_m,
+                half_width_m,
+            } => {
+                let n = ((half_length_m / half_width_m.max(0.1)).ceil() as usize).clamp(1, 12);
+                let seg = 2.0 * half_length_m / n as f64;
+                let r = (0.5 * seg).hypot(half_width_m);
+                let h = Vec2::new(o.pose.yaw.cos(), o.pose.yaw.sin());
+                for i in 0..n {
+                    let along = -half_length_m + (i as f64 + 0.5) * seg;
+                    out.push(ActorState {
+                        id: if n == 1 { o.id } else { o.id * 1000 + i as u32 },
+                        position: o.pose.p.plus(h.scale(along)),
+                        velocity: Vec2::new(0.0, 0.0),
+                        radius_m: r,
+                        dynamic: false,
+                    });
+                }
+            }
+        }
+    }
+    out
 }
 
 /// Constant-velocity prediction of `actors` over `n_steps` steps of `dt_s`.

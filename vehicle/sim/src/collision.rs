@@ -16,60 +16,32 @@ use tandem_common::geometry::{Pose2, Vec2};
 /// Distances up to this count as contact, metres (absorbs rounding only).
 pub const CONTACT_TOLERANCE_M: f64 = 1e-9;
 
-/// A footprint centred on its pose.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
-pub enum Footprint {
-    /// A disc.
-    Disc {
-        /// Radius, metres.
-        radius_m: f64,
-    },
-    /// A rectangle aligned with the pose's heading.
-    Box {
-        /// Half length along the heading, metres.
-        half_length_m: f64,
-        /// Half width across it, metres.
-        half_width_m: f64,
-    },
-}
+pub use tandem_types::Footprint;
 
 fn iso(p: Pose2) -> Isometry2<f64> {
     Isometry2::new(Vector2::new(p.p.x, p.p.y), p.yaw)
 }
 
-impl Footprint {
-    /// Radius of the smallest disc around the centre that holds the footprint.
-    pub fn bounding_radius_m(&self) -> f64 {
-        match *self {
-            Footprint::Disc { radius_m } => radius_m,
-            Footprint::Box {
-                half_length_m,
-                half_width_m,
-            } => half_length_m.hypot(half_width_m),
-        }
+/// Distance from the footprint `fp` at `pose` to the point `q` (0 inside)
+/// and the unit direction from the footprint towards `q`.
+pub fn distance_and_direction(fp: &Footprint, pose: Pose2, q: Vec2) -> (f64, Vec2) {
+    let pt = Point2::new(q.x, q.y);
+    let proj = match *fp {
+        Footprint::Disc { radius_m } => Ball::new(radius_m).project_point(&iso(pose), &pt, true),
+        Footprint::Box {
+            half_length_m,
+            half_width_m,
+        } => Cuboid::new(Vector2::new(half_length_m, half_width_m)).project_point(&iso(pose), &pt, true),
+    };
+    let d = Vec2::new(q.x - proj.point.x, q.y - proj.point.y);
+    let n = d.norm();
+    if proj.is_inside || n < 1e-12 {
+        // Inside: push out from the centre.
+        let c = q.minus(pose.p);
+        let cn = c.norm().max(1e-12);
+        return (0.0, c.scale(1.0 / cn));
     }
-
-    /// Distance from the footprint at `pose` to the point `q` (0 inside) and
-    /// the unit direction from the footprint towards `q`.
-    pub fn distance_and_direction(&self, pose: Pose2, q: Vec2) -> (f64, Vec2) {
-        let pt = Point2::new(q.x, q.y);
-        let proj = match *self {
-            Footprint::Disc { radius_m } => Ball::new(radius_m).project_point(&iso(pose), &pt, true),
-            Footprint::Box {
-                half_length_m,
-                half_width_m,
-            } => Cuboid::new(Vector2::new(half_length_m, half_width_m)).project_point(&iso(pose), &pt, true),
-        };
-        let d = Vec2::new(q.x - proj.point.x, q.y - proj.point.y);
-        let n = d.norm();
-        if proj.is_inside || n < 1e-12 {
-            // Inside: push out from the centre.
-            let c = q.minus(pose.p);
-            let cn = c.norm().max(1e-12);
-            return (0.0, c.scale(1.0 / cn));
-        }
-        (n, d.scale(1.0 / n))
-    }
+    (n, d.scale(1.0 / n))
 }
 
 /// Distance between two footprints at their poses, metres (0 when they overlap).

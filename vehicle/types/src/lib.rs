@@ -6,11 +6,15 @@
 //!
 //! - [`EgoState`]: the ego vehicle's motion, measured or simulated.
 //! - [`ActuatorCommand`]: road-wheel angle and acceleration targets.
+//! - [`Object`]: an object around the vehicle, its [`ObjectClass`] and
+//!   [`Footprint`].
 //! - [`Trajectory`] over the planning model's [`State`] and [`Input`].
 pub mod actuator;
 pub mod ego;
+pub mod object;
 pub mod trajectory;
 
 pub use actuator::ActuatorCommand;
 pub use ego::EgoState;
+pub use object::{Footprint, Object, ObjectClass};
 pub use trajectory::{ix, Input, State, Trajectory, NU, NX};

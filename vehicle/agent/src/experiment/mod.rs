@@ -196,7 +196,7 @@ pub fn write_results(
         report::timing_markdown(runs)
     );
     let header = format!(
-        "# {} experiment\n\n{} runs per planner and pedestrian count, seeds {}..={} ({}); compute delay {}.\n\n",
+        "# {} experiment\n\n{} runs per planner and pedestrian count, seeds {}..={} ({}); compute delay {}.\n\nAutonomy inputs: {}.\n\n",
         spec.scenario,
         spec.runs,
         spec.first_seed,
@@ -205,7 +205,8 @@ pub fn write_results(
             Some(s) => format!("the {} set", s.name()),
             None => "neither the tuning nor the evaluation set".into(),
         },
-        spec.compute_delay.describe()
+        spec.compute_delay.describe(),
+        cfg.autonomy.describe()
     );
     let collisions = format!(
         "\nFirst contact of each run with one (every contact: `collisions.csv`; plots: `collisions/`). \

@@ -107,13 +107,13 @@ fn avoidable(c: &CollisionRecord) -> bool {
 /// Every run as CSV.
 pub fn runs_csv(runs: &[RunResult]) -> String {
     let mut s = String::from(
-        "planner,pedestrians,seed,duration_s,reached,collisions,first_collision_t_s,first_collision_ego_speed_mps,avg_speed_mps,min_pedestrian_distance_m,planner_p50_ms,planner_p99_ms,planner_max_ms,cycles,braking_cycles,committed_cycles,fallback_cycles,max_chosen_slack_m,first_collision_moving,first_collision_output,first_collision_homotopy_class,first_collision_prediction_error_m,compute_delay\n",
+        "planner,pedestrians,seed,duration_s,reached,collisions,first_collision_t_s,first_collision_ego_speed_mps,avg_speed_mps,min_pedestrian_distance_m,planner_p50_ms,planner_p99_ms,planner_max_ms,cycles,braking_cycles,committed_cycles,fallback_cycles,max_chosen_slack_m,first_collision_moving,first_collision_output,first_collision_homotopy_class,first_collision_prediction_error_m,compute_delay,autonomy_inputs\n",
     );
     for r in runs {
         let first = r.contacts.first();
         let _ = writeln!(
             s,
-            "{},{},{},{:.3},{},{},{:.2},{:.2},{:.3},{:.3},{:.3},{:.3},{:.3},{},{},{},{},{:.4},{},{},{},{:.2},{}",
+            "{},{},{},{:.3},{},{},{:.2},{:.2},{:.3},{:.3},{:.3},{:.3},{:.3},{},{},{},{},{:.4},{},{},{},{:.2},{},{}",
             r.planner,
             r.pedestrians,
             r.seed,
@@ -136,7 +136,8 @@ pub fn runs_csv(runs: &[RunResult]) -> String {
             first.map(|c| c.output.name()).unwrap_or_default(),
             first.map(|c| c.homotopy_class.as_str()).unwrap_or_default(),
             first.map_or(f64::NAN, |c| c.prediction_error_m),
-            r.compute_delay
+            r.compute_delay,
+            r.inputs
         );
     }
     s

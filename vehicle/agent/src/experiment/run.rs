@@ -240,6 +240,8 @@ pub struct RunResult {
     pub max_chosen_slack_m: f64,
     /// The compute delay model, as in the reports.
     pub compute_delay: String,
+    /// What the autonomy was fed ([`AutonomyInputs::tag`](crate::inputs::AutonomyInputs::tag)).
+    pub inputs: String,
     /// Every contact, classified (not in the CSV; `collisions.csv`).
     #[serde(skip)]
     pub contacts: Vec<CollisionRecord>,
@@ -347,9 +349,9 @@ pub fn run_one(cfg: &VehicleConfig, opts: &RunOptions) -> Result<RunResult, Expe
             autonomy.accept(f.plan);
             driving_predictions = f.predictions;
         }
-        let ego_state = *sim.ego();
+        let ego_state = cfg.autonomy.ego(&sim);
         let req = if autonomy.due(t) {
-            autonomy.request(t, &ego_state, &sim.objects())
+            autonomy.request(t, &ego_state, &cfg.autonomy.objects(&sim))
         } else {
             None
         };
@@ -527,6 +529,7 @@ pub fn run_one(cfg: &VehicleConfig, opts: &RunOptions) -> Result<RunResult, Expe
         committed_cycles: committed,
         max_chosen_slack_m: max_slack,
         compute_delay: opts.compute_delay.describe(),
+        inputs: cfg.autonomy.tag(),
         contacts,
         planner_ms,
         qp_ms,
@@ -559,6 +562,7 @@ mod tests {
             committed_cycles: 0,
             max_chosen_slack_m: 0.0,
             compute_delay: ComputeDelay::Zero.describe(),
+            inputs: crate::inputs::AutonomyInputs::default().tag(),
             contacts: Vec::new(),
             planner_ms: cycle_ms.to_vec(),
             qp_ms: cycle_ms.iter().map(|c| c / 2.0).collect(),

@@ -30,7 +30,7 @@
 //!
 //! All pedestrians are updated synchronously from the state at the start of
 //! the step, in id order, so a run is deterministic for a given seed.
-use crate::collision::Footprint;
+use crate::collision::{distance_and_direction, Footprint};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use tandem_common::geometry::{Pose2, Vec2};
@@ -198,7 +198,7 @@ fn gap_is_open(ped: &Pedestrian, target: Vec2, vehicle: &Vehicle, p: &SocialForc
             p: vehicle.body.pose.p.plus(vehicle.velocity.scale(t)),
             yaw: vehicle.body.pose.yaw,
         };
-        let (d, _) = vehicle.body.footprint.distance_and_direction(pose, at);
+        let (d, _) = distance_and_direction(&vehicle.body.footprint, pose, at);
         d > p.radius_m + GAP_CLEARANCE_M
     })
 }
@@ -290,7 +290,7 @@ pub fn step(
             }
         }
         let mut repel = |rep: &Repeller, strength: f64, range: f64| {
-            let (d, away) = rep.footprint.distance_and_direction(rep.pose, ped.position);
+            let (d, away) = distance_and_direction(&rep.footprint, rep.pose, ped.position);
             if d > 5.0 {
                 return;
             }
