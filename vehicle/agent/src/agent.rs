@@ -3,9 +3,12 @@
 //! callbacks and handed to the [`VehicleCore`] at once), and the physics
 //! loop that steps the core and publishes state and diagnostics.
 use crate::autonomy::{ego_geometry, make_planner, Autonomy, PlanRequest};
+use crate::config::Backend;
 use crate::config::VehicleConfig;
 use crate::core::VehicleCore;
+use crate::dbw::can_vehicle::CanVehicle;
 use crate::dbw::dbc::Database;
+use crate::dbw::driver::MoveboxDriver;
 use crate::dbw::sim_link::SimDbwLink;
 use crate::media::{
     self,
@@ -158,7 +161,24 @@ pub async fn run(opts: AgentOptions) -> anyhow::Result<RunSummary> {
         info!(planner = planner_kind.name(), workers, "motion planner running");
     }
     let mut external_bus = None;
-    if cfg.dbw.enabled {
+    if cfg.vehicle.backend == Backend::Can {
+        let db = Arc::new(Database::load(&cfg.dbw.dbc).context("loading the drive-by-wire CAN database")?);
+        let bus = cfg
+            .dbw
+            .bus
+            .open()
+            .context("opening the drive-by-wire CAN bus")?
+            .context("vehicle.backend = \"can\" needs an external bus")?;
+        let name = bus.name();
+        let start = vehicle_core.sim().ego().pose;
+        let car = CanVehicle::new(MoveboxDriver::new(db, cfg.dbw.driver), bus, start);
+        vehicle_core = vehicle_core.with_vehicle(Box::new(car));
+        info!(
+            bus = %name,
+            "vehicle backend: can (commands on the bus; speed, steering, yaw rate and mode from the box's status \
+             frames, pose dead-reckoned; the simulated world follows that motion, so ego \"sim-truth\" is this estimate)"
+        );
+    } else if cfg.dbw.enabled {
         let db = Arc::new(Database::load(&cfg.dbw.dbc).context("loading the drive-by-wire CAN database")?);
         let e = &cfg.sim.ego;
         let link = SimDbwLink::new(db, cfg.dbw.driver, cfg.dbw.ecu_emulator, e.track_m, e.wheelbase_m);

@@ -20,6 +20,8 @@ pub struct VehicleConfig {
     pub world: WorldConfig,
     /// Simulator parameters: ego vehicle, actors, sensors.
     pub sim: SimParams,
+    /// Which vehicle the agent drives.
+    pub vehicle: VehicleSection,
     /// Drive-by-wire over CAN.
     pub dbw: DbwConfig,
     /// Vehicle core parameters.
@@ -32,6 +34,27 @@ pub struct VehicleConfig {
     pub media: crate::media::MediaConfig,
     /// The planner experiment's seed sets and compute-delay model.
     pub experiment: crate::experiment::ExperimentConfig,
+}
+
+/// `[vehicle]`: which vehicle the agent drives.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VehicleSection {
+    /// The vehicle interface.
+    pub backend: Backend,
+}
+
+/// The vehicle interface (`vehicle.backend`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Backend {
+    /// The embedded simulated ego (through the simulated drive-by-wire chain
+    /// when `dbw.enabled`).
+    Sim,
+    /// A car with a Movebox on the `dbw.bus` CAN bus: commands go there, the
+    /// ego's motion comes from its status frames (`vehicle ecu-emulator`
+    /// stands in for the car here).
+    Can,
 }
 
 /// Runtime wiring.
@@ -111,6 +134,12 @@ impl VehicleConfig {
         };
         tandem_common::keys::validate_id(&c.agent.id).map_err(|e| field("agent.id", e.to_string()))?;
         c.media.validate().map_err(|(f, m)| field(&f, m))?;
+        if c.vehicle.backend == Backend::Can && c.dbw.bus == crate::dbw::bus::BusConfig::InProcess {
+            return Err(field(
+                "dbw.bus",
+                "vehicle.backend = \"can\" needs a bus outside the process (kind = \"udp\" or \"socketcan\")".into(),
+            ));
+        }
         let mut ck = Check::new(path);
         c.check_agent_and_world(&mut ck);
         c.check_sim(&mut ck);

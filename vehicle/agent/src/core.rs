@@ -8,6 +8,7 @@
 use crate::autonomy::{Autonomy, PlanRequest};
 use crate::control::{ActuatorCommand, PathTracker, TrackerParams};
 use crate::dbw::driver::{DbwCommand, Health};
+use crate::dbw::interface::{VehicleInterface, VehicleMotion};
 use crate::dbw::movebox::gear;
 use crate::dbw::sim_link::SimDbwLink;
 use crate::inputs::AutonomyInputs;
@@ -26,6 +27,7 @@ use tandem_common::msg::{
     PlanSet, PlannedTrajectory, Pose2D, Status, VehicleState,
 };
 use tandem_common::stats::LatencyRecorder;
+use tandem_types::EgoState;
 
 /// Everything the core needs to know, from `config/vehicle.toml`.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize, serde::Serialize)]
@@ -77,6 +79,35 @@ pub struct SafeStopRecord {
     pub standstill_t_s: f64,
 }
 
+/// The simulated ego actuated directly, without drive-by-wire.
+#[derive(Debug)]
+struct DirectActuation;
+
+impl VehicleInterface for DirectActuation {
+    fn cycle(&mut self, _now_s: f64, _dt_s: f64, cmd: &DbwCommand, _ego: &EgoState) -> VehicleMotion {
+        VehicleMotion::Actuate(ActuatorCommand {
+            steering_rad: cmd.steering_rad,
+            accel_mps2: cmd.accel_mps2,
+        })
+    }
+
+    fn driver(&self) -> Option<&crate::dbw::driver::MoveboxDriver> {
+        None
+    }
+
+    fn driver_mut(&mut self) -> Option<&mut crate::dbw::driver::MoveboxDriver> {
+        None
+    }
+
+    fn counters(&self) -> Vec<(String, u64)> {
+        Vec::new()
+    }
+
+    fn name(&self) -> String {
+        "sim".into()
+    }
+}
+
 /// The vehicle core.
 #[derive(Debug)]
 pub struct VehicleCore {
@@ -85,7 +116,7 @@ pub struct VehicleCore {
     params: CoreParams,
     path: Polyline,
     sim: SimWorld,
-    dbw: Option<SimDbwLink>,
+    vehicle: Box<dyn VehicleInterface>,
     tracker: PathTracker,
     autonomy: Option<Autonomy>,
     inputs: AutonomyInputs,
@@ -190,7 +221,7 @@ impl VehicleCore {
             map_name: map_name.to_owned(),
             params,
             sim,
-            dbw: None,
+            vehicle: Box::new(DirectActuation),
             tracker: PathTracker::new(params.autonomy),
             autonomy: None,
             inputs: AutonomyInputs::default(),
@@ -278,7 +309,7 @@ impl VehicleCore {
     /// The drive-by-wire box can take commands (always, without one).
     fn dbw_healthy(&mut self) -> bool {
         let t = self.t_s;
-        self.dbw.as_mut().is_none_or(|l| l.driver.health(t) == Health::Ok)
+        self.vehicle.driver_mut().is_none_or(|d| d.health(t) == Health::Ok)
     }
 
     /// Guards of every way out of SafeStop through a request.
@@ -298,8 +329,20 @@ impl VehicleCore {
     /// Drives the simulated vehicle through the drive-by-wire chain
     /// (driver → CAN → ECU emulator) instead of directly.
     pub fn with_drive_by_wire(mut self, link: SimDbwLink) -> Self {
-        self.dbw = Some(link);
+        self.vehicle = Box::new(link);
         self
+    }
+
+    /// Drives `vehicle` (a car on a CAN bus, …) instead of the simulated ego:
+    /// the world then follows the vehicle's measured motion.
+    pub fn with_vehicle(mut self, vehicle: Box<dyn VehicleInterface>) -> Self {
+        self.vehicle = vehicle;
+        self
+    }
+
+    /// The vehicle interface's name (`sim`, `sim-dbw`, `can:<bus>`).
+    pub fn vehicle_name(&self) -> String {
+        self.vehicle.name()
     }
 
     /// Feeds the autonomy from `inputs` (default: the simulator's ground truth).
@@ -416,12 +459,12 @@ impl VehicleCore {
 
     /// The drive-by-wire chain, when in use.
     pub fn dbw(&self) -> Option<&SimDbwLink> {
-        self.dbw.as_ref()
+        self.vehicle.as_sim_link_ref()
     }
 
     /// The drive-by-wire chain, mutable (frame injection, traffic mirroring).
     pub fn dbw_mut(&mut self) -> Option<&mut SimDbwLink> {
-        self.dbw.as_mut()
+        self.vehicle.as_sim_link()
     }
 
     /// Current mode.
@@ -727,21 +770,18 @@ impl VehicleCore {
             }
         }
         let before = self.sim.ego().pose.p;
-        let obs = match &mut self.dbw {
-            None => self.sim.step(dt_s, self.actuators),
-            Some(link) => {
-                let mode = self.modes.mode();
-                let cmd = DbwCommand {
-                    enable: mode != Mode::Manual,
-                    steering_rad: self.actuators.steering_rad,
-                    accel_mps2: self.actuators.accel_mps2,
-                    gear: gear::DRIVE,
-                    hazard: mode == Mode::SafeStop,
-                    horn: false,
-                };
-                let applied = link.cycle(now_s, &cmd, self.sim.ego());
-                self.sim.step(dt_s, applied)
-            }
+        let mode = self.modes.mode();
+        let cmd = DbwCommand {
+            enable: mode != Mode::Manual,
+            steering_rad: self.actuators.steering_rad,
+            accel_mps2: self.actuators.accel_mps2,
+            gear: gear::DRIVE,
+            hazard: mode == Mode::SafeStop,
+            horn: false,
+        };
+        let obs = match self.vehicle.cycle(now_s, dt_s, &cmd, self.sim.ego()) {
+            VehicleMotion::Actuate(applied) => self.sim.step(dt_s, applied),
+            VehicleMotion::Measured(ego) => self.sim.step_measured(dt_s, ego),
         };
         self.dbw_mode_logic(now_s);
         let after = *self.sim.ego();
@@ -780,9 +820,11 @@ impl VehicleCore {
 
     /// What the drive-by-wire box reports decides `Manual` and faults.
     fn dbw_mode_logic(&mut self, now_s: f64) {
-        let Some(link) = &mut self.dbw else { return };
-        let health = link.driver.health(now_s);
-        let engage = link.driver.status().driver_engage;
+        let Some(driver) = self.vehicle.driver_mut() else {
+            return;
+        };
+        let health = driver.health(now_s);
+        let engage = driver.status().driver_engage;
         let mode = self.modes.mode();
         match health {
             Health::DriverOverride if mode != Mode::Manual => {
@@ -811,31 +853,14 @@ impl VehicleCore {
     }
 
     fn dbw_counters(&self) -> Vec<Counter> {
-        let Some(link) = &self.dbw else { return Vec::new() };
-        let mut v = Vec::new();
-        let push = |v: &mut Vec<Counter>, prefix: &str, j: serde_json::Value| {
-            if let serde_json::Value::Object(m) = j {
-                for (k, x) in m {
-                    if let Some(n) = x.as_u64() {
-                        v.push(Counter {
-                            name: format!("{prefix}.{k}"),
-                            count: n,
-                        });
-                    }
-                }
-            }
-        };
-        push(
-            &mut v,
-            "driver",
-            serde_json::to_value(link.driver.counters()).unwrap_or_default(),
-        );
-        push(
-            &mut v,
-            "ecu",
-            serde_json::to_value(link.ecu.counters()).unwrap_or_default(),
-        );
-        let st = link.driver.status();
+        let mut v: Vec<Counter> = self
+            .vehicle
+            .counters()
+            .into_iter()
+            .map(|(name, count)| Counter { name, count })
+            .collect();
+        let Some(driver) = self.vehicle.driver() else { return v };
+        let st = driver.status();
         v.push(Counter {
             name: format!("box.mode.{:?}", st.control_mode).to_lowercase(),
             count: 1,

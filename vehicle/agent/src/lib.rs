@@ -19,13 +19,15 @@
 //! Wiring: [`agent`] connects the core to Zenoh and the clock; [`world`]
 //! loads the scenario and its map; [`simulate`] runs scenarios headless;
 //! [`experiment`] runs the planner comparison of the paper's Table I;
-//! [`can_tools`] are the `vehicle can` bench tools; [`config`] reads `config/vehicle.toml`.
+//! [`can_tools`] are the `vehicle can` bench tools; [`ecu_process`] is
+//! `vehicle ecu-emulator`, the box and the car behind a CAN bus; [`config`] reads `config/vehicle.toml`.
 pub mod agent;
 pub mod autonomy;
 pub mod can_tools;
 pub mod config;
 pub use tandem_control as control;
 pub mod core;
+pub mod ecu_process;
 pub use tandem_dbw as dbw;
 pub mod experiment;
 pub mod headless;

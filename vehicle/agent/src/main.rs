@@ -91,6 +91,19 @@ enum Cmd {
         #[command(subcommand)]
         cmd: CanCmd,
     },
+    /// The box side of the drive-by-wire as its own process: the Movebox ECU
+    /// emulator in front of the simulated car's dynamics, on a CAN bus, for
+    /// `vehicle run --set vehicle.backend=can`. Prints `SUMMARY {json}` at exit.
+    EcuEmulator {
+        #[command(flatten)]
+        common: ConfigArgs,
+        /// Bus: udp (python-can udp_multicast, 239.74.163.2:43113), udp:PORT, socketcan:IFACE.
+        #[arg(long, default_value = "udp")]
+        bus: String,
+        /// Stop after this many seconds (default: on SIGINT or SIGTERM).
+        #[arg(long)]
+        duration_s: Option<f64>,
+    },
     /// Load a Lanelet2 map and print its lanelets and default route.
     CheckMap {
         /// OSM file.
@@ -353,6 +366,26 @@ fn main() -> anyhow::Result<()> {
             Ok(())
         }
         Cmd::Can { cmd } => can(cmd),
+        Cmd::EcuEmulator {
+            common,
+            bus,
+            duration_s,
+        } => {
+            let path = common
+                .config
+                .clone()
+                .unwrap_or_else(|| PathBuf::from("config/vehicle.toml"));
+            let cfg = VehicleConfig::load(&path, &common.overrides)?;
+            let bus = tandem_vehicle::can_tools::parse_bus(&bus).map_err(|e| anyhow::anyhow!(e))?;
+            let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+            for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+                signal_hook::flag::register(sig, stop.clone())?;
+            }
+            let report =
+                tandem_vehicle::ecu_process::run(&cfg, &bus, duration_s.map(std::time::Duration::from_secs_f64), stop)?;
+            println!("SUMMARY {}", serde_json::to_string(&report)?);
+            Ok(())
+        }
         Cmd::CheckMap { map, json } => {
             let m = tandem_common::lanelet2::LaneletMap::load(&map, None)?;
             if json {

@@ -10,11 +10,15 @@
 //! - [`ecu`]: the box side, an emulator of the Movebox ECU (lives with its
 //!   protocol, so the simulator needs no drive-by-wire code).
 //! - [`sim_link`]: driver → in-process bus → ECU emulator, per control cycle.
+//! - [`interface`]: the [`VehicleInterface`](interface::VehicleInterface) the
+//!   vehicle core drives; [`can_vehicle`]: a car on a CAN bus behind it.
 pub mod bus;
+pub mod can_vehicle;
 pub mod dbc;
 pub mod driver;
 pub mod ecu;
 pub mod frame;
+pub mod interface;
 pub mod movebox;
 pub mod sim_link;
 

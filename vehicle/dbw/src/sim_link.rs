@@ -8,6 +8,7 @@ use super::bus::{CanBus, InProcessBus, InProcessHub};
 use super::dbc::Database;
 use super::driver::{DbwCommand, DriverParams, MoveboxDriver};
 use super::ecu::{EcuEmulator, EcuParams};
+use super::interface::{counters_of, VehicleInterface, VehicleMotion};
 use super::CanFrame;
 use std::sync::Arc;
 use tandem_types::{ActuatorCommand, EgoState};
@@ -83,5 +84,37 @@ impl SimDbwLink {
             v.push(f);
         }
         v
+    }
+}
+
+impl VehicleInterface for SimDbwLink {
+    fn cycle(&mut self, now_s: f64, _dt_s: f64, cmd: &DbwCommand, ego: &EgoState) -> VehicleMotion {
+        VehicleMotion::Actuate(SimDbwLink::cycle(self, now_s, cmd, ego))
+    }
+
+    fn driver(&self) -> Option<&MoveboxDriver> {
+        Some(&self.driver)
+    }
+
+    fn driver_mut(&mut self) -> Option<&mut MoveboxDriver> {
+        Some(&mut self.driver)
+    }
+
+    fn counters(&self) -> Vec<(String, u64)> {
+        let mut v = counters_of("driver", self.driver.counters());
+        v.extend(counters_of("ecu", self.ecu.counters()));
+        v
+    }
+
+    fn name(&self) -> String {
+        "sim-dbw".into()
+    }
+
+    fn as_sim_link(&mut self) -> Option<&mut SimDbwLink> {
+        Some(self)
+    }
+
+    fn as_sim_link_ref(&self) -> Option<&SimDbwLink> {
+        Some(self)
     }
 }

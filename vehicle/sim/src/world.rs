@@ -434,9 +434,23 @@ impl SimWorld {
     /// Advances the world by `dt_s` with the ego's actuator targets `cmd`
     /// and returns what the sensors saw.
     pub fn step(&mut self, dt_s: f64, cmd: ActuatorCommand) -> Observations {
-        let t0 = self.t_s;
         let ego0 = self.ego.state().pose;
         self.ego.step(dt_s, cmd);
+        self.advance(dt_s, ego0)
+    }
+
+    /// Advances the world by `dt_s` around an ego whose motion is measured
+    /// elsewhere (`ego`: a real car behind a bus, the world simulating only
+    /// what is around it) and returns what the sensors saw.
+    pub fn step_measured(&mut self, dt_s: f64, ego: EgoState) -> Observations {
+        let ego0 = self.ego.state().pose;
+        self.ego.follow(ego);
+        self.advance(dt_s, ego0)
+    }
+
+    /// Everything but the ego's own motion, after it moved from `ego0`.
+    fn advance(&mut self, dt_s: f64, ego0: Pose2) -> Observations {
+        let t0 = self.t_s;
         let (ego_pose, ego_fp) = self.ego_footprint();
         let e = self.ego.state();
         let (c, sn) = (e.pose.yaw.cos(), e.pose.yaw.sin());

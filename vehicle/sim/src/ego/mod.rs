@@ -108,6 +108,12 @@ impl Ego {
         &self.params
     }
 
+    /// Takes the motion measured elsewhere (a real car behind a bus) as the
+    /// ego's: the dynamics are bypassed from then on.
+    pub fn follow(&mut self, state: EgoState) {
+        self.state = state;
+    }
+
     /// Advances by `dt_s` under the actuator targets `cmd`.
     pub fn step(&mut self, dt_s: f64, cmd: ActuatorCommand) {
         self.actuators.step(&self.params.actuators, dt_s, cmd);
