@@ -1,0 +1,172 @@
+use super::*;
+
+impl VehicleCore {
+    pub(super) fn standstill(&self) -> bool {
+        self.sim.ego().speed_mps <= self.params.standstill_speed_mps
+    }
+
+    /// Guards of every way out of SafeStop through a request.
+    pub(super) fn may_leave_stop(&mut self) -> Result<(), Refusal> {
+        if !self.standstill() {
+            return Err(Refusal::NotStandstill);
+        }
+        if !self.dbw_healthy() {
+            return Err(Refusal::DbwUnhealthy);
+        }
+        if self.stop_cause == Some(Event::DriverReleased) {
+            return Err(Refusal::AwaitingEngage);
+        }
+        Ok(())
+    }
+
+    /// Raises `event`; `authority` is the grant that was live when it
+    /// happened (kept as the authority to leave a SafeStop it causes).
+    pub(super) fn raise(&mut self, event: Event, detail: Option<&str>, authority: Option<Grant>) {
+        let Some(to) = self.modes.apply(self.t_s, event, detail) else {
+            return;
+        };
+        match to {
+            Mode::SafeStop => {
+                self.safe_stop_t_s = self.t_s;
+                self.standstill_t_s = 0.0;
+                self.deadman.disarm();
+                self.stop_cause = Some(event);
+                self.stop_authority = authority;
+                if self.safe_stops.len() < 1024 {
+                    self.safe_stops.push(SafeStopRecord {
+                        cause: event,
+                        reason: self.modes.log().last().map(|m| m.reason.clone()).unwrap_or_default(),
+                        last_command_t_s: self.last_command_t_s,
+                        last_command_sent_t_s: self.last_command_sent_t_s,
+                        safe_stop_t_s: self.t_s,
+                        standstill_t_s: 0.0,
+                    });
+                }
+            }
+            Mode::Autonomous => {
+                self.tracker.reset();
+                let ego = self.sim.ego().pose.p;
+                // Remote driving may have gone anywhere: find the ego on the
+                // whole route again, not near where autonomy last saw it.
+                self.progress_m = self.path.project(ego, None).s;
+                if let Some(a) = &mut self.autonomy {
+                    a.reset(self.t_s, ego);
+                }
+                self.deadman.disarm();
+            }
+            _ => {}
+        }
+        if to != Mode::SafeStop {
+            self.stop_cause = None;
+            self.stop_authority = None;
+        }
+    }
+
+    /// Advances the world to `now_s` by `dt_s`: grant expiry, deadman, mode
+    /// behaviour, physics; returns what the simulated sensors saw.
+    pub fn step(&mut self, now_s: f64, dt_s: f64) -> Observations {
+        self.t_s = now_s;
+        if let Some(g) = self.grants.expire((now_s * 1000.0) as u64) {
+            if self.mode() == Mode::Remote {
+                self.raise(Event::GrantExpired, None, Some(g));
+            }
+        }
+        self.plan_watchdog(now_s);
+        let state = *self.sim.ego();
+        match self.mode() {
+            Mode::Remote => match self.deadman.stage(now_s) {
+                Stage::Expired => {
+                    let g = self.grants.current().cloned();
+                    self.raise(Event::Deadman, None, g);
+                    self.actuators = self.safe_stop_command();
+                }
+                Stage::Degraded => {
+                    let hold = self.remote.map(|r| r.steering_rad).unwrap_or(state.steering_rad);
+                    self.actuators = ActuatorCommand {
+                        steering_rad: hold,
+                        accel_mps2: self.actuators.accel_mps2.min(0.0),
+                    };
+                }
+                Stage::Ok | Stage::Idle => {}
+            },
+            Mode::SafeStop => self.actuators = self.safe_stop_command(),
+            Mode::Autonomous | Mode::AssistanceRequested if self.autonomy.is_some() => {
+                let ego = self.inputs.ego(&self.sim);
+                let (inputs, sim) = (self.inputs, &self.sim);
+                let a = self.autonomy.as_mut().expect("autonomy");
+                self.actuators = a.command(now_s, &ego, || inputs.objects(sim));
+                let remaining = self.path.length() - self.progress_m;
+                if remaining <= self.params.autonomy.goal_tolerance_m
+                    && state.speed_mps <= self.params.standstill_speed_mps
+                    && !self.goal_reached
+                {
+                    self.goal_reached = true;
+                }
+            }
+            Mode::Autonomous | Mode::AssistanceRequested => {
+                let out = self.tracker.step(dt_s, &self.path, state.pose, state.speed_mps);
+                self.actuators = out.command;
+                if out.at_goal && state.speed_mps <= self.params.standstill_speed_mps && !self.goal_reached {
+                    self.goal_reached = true;
+                }
+            }
+            Mode::Manual | Mode::Unspecified => {
+                self.actuators = self.safe_stop_command();
+            }
+        }
+        let before = self.sim.ego().pose.p;
+        let mode = self.modes.mode();
+        let cmd = DbwCommand {
+            enable: mode != Mode::Manual,
+            steering_rad: self.actuators.steering_rad,
+            accel_mps2: self.actuators.accel_mps2,
+            gear: gear::DRIVE,
+            hazard: mode == Mode::SafeStop,
+            horn: false,
+        };
+        let obs = match self.vehicle.cycle(now_s, dt_s, &cmd, self.sim.ego()) {
+            VehicleMotion::Actuate(applied) => self.sim.step(dt_s, applied),
+            VehicleMotion::Measured(ego) => self.sim.step_measured(dt_s, ego),
+        };
+        self.dbw_mode_logic(now_s);
+        let after = *self.sim.ego();
+        self.distance_m += after.pose.p.dist(before);
+        self.progress_m = self.path.project(after.pose.p, Some((self.progress_m, 10.0))).s;
+        if self.mode() == Mode::SafeStop
+            && self.standstill_t_s == 0.0
+            && after.speed_mps <= self.params.standstill_speed_mps
+        {
+            self.standstill_t_s = now_s;
+            if let Some(r) = self.safe_stops.last_mut() {
+                r.standstill_t_s = now_s;
+            }
+        }
+        obs
+    }
+
+    /// Autonomous driving on a plan too old, or with a dead planner, is
+    /// driving open-loop: SafeStop (the assistance issue will ask for help
+    /// here instead).
+    pub(super) fn plan_watchdog(&mut self, now_s: f64) {
+        if !matches!(self.mode(), Mode::Autonomous | Mode::AssistanceRequested) {
+            return;
+        }
+        let Some(age_s) = self.autonomy.as_ref().map(|a| a.plan_age_s(now_s)) else {
+            return;
+        };
+        let limit_s = self.params.max_plan_age_ms as f64 * 1e-3;
+        if !self.planner_alive {
+            self.raise(Event::PlanStale, Some("planner thread stopped"), None);
+        } else if age_s > limit_s {
+            let detail = format!("plan {:.0} ms old", age_s * 1e3);
+            self.raise(Event::PlanStale, Some(&detail), None);
+        }
+    }
+
+    pub(super) fn safe_stop_command(&self) -> ActuatorCommand {
+        ActuatorCommand {
+            steering_rad: self.sim.ego().steering_rad,
+            accel_mps2: -self.params.safe_stop_decel_mps2,
+        }
+    }
+}

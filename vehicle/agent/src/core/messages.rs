@@ -1,0 +1,163 @@
+use super::*;
+
+impl VehicleCore {
+    /// The last plan as a message, stamped `stamp_ns`.
+    pub fn plan_msg(&self, stamp_ns: u64) -> Option<PlanSet> {
+        let plan = self.autonomy.as_ref()?.plan()?;
+        // Rear-axle poses and speeds of a trajectory, with its candidate's data.
+        let traj = |t: &crate::planning::Trajectory| PlannedTrajectory {
+            poses: t
+                .states
+                .iter()
+                .map(|x| Pose2D {
+                    x_m: x[0],
+                    y_m: x[1],
+                    yaw_rad: x[2],
+                })
+                .collect(),
+            speeds_mps: t.states.iter().map(|x| x[3]).collect(),
+            ..Default::default()
+        };
+        let candidate = |c: &crate::planning::Candidate| PlannedTrajectory {
+            class_id: c.class_id.unwrap_or(0),
+            class_label: c.class_label.clone(),
+            cost: c.cost,
+            feasible: c.feasible,
+            max_slack_m: c.max_slack_m,
+            guided: c.guided,
+            ..traj(&c.trajectory)
+        };
+        let chosen = match plan.chosen() {
+            Some(c) => candidate(c),
+            None => PlannedTrajectory {
+                class_label: "braking".into(),
+                ..traj(&plan.trajectory)
+            },
+        };
+        Some(PlanSet {
+            header: Some(header(&self.id, stamp_ns)),
+            planner: self.planner_name.clone(),
+            t0_s: plan.trajectory.t0_s,
+            dt_s: plan.trajectory.dt_s,
+            chosen: Some(chosen),
+            alternatives: plan
+                .candidates
+                .iter()
+                .enumerate()
+                .filter(|(i, _)| Some(*i) != plan.chosen)
+                .map(|(_, c)| candidate(c))
+                .collect(),
+            braking: plan.braking,
+            planner_ms: self.planner_ms,
+        })
+    }
+
+    pub(super) fn deadman_stage(&self) -> DeadmanStage {
+        match (self.mode(), self.deadman.stage(self.t_s)) {
+            (Mode::SafeStop, _) if self.safe_stop_t_s > 0.0 => DeadmanStage::Expired,
+            (_, Stage::Idle) => DeadmanStage::Unspecified,
+            (_, Stage::Ok) => DeadmanStage::Ok,
+            (_, Stage::Degraded) => DeadmanStage::Degraded,
+            (_, Stage::Expired) => DeadmanStage::Expired,
+        }
+    }
+
+    /// The state message, stamped `stamp_ns`.
+    pub fn state_msg(&self, stamp_ns: u64) -> VehicleState {
+        let s = self.sim.ego();
+        VehicleState {
+            header: Some(header(&self.id, stamp_ns)),
+            t_s: self.t_s,
+            pose: Some(Pose2D {
+                x_m: s.pose.p.x,
+                y_m: s.pose.p.y,
+                yaw_rad: s.pose.yaw,
+            }),
+            speed_mps: s.speed_mps,
+            yaw_rate_radps: s.yaw_rate_radps,
+            accel_mps2: s.accel_mps2,
+            steering_rad: s.steering_rad,
+            gear: Gear::Drive as i32,
+            mode: self.mode() as i32,
+            grant_holder: self.grants.current().map(|g| g.holder.clone()).unwrap_or_default(),
+            route_progress_m: self.progress_m,
+            route_length_m: self.path.length(),
+            deadman: self.deadman_stage() as i32,
+            last_cmd_seq: self.last_seq,
+            goal_reached: self.goal_reached,
+            planner: self.planner_name.clone(),
+            plan_class: self
+                .autonomy
+                .as_ref()
+                .and_then(|a| a.plan())
+                .map(|p| p.class_label())
+                .unwrap_or_default(),
+            clock_t_s: self.t_s,
+            planner_ok: self.planner_ok(),
+        }
+    }
+
+    /// The planner runs and, while it drives, its plan is young enough
+    /// (true without one; in Remote or SafeStop nothing is planned).
+    pub(super) fn planner_ok(&self) -> bool {
+        let limit_s = self.params.max_plan_age_ms as f64 * 1e-3;
+        let planning = matches!(self.mode(), Mode::Autonomous | Mode::AssistanceRequested);
+        match &self.autonomy {
+            None => true,
+            Some(a) => self.planner_alive && (!planning || a.plan().is_none() || a.plan_age_s(self.t_s) <= limit_s),
+        }
+    }
+
+    /// The diagnostics message, stamped `stamp_ns`.
+    pub fn diagnostics_msg(&self, stamp_ns: u64) -> Diagnostics {
+        let clock = self
+            .clocks
+            .get(&self.clock_tower)
+            .and_then(|(_, c)| c.estimate(self.t_s));
+        Diagnostics {
+            clock_offset_ns: clock.map_or(0, |e| e.offset_ns),
+            clock_uncertainty_ms: clock.map_or(-1.0, |e| e.uncertainty_s * 1e3),
+            clock_steps: self.clocks.values().map(|(_, c)| c.steps()).sum(),
+            planner_alive: self.planner_alive,
+            plan_age_ms: self
+                .autonomy
+                .as_ref()
+                .filter(|a| a.plan().is_some())
+                .map_or(-1.0, |a| a.plan_age_s(self.t_s) * 1e3),
+            commands_rate_limited: self.rate_limited,
+            header: Some(header(&self.id, stamp_ns)),
+            uptime_s: self.t_s,
+            rejected_commands: counters(&self.rejected),
+            decode_errors: counters(&self.decode_errors),
+            commands_applied: self.applied,
+            deadline_misses: self.deadline_misses,
+            command_latency: Some(self.latency.summary()),
+            grant_refusals: counters(&self.grant_refusals),
+            dbw: self.dbw_counters(),
+        }
+    }
+
+    /// The full status snapshot, stamped `stamp_ns`.
+    pub fn status_msg(&self, stamp_ns: u64) -> Status {
+        let l = &self.params.limits;
+        Status {
+            header: Some(header(&self.id, stamp_ns)),
+            state: Some(self.state_msg(stamp_ns)),
+            diagnostics: Some(self.diagnostics_msg(stamp_ns)),
+            mode_changes: self.modes.log().to_vec(),
+            distance_m: self.distance_m,
+            map: self.map_name.clone(),
+            max_steering_rad: l.max_steering_rad,
+            max_accel_mps2: l.max_accel_mps2,
+            max_decel_mps2: l.max_decel_mps2,
+            max_command_age_ms: l.max_command_age_ms,
+            degrade_after_ms: self.params.deadman.degrade_after_ms,
+            deadman_ms: self.params.deadman.deadman_ms,
+            last_command_t_s: self.last_command_t_s,
+            last_command_sent_t_s: self.last_command_sent_t_s,
+            safe_stop_t_s: self.safe_stop_t_s,
+            standstill_t_s: self.standstill_t_s,
+            t_s: self.t_s,
+        }
+    }
+}
