@@ -429,9 +429,11 @@ fn invariants(r: &CaseReport) -> Vec<String> {
     }
     let end = f(v, "duration_s");
     for s in safe_stops(v) {
-        let gap = f(&s, "safe_stop_t_s") - f(&s, "last_command_sent_t_s");
+        // From what the deadman counted from: the freshest applied command's
+        // send time, or the grant when no command made it in time.
+        let gap = f(&s, "safe_stop_t_s") - f(&s, "deadman_from_t_s");
         if s["reason"] == "deadman" && !(0.5..=0.6).contains(&gap) {
-            bad.push(format!("SafeStop {gap:.3} s after the last command"));
+            bad.push(format!("SafeStop {gap:.3} s after what the deadman counted from: {s}"));
         }
         if f(&s, "standstill_t_s") == 0.0 && f(&s, "safe_stop_t_s") < end - 3.0 {
             bad.push(format!("no standstill after {s}"));

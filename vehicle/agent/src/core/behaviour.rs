@@ -29,6 +29,7 @@ impl VehicleCore {
             Mode::SafeStop => {
                 self.safe_stop_t_s = self.t_s;
                 self.standstill_t_s = 0.0;
+                let deadman_from_t_s = self.deadman.last_feed_s().unwrap_or(0.0);
                 self.deadman.disarm();
                 self.stop_cause = Some(event);
                 self.stop_authority = authority;
@@ -38,6 +39,7 @@ impl VehicleCore {
                         reason: self.modes.log().last().map(|m| m.reason.clone()).unwrap_or_default(),
                         last_command_t_s: self.last_command_t_s,
                         last_command_sent_t_s: self.last_command_sent_t_s,
+                        deadman_from_t_s,
                         safe_stop_t_s: self.t_s,
                         standstill_t_s: 0.0,
                     });

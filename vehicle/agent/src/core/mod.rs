@@ -84,8 +84,12 @@ pub struct SafeStopRecord {
     pub reason: String,
     /// Arrival of the last applied remote command (0 if none yet).
     pub last_command_t_s: f64,
-    /// Its sender's stamp on the vehicle clock: the deadman counts from here.
+    /// Its sender's stamp on the vehicle clock (0 if none yet).
     pub last_command_sent_t_s: f64,
+    /// What the deadman counted from: the freshest applied command's send
+    /// time under this grant, or the grant itself when none was applied yet
+    /// (0 when it was not armed).
+    pub deadman_from_t_s: f64,
     /// SafeStop entry.
     pub safe_stop_t_s: f64,
     /// Standstill (0 while still moving).
