@@ -11,7 +11,7 @@
 //! works as on the agent's in-process chain.
 use crate::can_tools::open;
 use crate::config::VehicleConfig;
-use crate::dbw::bus::BusConfig;
+use crate::dbw::bus::{drain, BusConfig};
 use crate::dbw::dbc::Database;
 use crate::dbw::ecu::{EcuCounters, EcuEmulator};
 use crate::sim::ego::Ego;
@@ -74,21 +74,11 @@ pub fn run(
     tracing::info!(bus = %report.bus, hz = cfg.agent.physics_hz, "ECU emulator running");
     while !stop.load(Ordering::Relaxed) && duration.is_none_or(|d| start.elapsed() < d) {
         let now = start.elapsed().as_secs_f64();
-        loop {
-            match bus.try_recv() {
-                Ok(Some(f)) => {
-                    report.frames_received += 1;
-                    ecu.on_frame(now, &f);
-                }
-                Ok(None) => break,
-                Err(err) => {
-                    report.bus_errors += 1;
-                    tracing::debug!(%err, "frame dropped");
-                    if report.bus_errors.is_multiple_of(1000) {
-                        break;
-                    }
-                }
-            }
+        let d = drain(bus.as_mut(), |f| ecu.on_frame(now, f));
+        report.frames_received += d.frames;
+        if d.errors > 0 {
+            report.bus_errors += d.errors;
+            tracing::debug!(errors = d.errors, "malformed frames dropped");
         }
         let cmd = ecu.actuators(now, ego.state());
         if ecu.mode() == crate::dbw::movebox::ControlMode::Autonomous {

@@ -17,7 +17,7 @@
 //! last reported, so it never reads as a standstill) and the driver's status
 //! time-out turns the silence into a SafeStop. A bus error is counted, never
 //! fatal.
-use crate::bus::CanBus;
+use crate::bus::{drain, CanBus};
 use crate::driver::{BoxStatus, DbwCommand, Health, MoveboxDriver};
 use crate::interface::{counters_of, VehicleInterface, VehicleMotion};
 use tandem_common::geometry::Pose2;
@@ -102,23 +102,12 @@ pub fn dead_reckon(prev: &EgoState, s: &BoxStatus, dt_s: f64) -> EgoState {
 
 impl VehicleInterface for CanVehicle {
     fn cycle(&mut self, now_s: f64, dt_s: f64, cmd: &DbwCommand, _ego: &EgoState) -> VehicleMotion {
-        loop {
-            match self.bus.try_recv() {
-                Ok(Some(f)) => {
-                    self.counters.frames_received += 1;
-                    self.driver.on_frame(now_s, &f);
-                }
-                Ok(None) => break,
-                Err(_) => {
-                    // A malformed datagram is dropped; a dead socket shows as
-                    // the status time-out.
-                    self.counters.bus_errors += 1;
-                    if self.counters.bus_errors.is_multiple_of(1000) {
-                        break;
-                    }
-                }
-            }
-        }
+        // A malformed datagram is dropped; a dead socket shows as the
+        // status time-out.
+        let driver = &mut self.driver;
+        let d = drain(self.bus.as_mut(), |f| driver.on_frame(now_s, f));
+        self.counters.frames_received += d.frames;
+        self.counters.bus_errors += d.errors;
         // Motion is known only while the status is fresh; a silent box
         // leaves the last measurement standing (not a standstill: the driver's
         // time-out stops the vehicle instead).

@@ -60,6 +60,41 @@ pub trait CanBus: Send {
     fn name(&self) -> String;
 }
 
+/// Errors after which one [`drain`] stops reading, so a dead socket that
+/// keeps failing cannot hold a control cycle.
+pub const MAX_ERRORS_PER_DRAIN: u64 = 1000;
+
+/// What one [`drain`] saw.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Drained {
+    /// Frames handed on.
+    pub frames: u64,
+    /// Receive errors (malformed datagrams, socket errors), dropped.
+    pub errors: u64,
+}
+
+/// Hands every frame waiting on `bus` to `on_frame`, without waiting.
+/// Malformed frames are dropped and counted; reading stops when the bus is
+/// empty or after [`MAX_ERRORS_PER_DRAIN`] errors.
+pub fn drain(bus: &mut dyn CanBus, mut on_frame: impl FnMut(&CanFrame)) -> Drained {
+    let mut d = Drained::default();
+    loop {
+        match bus.try_recv() {
+            Ok(Some(f)) => {
+                d.frames += 1;
+                on_frame(&f);
+            }
+            Ok(None) => return d,
+            Err(_) => {
+                d.errors += 1;
+                if d.errors >= MAX_ERRORS_PER_DRAIN {
+                    return d;
+                }
+            }
+        }
+    }
+}
+
 /// Which bus to open (`[dbw.bus]` in `config/vehicle.toml`).
 #[derive(Debug, Clone, PartialEq, serde::Deserialize, serde::Serialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
@@ -83,5 +118,65 @@ impl BusConfig {
             BusConfig::Udp(c) => Some(Box::new(UdpBus::open(c)?)),
             BusConfig::Socketcan { interface } => Some(Box::new(socketcan::SocketCanBus::open(interface)?)),
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A bus that replays a script: `Some(true)` a frame, `Some(false)` an
+    /// error, then empty (or failing forever with `fail_forever`).
+    struct Scripted {
+        script: std::collections::VecDeque<bool>,
+        fail_forever: bool,
+    }
+
+    impl CanBus for Scripted {
+        fn send(&mut self, _: &CanFrame) -> Result<(), BusError> {
+            Ok(())
+        }
+        fn recv_timeout(&mut self, _: Duration) -> Result<Option<CanFrame>, BusError> {
+            let malformed = || BusError::Malformed {
+                bus: "scripted".into(),
+                what: "test".into(),
+            };
+            match self.script.pop_front() {
+                Some(true) => Ok(Some(CanFrame::new(0x200, false, &[1]).unwrap())),
+                Some(false) => Err(malformed()),
+                None if self.fail_forever => Err(malformed()),
+                None => Ok(None),
+            }
+        }
+        fn name(&self) -> String {
+            "scripted".into()
+        }
+    }
+
+    #[test]
+    fn drain_skips_malformed_frames_and_a_dead_socket_cannot_hold_it() {
+        let mut bus = Scripted {
+            script: [true, false, true, true].into(),
+            fail_forever: false,
+        };
+        let mut seen = 0;
+        let d = drain(&mut bus, |f| {
+            assert_eq!(f.id, 0x200);
+            seen += 1;
+        });
+        assert_eq!(d, Drained { frames: 3, errors: 1 });
+        assert_eq!(seen, 3);
+        let mut dead = Scripted {
+            script: [true].into(),
+            fail_forever: true,
+        };
+        let d = drain(&mut dead, |_| {});
+        assert_eq!(
+            d,
+            Drained {
+                frames: 1,
+                errors: MAX_ERRORS_PER_DRAIN
+            }
+        );
     }
 }
