@@ -250,93 +250,27 @@ async fn probe_status(z: &zenoh::Session, vid: &str, timeout: Duration) -> Optio
 
 /// Runs the station until the duration, a quit request, release (with
 /// `exit_after_release`) or Ctrl-C.
+///
+/// Stages: open the session (refusing a duplicate id), observe the
+/// vehicles, discover the one to drive, start media, start the status
+/// lines, run the command path, summarise.
 pub async fn run(mut opts: StationOptions) -> anyhow::Result<StationSummary> {
     let cfg = opts.config.clone();
     let tid = cfg.station.id.clone();
     let start = Instant::now();
-    let zcfg = session::zenoh_config(&cfg.station.zenoh_config, &opts.listen, &opts.connect)?;
-    info!(
-        config = %cfg.station.zenoh_config.display(),
-        connect = ?opts.connect,
-        "opening the Zenoh session (waits for the reliable link to the vehicle)"
-    );
-    let z = zenoh::open(zcfg)
-        .await
-        .map_err(|e| anyhow!("opening the Zenoh session: {e}"))?;
-    wait_for_unique_id(&z, &tid, Duration::from_millis(cfg.station.duplicate_id_wait_ms)).await?;
+    let z = open_session(&cfg, &opts).await?;
     let _alive = z
         .liveliness()
         .declare_token(keys::tower_alive(&tid))
         .await
         .map_err(|e| anyhow!("declaring liveliness: {e}"))?;
-
     let seen = Arc::new(Mutex::new(Seen::default()));
-    let _live_sub = {
-        let seen = seen.clone();
-        z.liveliness()
-            .declare_subscriber(keys::all_vehicles_alive())
-            .history(true)
-            .callback(move |s| {
-                if let Some(vid) = keys::vehicle_id_from_alive(s.key_expr().as_str()) {
-                    let up = s.kind() == SampleKind::Put;
-                    lock(&seen).alive.insert(vid.to_owned(), up);
-                }
-            })
-            .await
-            .map_err(|e| anyhow!("declaring the liveliness subscriber: {e}"))?
-    };
-    let _state_sub = {
-        let seen = seen.clone();
-        z.declare_subscriber(keys::all_states())
-            .callback(move |s| {
-                let enc = session::encoding_str(s.encoding());
-                let mut g = lock(&seen);
-                match codec::decode::<VehicleState>(&s.payload().to_bytes(), Some(&enc)) {
-                    Ok(st) => {
-                        if let Some(vid) = keys::vehicle_id_from_key(s.key_expr().as_str()) {
-                            if !st.plan_class.is_empty() && g.plan_classes.len() < 256 {
-                                *g.plan_classes.entry(st.plan_class.clone()).or_insert(0) += 1;
-                            }
-                            g.planner.clone_from(&st.planner);
-                            let r = Received {
-                                state: st,
-                                at: Instant::now(),
-                                wall_ns: wall_ns(),
-                            };
-                            g.states.insert(vid.to_owned(), r);
-                        }
-                    }
-                    Err(_) => g.decode_errors += 1,
-                }
-            })
-            .await
-            .map_err(|e| anyhow!("declaring the state subscriber: {e}"))?
-    };
-
-    // Wait for the vehicle.
+    let _observers = observe_vehicles(&z, &seen).await?;
     let mut summary = StationSummary {
         tower: tid.clone(),
         ..Default::default()
     };
-    let vid = loop {
-        let found = {
-            let g = lock(&seen);
-            match &opts.vehicle {
-                Some(v) => g.alive.get(v).copied().unwrap_or(false).then(|| v.clone()),
-                None => g.alive.iter().find(|(_, up)| **up).map(|(v, _)| v.clone()),
-            }
-        };
-        if let Some(v) = found {
-            break v;
-        }
-        if opts.duration_s.is_some_and(|d| start.elapsed().as_secs_f64() >= d) {
-            return Err(anyhow!(
-                "no vehicle discovered within {:?} s",
-                opts.duration_s.unwrap_or_default()
-            ));
-        }
-        tokio::time::sleep(Duration::from_millis(5)).await;
-    };
+    let vid = discover_vehicle(&seen, opts.vehicle.as_deref(), opts.duration_s, start).await?;
     summary.vehicle = vid.clone();
     summary.discovery_ms = start.elapsed().as_secs_f64() * 1000.0;
     info!(vehicle = %vid, after_ms = format!("{:.0}", summary.discovery_ms), "vehicle discovered");
@@ -348,9 +282,8 @@ pub async fn run(mut opts: StationOptions) -> anyhow::Result<StationSummary> {
         Duration::from_millis(cfg.station.duplicate_id_wait_ms),
     )
     .await?;
-
     let media = if cfg.media.enabled {
-        let opts = MediaClientOptions {
+        let mopts = MediaClientOptions {
             config: cfg.media.clone(),
             vehicle: vid.clone(),
             tower: tid.clone(),
@@ -358,78 +291,24 @@ pub async fn run(mut opts: StationOptions) -> anyhow::Result<StationSummary> {
             record_dir: opts.record_dir.clone(),
             report_dir: opts.media_report_dir.clone(),
         };
-        Some(Arc::new(MediaClient::start(z.clone(), opts).await?))
+        Some(Arc::new(MediaClient::start(z.clone(), mopts).await?))
     } else {
         None
     };
-
-    // Status lines and round-trip probes on their own task.
     let rtt = Arc::new(Mutex::new(LatencyRecorder::default()));
     let sent = Arc::new(std::sync::atomic::AtomicU64::new(0));
-    let status_task = {
-        let (z, seen, rtt, sent) = (z.clone(), seen.clone(), rtt.clone(), sent.clone());
-        let media = media.clone();
-        let period = Duration::from_secs_f64(1.0 / cfg.station.status_hz);
-        let line_end = opts.line_end;
-        let tid = tid.clone();
-        tokio::spawn(async move {
-            let mut tick = tokio::time::interval(period);
-            loop {
-                tick.tick().await;
-                let vids: Vec<String> = lock(&seen)
-                    .alive
-                    .iter()
-                    .filter(|(_, up)| **up)
-                    .map(|(v, _)| v.clone())
-                    .collect();
-                for v in vids {
-                    let probe = probe_status(&z, &v, Duration::from_millis(500)).await;
-                    if let Some((_, d)) = &probe {
-                        lock(&rtt).record_s(d.as_secs_f64());
-                        if let Some(m) = &media {
-                            m.set_rtt(*d);
-                        }
-                    }
-                    if let (Some(m), Some(r)) = (&media, lock(&seen).states.get(&v)) {
-                        m.set_overlay(overlay_text(&r.state, probe.as_ref().map(|(_, d)| *d)));
-                    }
-                    let line = {
-                        let g = lock(&seen);
-                        match g.states.get(&v) {
-                            Some(Received { state: s, at, .. }) => {
-                                let p = s.pose.unwrap_or_default();
-                                format!(
-                                    "[{tid}] {v}: {:<10} {:5.2} m/s  x {:7.2} y {:7.2}  plan {}{} {}  rtt {}  grant {}  progress {:.0}/{:.0} m  sent {}  (state {} ms old)",
-                                    mode_name(s.mode),
-                                    s.speed_mps,
-                                    p.x_m,
-                                    p.y_m,
-                                    if s.planner.is_empty() { "-" } else { &s.planner },
-                                    if s.planner_ok { "" } else { " (PLANNER STALE)" },
-                                    if s.plan_class.is_empty() { "-" } else { &s.plan_class },
-                                    probe.as_ref().map(|(_, d)| format!("{:.2} ms", d.as_secs_f64() * 1e3)).unwrap_or_else(|| "timeout".into()),
-                                    if s.grant_holder.is_empty() { "-" } else { &s.grant_holder },
-                                    s.route_progress_m,
-                                    s.route_length_m,
-                                    sent.load(std::sync::atomic::Ordering::Relaxed),
-                                    at.elapsed().as_millis()
-                                )
-                            }
-                            None => format!("[{tid}] {v}: alive, no state yet"),
-                        }
-                    };
-                    print!("{line}{line_end}");
-                    if line_end == "\n" {
-                        continue;
-                    }
-                    use std::io::Write;
-                    let _ = std::io::stdout().flush();
-                }
-            }
-        })
+    let status = StatusLines {
+        z: z.clone(),
+        seen: seen.clone(),
+        rtt: rtt.clone(),
+        sent: sent.clone(),
+        media: media.clone(),
+        period: Duration::from_secs_f64(1.0 / cfg.station.status_hz),
+        line_end: opts.line_end,
+        tid: tid.clone(),
     };
+    let status_task = tokio::spawn(status.run());
 
-    // The command path on its own thread and runtime.
     let ctl = Controller {
         z: z.clone(),
         vid: vid.clone(),
@@ -453,30 +332,7 @@ pub async fn run(mut opts: StationOptions) -> anyhow::Result<StationSummary> {
         auto_reacquire: opts.auto_reacquire,
         discovered,
     };
-    let outcome = match cfg.station.command_executor {
-        CommandExecutor::OwnThread => {
-            let (done_tx, done_rx) = tokio::sync::oneshot::channel();
-            let thread = std::thread::Builder::new()
-                .name("tower-control".into())
-                .spawn(move || {
-                    let out = tokio::runtime::Builder::new_current_thread()
-                        .enable_all()
-                        .build()
-                        .map_err(anyhow::Error::from)
-                        .and_then(|rt| rt.block_on(ctl.run(opts_ctl)));
-                    let _ = done_tx.send(out);
-                })?;
-            let outcome = done_rx.await.map_err(|_| anyhow!("the control thread panicked"))??;
-            let _ = thread.join();
-            outcome
-        }
-        CommandExecutor::Shared => {
-            warn!("station.command_executor = shared: the command loop shares the media runtime (measurement only)");
-            tokio::spawn(ctl.run(opts_ctl))
-                .await
-                .map_err(|_| anyhow!("the control task panicked"))??
-        }
-    };
+    let outcome = run_controller(cfg.station.command_executor, ctl, opts_ctl).await?;
     summary.grants = outcome.grants;
     summary.refusals = outcome.refusals;
     summary.losses = outcome.losses;
@@ -502,6 +358,210 @@ pub async fn run(mut opts: StationOptions) -> anyhow::Result<StationSummary> {
     }
     z.close().await.ok();
     Ok(summary)
+}
+
+/// Stage 1: the Zenoh session, under an id no live tower has.
+async fn open_session(cfg: &TowerConfig, opts: &StationOptions) -> anyhow::Result<zenoh::Session> {
+    let zcfg = session::zenoh_config(&cfg.station.zenoh_config, &opts.listen, &opts.connect)?;
+    info!(
+        config = %cfg.station.zenoh_config.display(),
+        connect = ?opts.connect,
+        "opening the Zenoh session (waits for the reliable link to the vehicle)"
+    );
+    let z = zenoh::open(zcfg)
+        .await
+        .map_err(|e| anyhow!("opening the Zenoh session: {e}"))?;
+    wait_for_unique_id(
+        &z,
+        &cfg.station.id,
+        Duration::from_millis(cfg.station.duplicate_id_wait_ms),
+    )
+    .await?;
+    Ok(z)
+}
+
+/// Stage 2: which vehicles are alive and their latest states, into `seen`.
+/// Dropping the pair undeclares the subscribers.
+async fn observe_vehicles(
+    z: &zenoh::Session,
+    seen: &Arc<Mutex<Seen>>,
+) -> anyhow::Result<(zenoh::pubsub::Subscriber<()>, zenoh::pubsub::Subscriber<()>)> {
+    let live = {
+        let seen = seen.clone();
+        z.liveliness()
+            .declare_subscriber(keys::all_vehicles_alive())
+            .history(true)
+            .callback(move |s| {
+                if let Some(vid) = keys::vehicle_id_from_alive(s.key_expr().as_str()) {
+                    let up = s.kind() == SampleKind::Put;
+                    lock(&seen).alive.insert(vid.to_owned(), up);
+                }
+            })
+            .await
+            .map_err(|e| anyhow!("declaring the liveliness subscriber: {e}"))?
+    };
+    let seen = seen.clone();
+    let states = z
+        .declare_subscriber(keys::all_states())
+        .callback(move |s| {
+            let enc = session::encoding_str(s.encoding());
+            let mut g = lock(&seen);
+            match codec::decode::<VehicleState>(&s.payload().to_bytes(), Some(&enc)) {
+                Ok(st) => {
+                    if let Some(vid) = keys::vehicle_id_from_key(s.key_expr().as_str()) {
+                        if !st.plan_class.is_empty() && g.plan_classes.len() < 256 {
+                            *g.plan_classes.entry(st.plan_class.clone()).or_insert(0) += 1;
+                        }
+                        g.planner.clone_from(&st.planner);
+                        let r = Received {
+                            state: st,
+                            at: Instant::now(),
+                            wall_ns: wall_ns(),
+                        };
+                        g.states.insert(vid.to_owned(), r);
+                    }
+                }
+                Err(_) => g.decode_errors += 1,
+            }
+        })
+        .await
+        .map_err(|e| anyhow!("declaring the state subscriber: {e}"))?;
+    Ok((live, states))
+}
+
+/// Stage 3: the vehicle to drive: `wanted`, or the first one alive; an
+/// error when none is by `duration_s` after `start`.
+async fn discover_vehicle(
+    seen: &Mutex<Seen>,
+    wanted: Option<&str>,
+    duration_s: Option<f64>,
+    start: Instant,
+) -> anyhow::Result<String> {
+    loop {
+        let found = {
+            let g = lock(seen);
+            match wanted {
+                Some(v) => g.alive.get(v).copied().unwrap_or(false).then(|| v.to_owned()),
+                None => g.alive.iter().find(|(_, up)| **up).map(|(v, _)| v.clone()),
+            }
+        };
+        if let Some(v) = found {
+            return Ok(v);
+        }
+        if duration_s.is_some_and(|d| start.elapsed().as_secs_f64() >= d) {
+            return Err(anyhow!(
+                "no vehicle discovered within {:?} s",
+                duration_s.unwrap_or_default()
+            ));
+        }
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+}
+
+/// Stage 5: the status lines and round-trip probes, on their own task.
+struct StatusLines {
+    z: zenoh::Session,
+    seen: Arc<Mutex<Seen>>,
+    rtt: Arc<Mutex<LatencyRecorder>>,
+    sent: Arc<std::sync::atomic::AtomicU64>,
+    media: Option<Arc<MediaClient>>,
+    period: Duration,
+    line_end: &'static str,
+    tid: String,
+}
+
+impl StatusLines {
+    async fn run(self) {
+        let mut tick = tokio::time::interval(self.period);
+        loop {
+            tick.tick().await;
+            let vids: Vec<String> = lock(&self.seen)
+                .alive
+                .iter()
+                .filter(|(_, up)| **up)
+                .map(|(v, _)| v.clone())
+                .collect();
+            for v in vids {
+                let probe = probe_status(&self.z, &v, Duration::from_millis(500)).await;
+                if let Some((_, d)) = &probe {
+                    lock(&self.rtt).record_s(d.as_secs_f64());
+                    if let Some(m) = &self.media {
+                        m.set_rtt(*d);
+                    }
+                }
+                if let (Some(m), Some(r)) = (&self.media, lock(&self.seen).states.get(&v)) {
+                    m.set_overlay(overlay_text(&r.state, probe.as_ref().map(|(_, d)| *d)));
+                }
+                let line = self.line(&v, probe.as_ref().map(|(_, d)| *d));
+                print!("{line}{}", self.line_end);
+                if self.line_end != "\n" {
+                    use std::io::Write;
+                    let _ = std::io::stdout().flush();
+                }
+            }
+        }
+    }
+
+    /// One vehicle's status line.
+    fn line(&self, v: &str, rtt: Option<Duration>) -> String {
+        let tid = &self.tid;
+        let g = lock(&self.seen);
+        match g.states.get(v) {
+            Some(Received { state: s, at, .. }) => {
+                let p = s.pose.unwrap_or_default();
+                format!(
+                    "[{tid}] {v}: {:<10} {:5.2} m/s  x {:7.2} y {:7.2}  plan {}{} {}  rtt {}  grant {}  progress {:.0}/{:.0} m  sent {}  (state {} ms old)",
+                    mode_name(s.mode),
+                    s.speed_mps,
+                    p.x_m,
+                    p.y_m,
+                    if s.planner.is_empty() { "-" } else { &s.planner },
+                    if s.planner_ok { "" } else { " (PLANNER STALE)" },
+                    if s.plan_class.is_empty() { "-" } else { &s.plan_class },
+                    rtt.map(|d| format!("{:.2} ms", d.as_secs_f64() * 1e3)).unwrap_or_else(|| "timeout".into()),
+                    if s.grant_holder.is_empty() { "-" } else { &s.grant_holder },
+                    s.route_progress_m,
+                    s.route_length_m,
+                    self.sent.load(std::sync::atomic::Ordering::Relaxed),
+                    at.elapsed().as_millis()
+                )
+            }
+            None => format!("[{tid}] {v}: alive, no state yet"),
+        }
+    }
+}
+
+/// Stage 6: the command path, on its own thread and runtime (or, for
+/// measurement, on the shared one).
+async fn run_controller(
+    executor: CommandExecutor,
+    ctl: Controller,
+    opts: ControlOptions,
+) -> anyhow::Result<ControlOutcome> {
+    match executor {
+        CommandExecutor::OwnThread => {
+            let (done_tx, done_rx) = tokio::sync::oneshot::channel();
+            let thread = std::thread::Builder::new()
+                .name("tower-control".into())
+                .spawn(move || {
+                    let out = tokio::runtime::Builder::new_current_thread()
+                        .enable_all()
+                        .build()
+                        .map_err(anyhow::Error::from)
+                        .and_then(|rt| rt.block_on(ctl.run(opts)));
+                    let _ = done_tx.send(out);
+                })?;
+            let outcome = done_rx.await.map_err(|_| anyhow!("the control thread panicked"))??;
+            let _ = thread.join();
+            Ok(outcome)
+        }
+        CommandExecutor::Shared => {
+            warn!("station.command_executor = shared: the command loop shares the media runtime (measurement only)");
+            tokio::spawn(ctl.run(opts))
+                .await
+                .map_err(|_| anyhow!("the control task panicked"))?
+        }
+    }
 }
 
 /// Refuses to run a second tower under an id that is already alive. A

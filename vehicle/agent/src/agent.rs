@@ -2,19 +2,22 @@
 //! command subscriber and grant/status queryables (decoded in Zenoh's
 //! callbacks and handed to the [`VehicleCore`] at once), and the physics
 //! loop that steps the core and publishes state and diagnostics.
-use crate::autonomy::{ego_geometry, make_planner, Autonomy, PlanRequest};
+use crate::autonomy::{ego_geometry, make_planner, Autonomy};
 use crate::config::Backend;
 use crate::config::VehicleConfig;
 use crate::core::VehicleCore;
+use crate::dbw::bus::CanBus;
 use crate::dbw::can_vehicle::CanVehicle;
 use crate::dbw::dbc::Database;
 use crate::dbw::driver::MoveboxDriver;
 use crate::dbw::sim_link::SimDbwLink;
+use crate::dbw::CanFrame;
 use crate::media::{
     self,
     scene::{Scene, SceneFeed},
 };
-use crate::planning::{Plan, Planner, Reference};
+use crate::plan_loop::PlanLoop;
+use crate::planning::Reference;
 use crate::sim::sensors::camera::{GroundRaster, GroundRasterParams};
 use crate::teleop::TokenBucket;
 use crate::world::{World, WorldOptions};
@@ -22,7 +25,7 @@ use anyhow::Context;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tandem_common::codec::{self, header};
-use tandem_common::msg::{mode_name, DriveCommand, GrantReply, GrantRequest};
+use tandem_common::msg::{mode_name, Diagnostics, DriveCommand, GrantReply, GrantRequest, Mode, PlanSet, VehicleState};
 use tandem_common::sync::lock;
 use tandem_common::{keys, session, time::wall_ns};
 use tracing::{debug, info, warn};
@@ -110,40 +113,13 @@ type Shared = Arc<Mutex<VehicleCore>>;
 const SCENE_HZ: f64 = 30.0;
 
 /// Runs the agent until the goal (with `exit_at_goal`), the duration, or a
-/// termination signal.
+/// termination signal. Stages: load the world, build the core (planner,
+/// vehicle backend), open the session, serve control, start media, declare
+/// the publishers, run the control loop, summarise.
 pub async fn run(opts: AgentOptions) -> anyhow::Result<RunSummary> {
     let cfg = &opts.config;
     let vid = cfg.agent.id.clone();
-    let world = World::load(&cfg.world, cfg.sim, &opts.world).context("loading the simulated world")?;
-    info!(
-        scenario = %world.scenario.name,
-        map = %world.scenario.map.display(),
-        lanelets = world.map.lanelets.len(),
-        route = ?world.sim.route(),
-        length_m = format!("{:.1}", world.sim.path_to_goal().length()),
-        objects = world.sim.objects().len(),
-        sim_seed = world.seed,
-        "simulated world loaded"
-    );
-    let seed = opts.seed.unwrap_or_else(rand::random);
-    let map_name = world
-        .scenario
-        .map
-        .file_name()
-        .map(|f| f.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let mut core_params = cfg.core;
-    core_params.autonomy.speed_mps = world.scenario.reference_speed_mps;
-    let (scenario_name, sim_seed) = (world.scenario.name.clone(), world.seed);
-    // The planner runs on its own thread (it takes up to tens of ms; the
-    // physics and control loop must not wait for it).
-    let planner_kind = cfg.planning.planner;
-    let mut planning = None;
-    let workers = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
-    let reference = Reference::new(world.sim.path().clone(), world.sim.boundaries(), 1.0);
-    let goal_s = world.sim.goal_s_m();
-    let planner = make_planner(planner_kind, &cfg.planning, ego_geometry(&cfg.sim.ego), workers);
-    // The synthetic cameras' ground raster, once per run (only when media is on).
+    let world = load_world(cfg, &opts.world)?;
     let raster = match cfg.media.enabled {
         true => Some(Arc::new(
             GroundRaster::from_map(&world.map, &GroundRasterParams::default())
@@ -151,45 +127,8 @@ pub async fn run(opts: AgentOptions) -> anyhow::Result<RunSummary> {
         )),
         false => None,
     };
-    info!(inputs = %cfg.autonomy.describe(), "autonomy inputs");
-    let mut vehicle_core = VehicleCore::new(&vid, &map_name, core_params, world.sim, seed).with_inputs(cfg.autonomy);
-    if let Some(planner) = planner {
-        let speed = world.scenario.reference_speed_mps;
-        let autonomy = Autonomy::new(cfg.planning, None, reference.clone(), speed, Some(goal_s));
-        vehicle_core = vehicle_core.with_planner(autonomy, planner_kind.name());
-        planning = Some(spawn_planner(planner, reference, speed, Some(goal_s))?);
-        info!(planner = planner_kind.name(), workers, "motion planner running");
-    }
-    let mut external_bus = None;
-    if cfg.vehicle.backend == Backend::Can {
-        let db = Arc::new(Database::load(&cfg.dbw.dbc).context("loading the drive-by-wire CAN database")?);
-        let bus = cfg
-            .dbw
-            .bus
-            .open()
-            .context("opening the drive-by-wire CAN bus")?
-            .context("vehicle.backend = \"can\" needs an external bus")?;
-        let name = bus.name();
-        let start = vehicle_core.sim().ego().pose;
-        let car = CanVehicle::new(MoveboxDriver::new(db, cfg.dbw.driver), bus, start);
-        vehicle_core = vehicle_core.with_vehicle(Box::new(car));
-        info!(
-            bus = %name,
-            "vehicle backend: can (commands on the bus; speed, steering, yaw rate and mode from the box's status \
-             frames, pose dead-reckoned; the simulated world follows that motion, so ego \"sim-truth\" is this estimate)"
-        );
-    } else if cfg.dbw.enabled {
-        let db = Arc::new(Database::load(&cfg.dbw.dbc).context("loading the drive-by-wire CAN database")?);
-        let e = &cfg.sim.ego;
-        let link = SimDbwLink::new(db, cfg.dbw.driver, cfg.dbw.ecu_emulator, e.track_m, e.wheelbase_m);
-        vehicle_core = vehicle_core.with_drive_by_wire(link);
-        external_bus = cfg.dbw.bus.open().context("opening the drive-by-wire CAN bus")?;
-        info!(
-            dbc = %cfg.dbw.dbc.display(),
-            bus = external_bus.as_ref().map(|b| b.name()).unwrap_or_else(|| "in-process".into()),
-            "drive-by-wire: driver → CAN → ECU emulator"
-        );
-    }
+    let (scenario_name, sim_seed) = (world.scenario.name.clone(), world.seed);
+    let (vehicle_core, external_bus) = build_core(cfg, world, opts.seed.unwrap_or_else(rand::random))?;
     let core: Shared = Arc::new(Mutex::new(vehicle_core));
     let clock = Instant::now();
 
@@ -202,264 +141,26 @@ pub async fn run(opts: AgentOptions) -> anyhow::Result<RunSummary> {
         .declare_token(keys::vehicle_alive(&vid))
         .await
         .map_err(|e| anyhow::anyhow!("declaring liveliness: {e}"))?;
-
-    // Rate bounds of the open control keys: before decoding, off the core's lock.
-    let cmd_bound = Arc::new(Mutex::new(TokenBucket::new(cfg.agent.rate_bounds.command)));
-    let grant_bound = Arc::new(Mutex::new(TokenBucket::new(cfg.agent.rate_bounds.grant)));
-    let cmd_sub = {
-        let core = core.clone();
-        let bound = cmd_bound.clone();
-        z.declare_subscriber(keys::control_cmd(&vid).key)
-            .callback(move |sample| {
-                let now_s = clock.elapsed().as_secs_f64();
-                if !lock(&bound).admit(now_s) {
-                    return;
-                }
-                let enc = session::encoding_str(sample.encoding());
-                let bytes = sample.payload().to_bytes();
-                let mut c = lock(&core);
-                match codec::decode::<DriveCommand>(&bytes, Some(&enc)) {
-                    Ok(cmd) => {
-                        if let Err(r) = c.on_drive_command(now_s, &cmd) {
-                            debug!(reason = r.as_str(), seq = cmd.seq, "drive command rejected");
-                        }
-                    }
-                    Err(e) => {
-                        debug!(error = %e, "undecodable drive command");
-                        c.count_decode_error("control/cmd", e.reason());
-                    }
-                }
-            })
-            .await
-            .map_err(|e| anyhow::anyhow!("declaring the command subscriber: {e}"))?
-    };
-
-    let grant_q = {
-        let core = core.clone();
-        let vid = vid.clone();
-        let bound = grant_bound.clone();
-        z.declare_queryable(keys::control_grant(&vid).key)
-            .callback(move |query| {
-                let now_s = clock.elapsed().as_secs_f64();
-                if !lock(&bound).admit(now_s) {
-                    // No reply: the asker times out, as on a lost query.
-                    return;
-                }
-                let decoded = match query.payload() {
-                    Some(p) => codec::decode::<GrantRequest>(
-                        &p.to_bytes(),
-                        query.encoding().map(session::encoding_str).as_deref(),
-                    ),
-                    None => Err(codec::DecodeError::Malformed("empty grant request".into())),
-                };
-                let mut reply = {
-                    let mut c = lock(&core);
-                    match decoded {
-                        Ok(req) => {
-                            let out = c.on_grant_request(now_s, &req);
-                            let tower = req.header.map(|h| h.source_id).unwrap_or_default();
-                            match &out.refusal {
-                                None => info!(
-                                    tower,
-                                    action = req.action,
-                                    mode = mode_name(out.reply.mode),
-                                    "grant request served"
-                                ),
-                                Some(r) => info!(tower, action = req.action, reason = %r, "grant request refused"),
-                            }
-                            out.reply
-                        }
-                        Err(e) => {
-                            c.count_decode_error("control/grant", e.reason());
-                            c.count_grant_refusal("malformed");
-                            GrantReply {
-                                reason: format!("malformed request: {e}"),
-                                mode: c.mode() as i32,
-                                ..Default::default()
-                            }
-                        }
-                    }
-                };
-                reply.header = Some(header(&vid, wall_ns()));
-                if let Err(e) = query
-                    .reply(query.key_expr().clone(), codec::encode(&reply))
-                    .encoding(session::encoding::<GrantReply>())
-                    .wait()
-                {
-                    warn!(error = %e, "grant reply failed");
-                }
-            })
-            .await
-            .map_err(|e| anyhow::anyhow!("declaring the grant queryable: {e}"))?
-    };
-
-    let status_q = {
-        let core = core.clone();
-        z.declare_queryable(keys::status(&vid).key)
-            .callback(move |query| {
-                let status = lock(&core).status_msg(wall_ns());
-                if let Err(e) = query
-                    .reply(query.key_expr().clone(), codec::encode(&status))
-                    .encoding(session::encoding::<tandem_common::msg::Status>())
-                    .wait()
-                {
-                    warn!(error = %e, "status reply failed");
-                }
-            })
-            .await
-            .map_err(|e| anyhow::anyhow!("declaring the status queryable: {e}"))?
-    };
-
+    let control = ControlEndpoints::serve(&z, &core, cfg, clock).await?;
     let scene = SceneFeed::shared();
     let media = if cfg.media.enabled {
         Some(media::service::spawn(z.clone(), &vid, cfg.media.clone(), raster, scene.clone()).await?)
     } else {
         None
     };
-    let scene_every = (cfg.agent.physics_hz / SCENE_HZ).round().max(1.0) as u64;
-
-    let state_pub = session::declare_publisher(&z, &keys::state(&vid))
-        .await
-        .map_err(|e| anyhow::anyhow!("declaring the state publisher: {e}"))?;
-    let plan_pub = session::declare_publisher(&z, &keys::plan(&vid))
-        .await
-        .map_err(|e| anyhow::anyhow!("declaring the plan publisher: {e}"))?;
-    let diag_pub = session::declare_publisher(&z, &keys::diag(&vid))
-        .await
-        .map_err(|e| anyhow::anyhow!("declaring the diagnostics publisher: {e}"))?;
+    let publishers = Publishers::declare(&z, &vid).await?;
     info!(vehicle = %vid, "vehicle agent running");
 
-    let period = Duration::from_secs_f64(1.0 / cfg.agent.physics_hz);
-    let state_every = (cfg.agent.physics_hz / cfg.agent.state_hz).round().max(1.0) as u64;
-    let diag_every = (cfg.agent.physics_hz / cfg.agent.diag_hz).round().max(1.0) as u64;
-    let mut tick = tokio::time::interval(period);
-    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
-    let mut last = clock.elapsed().as_secs_f64();
-    let mut last_mode = lock(&core).mode();
-    let mut n: u64 = 0;
-    let mut planner_dead_logged = false;
-    let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;
-    loop {
-        tokio::select! {
-            _ = tick.tick() => {}
-            _ = tokio::signal::ctrl_c() => { info!("interrupted"); break; }
-            _ = term.recv() => { info!("terminated"); break; }
-        }
-        n += 1;
-        let now = clock.elapsed().as_secs_f64();
-        // Physics follows the wall clock; a late cycle integrates the real gap.
-        let dt = (now - last).clamp(1e-4, 5.0 * period.as_secs_f64());
-        let mut plan_out = None;
-        let (state, diag, goal, mode, traffic) = {
-            let mut c = lock(&core);
-            if now - last > 1.5 * period.as_secs_f64() && n > 1 {
-                c.count_deadline_miss();
-            }
-            if let Some(bus) = external_bus.as_mut() {
-                // Frames from the external bus (fault injection, the emulated
-                // safety driver) join the in-process bus this cycle.
-                loop {
-                    match bus.try_recv() {
-                        Ok(Some(f)) => {
-                            if let Some(l) = c.dbw_mut() {
-                                l.inject(f);
-                            }
-                        }
-                        Ok(None) => break,
-                        Err(e) => {
-                            c.count_decode_error("dbw-bus", "malformed");
-                            debug!(error = %e, "external CAN bus");
-                            break;
-                        }
-                    }
-                }
-            }
-            if let Some(p) = &planning {
-                while let Ok((plan, ms)) = p.plans.try_recv() {
-                    c.accept_plan(plan, ms);
-                    plan_out = c.plan_msg(wall_ns());
-                }
-                let mut alive = !p.thread.is_finished();
-                if let Some(req) = c.planning_request(now) {
-                    alive &= p.requests.send(req).is_ok();
-                }
-                if !alive && !planner_dead_logged {
-                    warn!("the planner thread stopped: autonomy is stopped");
-                    planner_dead_logged = true;
-                }
-                c.set_planner_alive(alive);
-            }
-            c.set_rate_limited(lock(&cmd_bound).dropped() + lock(&grant_bound).dropped());
-            let obs = c.step(now, dt);
-            let traffic = match (external_bus.is_some(), c.dbw_mut()) {
-                (true, Some(l)) => l.drain_traffic(),
-                _ => Vec::new(),
-            };
-            for e in &obs.collisions {
-                warn!(
-                    t_s = format!("{:.2}", e.t_s),
-                    object = e.object_id,
-                    class = e.class.as_str(),
-                    relative_speed_mps = format!("{:.2}", e.relative_speed_mps),
-                    "collision"
-                );
-            }
-            if scene.wanted() && n.is_multiple_of(scene_every) {
-                let e = c.sim().ego();
-                scene.publish(Scene {
-                    ego: e.pose,
-                    speed_mps: e.speed_mps,
-                    objects: c.sim().objects(),
-                });
-            }
-            let stamp = wall_ns();
-            let state = n.is_multiple_of(state_every).then(|| c.state_msg(stamp));
-            let diag = n.is_multiple_of(diag_every).then(|| c.diagnostics_msg(stamp));
-            (state, diag, c.goal_reached(), c.mode(), traffic)
-        };
-        if let Some(bus) = external_bus.as_mut() {
-            for f in &traffic {
-                if let Err(e) = bus.send(f) {
-                    warn!(error = %e, "mirroring to the external CAN bus");
-                    break;
-                }
-            }
-        }
-        last = now;
-        if mode != last_mode {
-            info!(
-                from = mode_name(last_mode as i32),
-                to = mode_name(mode as i32),
-                "mode change"
-            );
-            last_mode = mode;
-        }
-        if let Some(p) = plan_out {
-            if let Err(e) = session::put(&plan_pub, &p).await {
-                warn!(error = %e, "plan publication failed");
-            }
-        }
-        if let Some(mut s) = state {
-            // The clock the towers echo: as close to the send as we can stamp.
-            s.clock_t_s = clock.elapsed().as_secs_f64();
-            if let Err(e) = session::put(&state_pub, &s).await {
-                warn!(error = %e, "state publication failed");
-            }
-        }
-        if let Some(d) = diag {
-            if let Err(e) = session::put(&diag_pub, &d).await {
-                warn!(error = %e, "diagnostics publication failed");
-            }
-        }
-        if opts.exit_at_goal && goal {
-            info!("goal reached");
-            break;
-        }
-        if opts.duration_s.is_some_and(|d| now >= d) {
-            break;
-        }
-    }
-    drop((cmd_sub, grant_q, status_q));
+    let mut io = LoopIo {
+        core: &core,
+        control: &control,
+        publishers: &publishers,
+        external_bus,
+        scene: &scene,
+        clock,
+    };
+    control_loop(&mut io, cfg, &opts).await?;
+    drop(control);
     let mut summary = summarise(&lock(&core), &vid, clock.elapsed().as_secs_f64());
     if let Some(m) = media {
         let c = m.counters();
@@ -472,6 +173,434 @@ pub async fn run(opts: AgentOptions) -> anyhow::Result<RunSummary> {
     summary.sim_seed = sim_seed;
     z.close().await.ok();
     Ok(summary)
+}
+
+/// Stage 1: the simulated world of the scenario.
+fn load_world(cfg: &VehicleConfig, opts: &WorldOptions) -> anyhow::Result<World> {
+    let world = World::load(&cfg.world, cfg.sim, opts).context("loading the simulated world")?;
+    info!(
+        scenario = %world.scenario.name,
+        map = %world.scenario.map.display(),
+        lanelets = world.map.lanelets.len(),
+        route = ?world.sim.route(),
+        length_m = format!("{:.1}", world.sim.path_to_goal().length()),
+        objects = world.sim.objects().len(),
+        sim_seed = world.seed,
+        "simulated world loaded"
+    );
+    Ok(world)
+}
+
+/// Stage 2: the core over the world, with its planner, its autonomy inputs
+/// and its vehicle backend; the external CAN bus the simulated chain mirrors
+/// to, if any.
+fn build_core(
+    cfg: &VehicleConfig,
+    world: World,
+    grant_seed: u64,
+) -> anyhow::Result<(VehicleCore, Option<Box<dyn CanBus>>)> {
+    let map_name = world
+        .scenario
+        .map
+        .file_name()
+        .map(|f| f.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let mut params = cfg.core;
+    params.autonomy.speed_mps = world.scenario.reference_speed_mps;
+    let speed = world.scenario.reference_speed_mps;
+    let reference = Reference::new(world.sim.path().clone(), world.sim.boundaries(), 1.0);
+    let goal_s = world.sim.goal_s_m();
+    info!(inputs = %cfg.autonomy.describe(), "autonomy inputs");
+    let mut core = VehicleCore::new(&cfg.agent.id, &map_name, params, world.sim, grant_seed)
+        .with_inputs(cfg.autonomy)
+        .context("[autonomy] in the vehicle configuration")?;
+    // The planner runs on its own thread (it takes up to tens of ms; the
+    // physics and control loop must not wait for it).
+    let kind = cfg.planning.planner;
+    let workers = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    if let Some(planner) = make_planner(kind, &cfg.planning, ego_geometry(&cfg.sim.ego), workers) {
+        let autonomy = Autonomy::new(cfg.planning, reference, speed, Some(goal_s));
+        let plan_loop = PlanLoop::threaded(autonomy, planner).context("starting the planner thread")?;
+        core = core.with_planner(plan_loop, kind.name());
+        info!(planner = kind.name(), workers, "motion planner running");
+    }
+    attach_vehicle(cfg, core)
+}
+
+/// The vehicle backend: the simulated ego actuated directly, through the
+/// simulated drive-by-wire chain, or a car on a CAN bus.
+fn attach_vehicle(cfg: &VehicleConfig, core: VehicleCore) -> anyhow::Result<(VehicleCore, Option<Box<dyn CanBus>>)> {
+    let database = || -> anyhow::Result<Arc<Database>> {
+        Ok(Arc::new(
+            Database::load(&cfg.dbw.dbc).context("loading the drive-by-wire CAN database")?,
+        ))
+    };
+    if cfg.vehicle.backend == Backend::Can {
+        let bus = cfg
+            .dbw
+            .bus
+            .open()
+            .context("opening the drive-by-wire CAN bus")?
+            .context("vehicle.backend = \"can\" needs an external bus")?;
+        let name = bus.name();
+        let start = core.ego().pose;
+        let car = CanVehicle::new(MoveboxDriver::new(database()?, cfg.dbw.driver), bus, start);
+        info!(
+            bus = %name,
+            "vehicle backend: can (commands on the bus; speed, steering, yaw rate and mode from the box's status \
+             frames, pose dead-reckoned; the simulated world follows that motion, so ego \"sim-truth\" is this estimate)"
+        );
+        return Ok((core.with_vehicle(Box::new(car)), None));
+    }
+    if !cfg.dbw.enabled {
+        return Ok((core, None));
+    }
+    let e = &cfg.sim.ego;
+    let link = SimDbwLink::new(
+        database()?,
+        cfg.dbw.driver,
+        cfg.dbw.ecu_emulator,
+        e.track_m,
+        e.wheelbase_m,
+    );
+    let external_bus = cfg.dbw.bus.open().context("opening the drive-by-wire CAN bus")?;
+    info!(
+        dbc = %cfg.dbw.dbc.display(),
+        bus = external_bus.as_ref().map(|b| b.name()).unwrap_or_else(|| "in-process".into()),
+        "drive-by-wire: driver → CAN → ECU emulator"
+    );
+    Ok((core.with_drive_by_wire(link), external_bus))
+}
+
+/// Stage 3: the control keys, served from Zenoh's callbacks: drive commands
+/// and grant requests (each behind its rate bound, before decoding) and the
+/// status query. Dropping it undeclares them.
+struct ControlEndpoints {
+    cmd_bound: Arc<Mutex<TokenBucket>>,
+    grant_bound: Arc<Mutex<TokenBucket>>,
+    _commands: zenoh::pubsub::Subscriber<()>,
+    _grants: zenoh::query::Queryable<()>,
+    _status: zenoh::query::Queryable<()>,
+}
+
+impl ControlEndpoints {
+    async fn serve(z: &zenoh::Session, core: &Shared, cfg: &VehicleConfig, clock: Instant) -> anyhow::Result<Self> {
+        let vid = &cfg.agent.id;
+        let cmd_bound = Arc::new(Mutex::new(TokenBucket::new(cfg.agent.rate_bounds.command)));
+        let grant_bound = Arc::new(Mutex::new(TokenBucket::new(cfg.agent.rate_bounds.grant)));
+        Ok(Self {
+            _commands: subscribe_commands(z, vid, core.clone(), cmd_bound.clone(), clock).await?,
+            _grants: serve_grants(z, vid, core.clone(), grant_bound.clone(), clock).await?,
+            _status: serve_status(z, vid, core.clone()).await?,
+            cmd_bound,
+            grant_bound,
+        })
+    }
+
+    /// Samples dropped at the rate bounds so far.
+    fn dropped(&self) -> u64 {
+        lock(&self.cmd_bound).dropped() + lock(&self.grant_bound).dropped()
+    }
+}
+
+async fn subscribe_commands(
+    z: &zenoh::Session,
+    vid: &str,
+    core: Shared,
+    bound: Arc<Mutex<TokenBucket>>,
+    clock: Instant,
+) -> anyhow::Result<zenoh::pubsub::Subscriber<()>> {
+    z.declare_subscriber(keys::control_cmd(vid).key)
+        .callback(move |sample| {
+            let now_s = clock.elapsed().as_secs_f64();
+            if !lock(&bound).admit(now_s) {
+                return;
+            }
+            let enc = session::encoding_str(sample.encoding());
+            let bytes = sample.payload().to_bytes();
+            let mut c = lock(&core);
+            match codec::decode::<DriveCommand>(&bytes, Some(&enc)) {
+                Ok(cmd) => {
+                    if let Err(r) = c.on_drive_command(now_s, &cmd) {
+                        debug!(reason = r.as_str(), seq = cmd.seq, "drive command rejected");
+                    }
+                }
+                Err(e) => {
+                    debug!(error = %e, "undecodable drive command");
+                    c.count_decode_error("control/cmd", e.reason());
+                }
+            }
+        })
+        .await
+        .map_err(|e| anyhow::anyhow!("declaring the command subscriber: {e}"))
+}
+
+async fn serve_grants(
+    z: &zenoh::Session,
+    vid: &str,
+    core: Shared,
+    bound: Arc<Mutex<TokenBucket>>,
+    clock: Instant,
+) -> anyhow::Result<zenoh::query::Queryable<()>> {
+    let vid = vid.to_owned();
+    z.declare_queryable(keys::control_grant(&vid).key)
+        .callback(move |query| {
+            let now_s = clock.elapsed().as_secs_f64();
+            if !lock(&bound).admit(now_s) {
+                // No reply: the asker times out, as on a lost query.
+                return;
+            }
+            let decoded = match query.payload() {
+                Some(p) => {
+                    codec::decode::<GrantRequest>(&p.to_bytes(), query.encoding().map(session::encoding_str).as_deref())
+                }
+                None => Err(codec::DecodeError::Malformed("empty grant request".into())),
+            };
+            let mut reply = grant_reply(&mut lock(&core), now_s, decoded);
+            reply.header = Some(header(&vid, wall_ns()));
+            if let Err(e) = query
+                .reply(query.key_expr().clone(), codec::encode(&reply))
+                .encoding(session::encoding::<GrantReply>())
+                .wait()
+            {
+                warn!(error = %e, "grant reply failed");
+            }
+        })
+        .await
+        .map_err(|e| anyhow::anyhow!("declaring the grant queryable: {e}"))
+}
+
+/// The core's answer at `now_s` to a (possibly undecodable) grant request,
+/// logged.
+fn grant_reply(c: &mut VehicleCore, now_s: f64, decoded: Result<GrantRequest, codec::DecodeError>) -> GrantReply {
+    match decoded {
+        Ok(req) => {
+            let out = c.on_grant_request(now_s, &req);
+            let tower = req.header.map(|h| h.source_id).unwrap_or_default();
+            match &out.refusal {
+                None => info!(
+                    tower,
+                    action = req.action,
+                    mode = mode_name(out.reply.mode),
+                    "grant request served"
+                ),
+                Some(r) => info!(tower, action = req.action, reason = %r, "grant request refused"),
+            }
+            out.reply
+        }
+        Err(e) => {
+            c.count_decode_error("control/grant", e.reason());
+            c.count_grant_refusal("malformed");
+            GrantReply {
+                reason: format!("malformed request: {e}"),
+                mode: c.mode() as i32,
+                ..Default::default()
+            }
+        }
+    }
+}
+
+async fn serve_status(z: &zenoh::Session, vid: &str, core: Shared) -> anyhow::Result<zenoh::query::Queryable<()>> {
+    z.declare_queryable(keys::status(vid).key)
+        .callback(move |query| {
+            let status = lock(&core).status_msg(wall_ns());
+            if let Err(e) = query
+                .reply(query.key_expr().clone(), codec::encode(&status))
+                .encoding(session::encoding::<tandem_common::msg::Status>())
+                .wait()
+            {
+                warn!(error = %e, "status reply failed");
+            }
+        })
+        .await
+        .map_err(|e| anyhow::anyhow!("declaring the status queryable: {e}"))
+}
+
+/// Stage 5: the vehicle's publishers.
+struct Publishers {
+    state: zenoh::pubsub::Publisher<'static>,
+    plan: zenoh::pubsub::Publisher<'static>,
+    diag: zenoh::pubsub::Publisher<'static>,
+}
+
+impl Publishers {
+    async fn declare(z: &zenoh::Session, vid: &str) -> anyhow::Result<Self> {
+        let declare = |what: &'static str, key| async move {
+            session::declare_publisher(z, &key)
+                .await
+                .map_err(|e| anyhow::anyhow!("declaring the {what} publisher: {e}"))
+        };
+        Ok(Self {
+            state: declare("state", keys::state(vid)).await?,
+            plan: declare("plan", keys::plan(vid)).await?,
+            diag: declare("diagnostics", keys::diag(vid)).await?,
+        })
+    }
+}
+
+/// What the control loop works with.
+struct LoopIo<'a> {
+    core: &'a Shared,
+    control: &'a ControlEndpoints,
+    publishers: &'a Publishers,
+    external_bus: Option<Box<dyn CanBus>>,
+    scene: &'a SceneFeed,
+    clock: Instant,
+}
+
+/// What one cycle of the core produced, published after the core's lock is
+/// released.
+struct CycleOut {
+    state: Option<VehicleState>,
+    diag: Option<Diagnostics>,
+    plan: Option<PlanSet>,
+    goal: bool,
+    mode: Mode,
+    traffic: Vec<CanFrame>,
+}
+
+/// Stage 6: the physics and control loop at `agent.physics_hz`, until the
+/// goal (with `exit_at_goal`), the duration, or a signal.
+async fn control_loop(io: &mut LoopIo<'_>, cfg: &VehicleConfig, opts: &AgentOptions) -> anyhow::Result<()> {
+    let period = Duration::from_secs_f64(1.0 / cfg.agent.physics_hz);
+    let every = |hz: f64| (cfg.agent.physics_hz / hz).round().max(1.0) as u64;
+    let (state_every, diag_every, scene_every) = (every(cfg.agent.state_hz), every(cfg.agent.diag_hz), every(SCENE_HZ));
+    let mut tick = tokio::time::interval(period);
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut last = io.clock.elapsed().as_secs_f64();
+    let mut last_mode = lock(io.core).mode();
+    let mut n: u64 = 0;
+    let mut planner_dead_logged = false;
+    let mut collisions_seen = 0;
+    let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;
+    loop {
+        tokio::select! {
+            _ = tick.tick() => {}
+            _ = tokio::signal::ctrl_c() => { info!("interrupted"); break; }
+            _ = term.recv() => { info!("terminated"); break; }
+        }
+        n += 1;
+        let now = io.clock.elapsed().as_secs_f64();
+        // Physics follows the wall clock; a late cycle integrates the real gap.
+        let dt = (now - last).clamp(1e-4, 5.0 * period.as_secs_f64());
+        let out = {
+            let mut c = lock(io.core);
+            if now - last > 1.5 * period.as_secs_f64() && n > 1 {
+                c.count_deadline_miss();
+            }
+            if let Some(bus) = io.external_bus.as_mut() {
+                inject_external(&mut c, bus.as_mut());
+            }
+            c.set_rate_limited(io.control.dropped());
+            c.step(now, dt);
+            if !c.planner_alive() && !planner_dead_logged {
+                warn!("the planner thread stopped: autonomy is stopped");
+                planner_dead_logged = true;
+            }
+            collisions_seen = log_collisions(&c, collisions_seen);
+            if io.scene.wanted() && n.is_multiple_of(scene_every) {
+                let e = c.ego();
+                io.scene.publish(Scene {
+                    ego: e.pose,
+                    speed_mps: e.speed_mps,
+                    objects: c.sim().objects(),
+                });
+            }
+            let stamp = wall_ns();
+            CycleOut {
+                plan: if c.take_new_plan() { c.plan_msg(stamp) } else { None },
+                state: n.is_multiple_of(state_every).then(|| c.state_msg(stamp)),
+                diag: n.is_multiple_of(diag_every).then(|| c.diagnostics_msg(stamp)),
+                goal: c.goal_reached(),
+                mode: c.mode(),
+                traffic: match (io.external_bus.is_some(), c.dbw_mut()) {
+                    (true, Some(l)) => l.drain_traffic(),
+                    _ => Vec::new(),
+                },
+            }
+        };
+        last = now;
+        if let Some(bus) = io.external_bus.as_mut() {
+            for f in &out.traffic {
+                if let Err(e) = bus.send(f) {
+                    warn!(error = %e, "mirroring to the external CAN bus");
+                    break;
+                }
+            }
+        }
+        if out.mode != last_mode {
+            info!(
+                from = mode_name(last_mode as i32),
+                to = mode_name(out.mode as i32),
+                "mode change"
+            );
+            last_mode = out.mode;
+        }
+        publish(io, out.plan, out.state, out.diag).await;
+        if opts.exit_at_goal && out.goal {
+            info!("goal reached");
+            break;
+        }
+        if opts.duration_s.is_some_and(|d| now >= d) {
+            break;
+        }
+    }
+    Ok(())
+}
+
+/// Frames from the external bus (fault injection, the emulated safety
+/// driver) join the in-process bus this cycle.
+fn inject_external(c: &mut VehicleCore, bus: &mut dyn CanBus) {
+    loop {
+        match bus.try_recv() {
+            Ok(Some(f)) => {
+                if let Some(l) = c.dbw_mut() {
+                    l.inject(f);
+                }
+            }
+            Ok(None) => break,
+            Err(e) => {
+                c.count_decode_error("dbw-bus", "malformed");
+                debug!(error = %e, "external CAN bus");
+                break;
+            }
+        }
+    }
+}
+
+/// Logs the contacts after the first `seen`; how many there are now.
+fn log_collisions(c: &VehicleCore, seen: usize) -> usize {
+    let events = c.sim().monitor().events();
+    for e in events.iter().skip(seen) {
+        warn!(
+            t_s = format!("{:.2}", e.t_s),
+            object = e.object_id,
+            class = e.class.as_str(),
+            relative_speed_mps = format!("{:.2}", e.relative_speed_mps),
+            "collision"
+        );
+    }
+    events.len()
+}
+
+async fn publish(io: &LoopIo<'_>, plan: Option<PlanSet>, state: Option<VehicleState>, diag: Option<Diagnostics>) {
+    if let Some(p) = plan {
+        if let Err(e) = session::put(&io.publishers.plan, &p).await {
+            warn!(error = %e, "plan publication failed");
+        }
+    }
+    if let Some(mut s) = state {
+        // The clock the towers echo: as close to the send as we can stamp.
+        s.clock_t_s = io.clock.elapsed().as_secs_f64();
+        if let Err(e) = session::put(&io.publishers.state, &s).await {
+            warn!(error = %e, "state publication failed");
+        }
+    }
+    if let Some(d) = diag {
+        if let Err(e) = session::put(&io.publishers.diag, &d).await {
+            warn!(error = %e, "diagnostics publication failed");
+        }
+    }
 }
 
 fn summarise(c: &VehicleCore, vid: &str, duration_s: f64) -> RunSummary {
@@ -526,40 +655,4 @@ fn summarise(c: &VehicleCore, vid: &str, duration_s: f64) -> RunSummary {
         media_keyframe_requests: 0,
         media_keyframes_forced: 0,
     }
-}
-
-/// The planner thread's ends: requests in, plans (with the planner's wall
-/// time, ms) out.
-struct PlannerThread {
-    requests: std::sync::mpsc::Sender<PlanRequest>,
-    plans: std::sync::mpsc::Receiver<(Plan, f64)>,
-    thread: std::thread::JoinHandle<()>,
-}
-
-fn spawn_planner(
-    mut planner: Box<dyn Planner>,
-    reference: Reference,
-    speed: f64,
-    stop: Option<f64>,
-) -> anyhow::Result<PlannerThread> {
-    let (req_tx, req_rx) = std::sync::mpsc::channel::<PlanRequest>();
-    let (plan_tx, plan_rx) = std::sync::mpsc::channel();
-    let thread = std::thread::Builder::new()
-        .name("planner".into())
-        .spawn(move || {
-            while let Ok(req) = req_rx.recv() {
-                let start = Instant::now();
-                let plan = Autonomy::run(planner.as_mut(), &reference, speed, stop, &req);
-                let ms = start.elapsed().as_secs_f64() * 1e3;
-                if plan_tx.send((plan, ms)).is_err() {
-                    break;
-                }
-            }
-        })
-        .context("starting the planner thread")?;
-    Ok(PlannerThread {
-        requests: req_tx,
-        plans: plan_rx,
-        thread,
-    })
 }

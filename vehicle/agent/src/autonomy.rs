@@ -1,10 +1,10 @@
-//! Autonomous driving with a planner: predictions from the world, the
-//! planner at its replanning rate and the trajectory tracker in between.
+//! Autonomous driving with a planner: predictions from the objects, plan
+//! requests at the replanning rate, and the trajectory tracker in between.
 //!
 //! Pure and stepped with explicit time like the algorithms it combines. It
-//! can plan inline ([`Autonomy::command`] with a planner present) or hand
-//! out [`PlanRequest`]s for a planner that runs elsewhere (the agent's
-//! planning thread) and take the plans back with [`Autonomy::accept`].
+//! hands out [`PlanRequest`]s for a planner that runs elsewhere and takes
+//! the plans back with [`Autonomy::accept`]; [`crate::plan_loop`] is the
+//! one loop that does both around a planner inline or on a thread.
 use crate::control::{ActuatorCommand, TrajectoryTracker, TrajectoryTrackerParams};
 use crate::planning::actors_from_objects;
 use crate::planning::autoware::{AutowareParams, AutowarePlanner};
@@ -110,12 +110,13 @@ pub struct PlanRequest {
 /// Planner-driven autonomy.
 pub struct Autonomy {
     cfg: PlanningConfig,
-    planner: Option<Box<dyn Planner>>,
     tracker: TrajectoryTracker,
     reference: Reference,
     reference_speed_mps: f64,
     stop_s_m: Option<f64>,
     plan: Option<Plan>,
+    /// The predictions the plan being driven was planned around.
+    driving: Vec<Prediction>,
     next_plan_t_s: f64,
     progress_m: f64,
     pending: bool,
@@ -127,7 +128,6 @@ pub struct Autonomy {
 impl std::fmt::Debug for Autonomy {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("Autonomy")
-            .field("planner", &self.planner.as_ref().map(|p| p.name()))
             .field("next_plan_t_s", &self.next_plan_t_s)
             .finish()
     }
@@ -135,23 +135,16 @@ impl std::fmt::Debug for Autonomy {
 
 impl Autonomy {
     /// Autonomy along `reference` at `reference_speed_mps`, stopping at
-    /// `stop_s_m` if given; plans inline with `planner`, or through
-    /// [`Autonomy::request`] and [`Autonomy::accept`] without one.
-    pub fn new(
-        cfg: PlanningConfig,
-        planner: Option<Box<dyn Planner>>,
-        reference: Reference,
-        reference_speed_mps: f64,
-        stop_s_m: Option<f64>,
-    ) -> Self {
+    /// `stop_s_m` if given.
+    pub fn new(cfg: PlanningConfig, reference: Reference, reference_speed_mps: f64, stop_s_m: Option<f64>) -> Self {
         Self {
             tracker: TrajectoryTracker::new(cfg.tracking),
             cfg,
-            planner,
             reference,
             reference_speed_mps,
             stop_s_m,
             plan: None,
+            driving: Vec::new(),
             next_plan_t_s: 0.0,
             progress_m: 0.0,
             pending: false,
@@ -169,22 +162,19 @@ impl Autonomy {
         self.plan.as_ref()
     }
 
-    /// Moves the planner out (to run it on another thread).
-    pub fn take_planner(&mut self) -> Option<Box<dyn Planner>> {
-        self.planner.take()
+    /// The predictions the plan being driven was planned around.
+    pub fn driving_predictions(&self) -> &[Prediction] {
+        &self.driving
     }
 
-    /// Forgets the plan and the planner's memory (after a mode change), and
-    /// finds the ego at `ego` on the whole route again.
+    /// Forgets the plan (after a mode change), and finds the ego at `ego` on the whole route again.
     pub fn reset(&mut self, t_s: f64, ego: Vec2) {
         self.plan = None;
+        self.driving.clear();
         self.next_plan_t_s = t_s;
         self.pending = false;
         self.reset_t_s = t_s;
         self.progress_m = self.reference.path.project(ego, None).s;
-        if let Some(p) = &mut self.planner {
-            p.reset();
-        }
     }
 
     /// A plan is due at `t_s` (and none is being computed).
@@ -261,14 +251,17 @@ impl Autonomy {
         (self.reference_speed_mps, self.stop_s_m)
     }
 
-    /// A plan computed elsewhere. One requested before the last reset was
-    /// planned for a vehicle that has moved on since: dropped.
-    pub fn accept(&mut self, plan: Plan) {
+    /// A plan computed elsewhere around `obstacles`; whether it takes over.
+    /// One requested before the last reset was planned for a vehicle that
+    /// has moved on since: dropped.
+    pub fn accept(&mut self, plan: Plan, obstacles: Vec<Prediction>) -> bool {
         if plan.trajectory.t0_s - self.lead_s() + 1e-9 < self.reset_t_s {
-            return;
+            return false;
         }
         self.pending = false;
         self.plan = Some(plan);
+        self.driving = obstacles;
+        true
     }
 
     /// Age at `t_s` of the plan being driven, from the time it was requested
@@ -283,26 +276,6 @@ impl Autonomy {
     /// Arc length along the route the last request started from, m.
     pub fn progress_m(&self) -> f64 {
         self.progress_m
-    }
-
-    /// Actuator targets at `t_s` for the ego state `ego`, planning inline
-    /// first (around `objects()`) when due and the planner is here. Without a
-    /// plan yet: brake.
-    pub fn command(&mut self, t_s: f64, ego: &EgoState, objects: impl FnOnce() -> Vec<Object>) -> ActuatorCommand {
-        if self.planner.is_some() && self.due(t_s) {
-            if let Some(req) = self.request(t_s, ego, &objects()) {
-                let planner = self.planner.as_mut().expect("planner");
-                let plan = Self::run(
-                    planner.as_mut(),
-                    &self.reference,
-                    self.reference_speed_mps,
-                    self.stop_s_m,
-                    &req,
-                );
-                self.plan = Some(plan);
-            }
-        }
-        self.track(t_s, ego)
     }
 
     /// Tracks the current plan.

@@ -7,12 +7,15 @@
 //!   clarabel, decision) and its baselines (LMPCC, T-MPC, Autoware-like).
 //! - [`control`]: path tracking (pure pursuit + speed PI) and the tracker of
 //!   planned trajectories.
-//! - [`autonomy`]: predictions, the planner at its rate, tracking in between.
-//! - [`inputs`]: what the autonomy is fed (today the simulator's ground truth, labelled as an oracle).
+//! - [`autonomy`]: predictions, plan requests at the planner's rate, tracking in between.
+//! - [`plan_loop`]: the one plan/track loop, the planner inline or on its thread.
+//! - [`inputs`]: what the autonomy is fed (the simulator's ground truth, labelled as an
+//!   oracle, or the simulated detector's boxes).
 //! - [`teleop`]: control grant, command validation, staged deadman.
 //! - [`dbw`]: drive-by-wire over CAN (Movebox DBC, codec, bus backends, driver).
 //! - [`modes`]: operating modes.
-//! - [`core`]: all of the above combined into one steppable core.
+//! - [`core`]: all of the above combined into one steppable core over a
+//!   vehicle interface and a sensor source.
 //! - [`headless`]: the world driven by the path tracker in simulated time.
 //! - [`media`]: camera video and cabin audio to the towers over WebRTC.
 //!
@@ -34,6 +37,7 @@ pub mod headless;
 pub mod inputs;
 pub use tandem_vehicle_media as media;
 pub mod modes;
+pub mod plan_loop;
 pub use tandem_planning as planning;
 pub use tandem_sim as sim;
 pub mod simulate;

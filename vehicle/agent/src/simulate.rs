@@ -49,8 +49,8 @@ pub fn run(cfg: &VehicleConfig, opts: &WorldOptions, max_time_s: f64) -> Result<
     let t0 = Instant::now();
     let dt = 1.0 / cfg.agent.physics_hz;
     let out = drive(&mut sim, tracker, dt, max_time_s, |_, o| {
-        scans += o.lidar.len();
-        returns += o.lidar.iter().map(|s| s.returns()).sum::<usize>();
+        scans += o.sensors.lidar.len();
+        returns += o.sensors.lidar.iter().map(|s| s.returns()).sum::<usize>();
     });
     let wall = t0.elapsed().as_secs_f64();
     let l = &cfg.sim.sensors.lidar;

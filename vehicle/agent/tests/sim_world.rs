@@ -83,14 +83,14 @@ fn same_seed_same_run_bit_for_bit_and_different_seeds_differ() {
     let b = record(world(&cfg, "crossing", None, None).sim, &cfg, 4.0);
     assert!(a.0 == b.0, "ground truth differs between identical runs");
     assert!(a.1 == b.1, "observations differ between identical runs");
-    let scans: usize = a.1.iter().map(|o| o.lidar.len()).sum();
-    let imu: usize = a.1.iter().map(|o| o.imu.len()).sum();
+    let scans: usize = a.1.iter().map(|o| o.sensors.lidar.len()).sum();
+    let imu: usize = a.1.iter().map(|o| o.sensors.imu.len()).sum();
     assert!(scans >= 39 && imu >= 790, "{scans} scans, {imu} IMU samples in 4 s");
     let c = record(world(&cfg, "crossing", None, Some(8)).sim, &cfg, 4.0);
     assert!(a.0 != c.0, "a different seed places the pedestrians differently");
     let lidar = |r: &(Vec<String>, Vec<Observations>)| -> Vec<f32> {
         r.1.iter()
-            .flat_map(|o| o.lidar.iter().flat_map(|s| s.ranges_m.clone()))
+            .flat_map(|o| o.sensors.lidar.iter().flat_map(|s| s.ranges_m.clone()))
             .collect()
     };
     assert!(lidar(&a) != lidar(&c), "and the LiDAR noise differs");
@@ -208,7 +208,7 @@ fn urban_crowd_has_its_population_and_degraded_gnss() {
     tracker.speed_mps = 4.0;
     let mut quality = std::collections::BTreeSet::new();
     drive(&mut sim, tracker, 0.01, 60.0, |_, o| {
-        if let Some(f) = o.gnss {
+        if let Some(f) = o.sensors.gnss {
             quality.insert(format!("{:?}", f.quality));
         }
     });

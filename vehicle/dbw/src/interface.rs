@@ -8,17 +8,8 @@
 //! - [`CanVehicle`](crate::can_vehicle::CanVehicle): a car on a CAN bus,
 //!   whose motion comes back in the Movebox status frames.
 use crate::driver::{DbwCommand, MoveboxDriver};
-use tandem_types::{ActuatorCommand, EgoState};
-
-/// What one control cycle gave back.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum VehicleMotion {
-    /// Actuator targets for a simulated ego: the world moves it.
-    Actuate(ActuatorCommand),
-    /// The vehicle moved by itself (a real car, or one behind a bus): its
-    /// measured motion.
-    Measured(EgoState),
-}
+use tandem_types::EgoState;
+pub use tandem_types::VehicleMotion;
 
 /// A vehicle the core can drive.
 pub trait VehicleInterface: Send + std::fmt::Debug {

@@ -11,15 +11,12 @@ use crate::actors::{pedestrian, ActorClass, Cyclist, CyclistParams, ObjectTruth,
 use crate::collision::{CollisionEvent, CollisionMonitor, Footprint};
 use crate::ego::{Ego, EgoParams, EgoState};
 use crate::scenario::{ObstacleKind, PedestrianBehaviour, Range, Region, Scenario};
-use crate::sensors::{
-    DetectionFrame, Gnss, GnssFix, Imu, ImuSample, Lidar, LidarScan, Odometry, OdometrySample, SceneObject, SceneShape,
-    SensorParams, SimulatedObjectDetector,
-};
+use crate::sensors::{Gnss, Imu, Lidar, Odometry, SceneObject, SceneShape, SensorParams, SimulatedObjectDetector};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tandem_common::geometry::{wrap_angle, Polyline, Pose2, Vec2};
 use tandem_common::lanelet2::{LaneletMap, MapError, RoadBoundaries};
-use tandem_types::ActuatorCommand;
+use tandem_types::{ActuatorCommand, Object, SensorFrame, SensorSource, VehicleMotion};
 
 /// Size of an obstacle kind, metres.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize, serde::Serialize)]
@@ -80,22 +77,12 @@ pub enum SimError {
     },
 }
 
-/// What the sensors produced in one step.
+/// What one step produced: the sensors' data and the contacts that began.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Observations {
-    /// Time at the end of the step, seconds.
-    pub t_s: f64,
-    /// LiDAR revolutions completed in this step.
-    pub lidar: Vec<LidarScan>,
-    /// GNSS fix, if one was due.
-    pub gnss: Option<GnssFix>,
-    /// IMU samples due in this step.
-    pub imu: Vec<ImuSample>,
-    /// Wheel odometry, if due.
-    pub odometry: Option<OdometrySample>,
-    /// Object-detector frame, if due.
-    pub detections: Option<DetectionFrame>,
-    /// Contacts that started in this step.
+    /// What the simulated sensors produced.
+    pub sensors: SensorFrame,
+    /// Contacts that started in this step (ground truth, for evaluation).
     pub collisions: Vec<CollisionEvent>,
 }
 
@@ -496,12 +483,14 @@ impl SimWorld {
             None => Vec::new(),
         };
         Observations {
-            t_s: t,
-            lidar,
-            gnss: self.gnss.sample(t, ego.pose),
-            imu: self.imu.sample(t, &ego),
-            odometry: self.odometry.sample(t, &ego),
-            detections: self.detector.sample(t, ego.pose, &objects),
+            sensors: SensorFrame {
+                t_s: t,
+                lidar,
+                gnss: self.gnss.sample(t, ego.pose),
+                imu: self.imu.sample(t, &ego),
+                odometry: self.odometry.sample(t, &ego),
+                detections: self.detector.sample(t, ego.pose, &objects),
+            },
             collisions,
         }
     }
@@ -525,4 +514,28 @@ pub fn scene_object(o: &ObjectTruth) -> SceneObject {
         },
     };
     SceneObject { id: o.id, shape }
+}
+
+/// The simulated world as the vehicle's sensor source: it moves its ego by
+/// the actuator targets (or follows a measured motion) and returns the
+/// simulated sensors' data; it alone knows the ground truth.
+impl SensorSource for SimWorld {
+    fn sense(&mut self, dt_s: f64, motion: VehicleMotion) -> SensorFrame {
+        match motion {
+            VehicleMotion::Actuate(cmd) => self.step(dt_s, cmd).sensors,
+            VehicleMotion::Measured(ego) => self.step_measured(dt_s, ego).sensors,
+        }
+    }
+
+    fn simulated_ego(&self) -> Option<EgoState> {
+        Some(*self.ego())
+    }
+
+    fn truth_objects(&self) -> Option<Vec<Object>> {
+        Some(self.objects())
+    }
+
+    fn name(&self) -> String {
+        "sim".into()
+    }
 }

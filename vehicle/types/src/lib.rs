@@ -9,12 +9,20 @@
 //! - [`Object`]: an object around the vehicle, its [`ObjectClass`] and
 //!   [`Footprint`].
 //! - [`Trajectory`] over the planning model's [`State`] and [`Input`].
+//! - [`sensors`]: sensor data ([`SensorFrame`]) and its [`SensorSource`].
+//! - [`VehicleMotion`]: how the vehicle moved over a control cycle.
 pub mod actuator;
 pub mod ego;
+pub mod motion;
 pub mod object;
+pub mod sensors;
 pub mod trajectory;
 
 pub use actuator::ActuatorCommand;
 pub use ego::EgoState;
+pub use motion::VehicleMotion;
 pub use object::{Footprint, Object, ObjectClass};
+pub use sensors::{
+    Detection, DetectionFrame, FixQuality, GnssFix, ImuSample, LidarScan, OdometrySample, SensorFrame, SensorSource,
+};
 pub use trajectory::{ix, Input, State, Trajectory, NU, NX};

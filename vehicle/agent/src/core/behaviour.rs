@@ -1,8 +1,8 @@
 use super::*;
 
-impl VehicleCore {
+impl<S: SensorSource> VehicleCore<S> {
     pub(super) fn standstill(&self) -> bool {
-        self.sim.ego().speed_mps <= self.params.standstill_speed_mps
+        self.ego.speed_mps <= self.params.standstill_speed_mps
     }
 
     /// Guards of every way out of SafeStop through a request.
@@ -47,7 +47,7 @@ impl VehicleCore {
             }
             Mode::Autonomous => {
                 self.tracker.reset();
-                let ego = self.sim.ego().pose.p;
+                let ego = self.ego.pose.p;
                 // Remote driving may have gone anywhere: find the ego on the
                 // whole route again, not near where autonomy last saw it.
                 self.progress_m = self.path.project(ego, None).s;
@@ -64,17 +64,23 @@ impl VehicleCore {
         }
     }
 
-    /// Advances the world to `now_s` by `dt_s`: grant expiry, deadman, mode
-    /// behaviour, physics; returns what the simulated sensors saw.
-    pub fn step(&mut self, now_s: f64, dt_s: f64) -> Observations {
+    /// Advances the vehicle to `now_s` by `dt_s`: grant expiry, plans
+    /// taking over, deadman, mode behaviour, one cycle of the vehicle and its
+    /// sensors; returns what the sensors saw.
+    pub fn step(&mut self, now_s: f64, dt_s: f64) -> SensorFrame {
         self.t_s = now_s;
         if let Some(g) = self.grants.expire((now_s * 1000.0) as u64) {
             if self.mode() == Mode::Remote {
                 self.raise(Event::GrantExpired, None, Some(g));
             }
         }
+        if self.autonomous() {
+            if let Some(ms) = self.autonomy.as_mut().and_then(|l| l.receive(now_s)) {
+                self.plan_taken(ms);
+            }
+        }
         self.plan_watchdog(now_s);
-        let state = *self.sim.ego();
+        let state = self.ego;
         match self.mode() {
             Mode::Remote => match self.deadman.stage(now_s) {
                 Stage::Expired => {
@@ -93,10 +99,14 @@ impl VehicleCore {
             },
             Mode::SafeStop => self.actuators = self.safe_stop_command(),
             Mode::Autonomous | Mode::AssistanceRequested if self.autonomy.is_some() => {
-                let ego = self.inputs.ego(&self.sim);
-                let (inputs, sim) = (self.inputs, &self.sim);
-                let a = self.autonomy.as_mut().expect("autonomy");
-                self.actuators = a.command(now_s, &ego, || inputs.objects(sim));
+                let ego = self.feed.ego(&self.sensors, &state);
+                let (feed, sensors) = (&self.feed, &self.sensors);
+                let l = self.autonomy.as_mut().expect("autonomy");
+                let tick = l.tick(now_s, &ego, || feed.objects(sensors, &ego));
+                self.actuators = tick.command;
+                if let Some(ms) = tick.accepted_ms {
+                    self.plan_taken(ms);
+                }
                 let remaining = self.path.length() - self.progress_m;
                 if remaining <= self.params.autonomy.goal_tolerance_m
                     && state.speed_mps <= self.params.standstill_speed_mps
@@ -116,7 +126,7 @@ impl VehicleCore {
                 self.actuators = self.safe_stop_command();
             }
         }
-        let before = self.sim.ego().pose.p;
+        let before = self.ego.pose.p;
         let mode = self.modes.mode();
         let cmd = DbwCommand {
             enable: mode != Mode::Manual,
@@ -126,12 +136,16 @@ impl VehicleCore {
             hazard: mode == Mode::SafeStop,
             horn: false,
         };
-        let obs = match self.vehicle.cycle(now_s, dt_s, &cmd, self.sim.ego()) {
-            VehicleMotion::Actuate(applied) => self.sim.step(dt_s, applied),
-            VehicleMotion::Measured(ego) => self.sim.step_measured(dt_s, ego),
+        let motion = self.vehicle.cycle(now_s, dt_s, &cmd, &self.ego);
+        let frame = self.sensors.sense(dt_s, motion);
+        self.ego = match motion {
+            VehicleMotion::Measured(ego) => ego,
+            // Checked at construction: actuation needs a simulated ego.
+            VehicleMotion::Actuate(_) => self.sensors.simulated_ego().unwrap_or(self.ego),
         };
+        self.feed.observe(&frame);
         self.dbw_mode_logic(now_s);
-        let after = *self.sim.ego();
+        let after = self.ego;
         self.distance_m += after.pose.p.dist(before);
         self.progress_m = self.path.project(after.pose.p, Some((self.progress_m, 10.0))).s;
         if self.mode() == Mode::SafeStop
@@ -143,21 +157,34 @@ impl VehicleCore {
                 r.standstill_t_s = now_s;
             }
         }
-        obs
+        frame
+    }
+
+    fn autonomous(&self) -> bool {
+        matches!(self.mode(), Mode::Autonomous | Mode::AssistanceRequested)
+    }
+
+    fn plan_taken(&mut self, planner_ms: f64) {
+        self.planner_ms = planner_ms;
+        self.new_plan = true;
     }
 
     /// Autonomous driving on a plan too old, or with a dead planner, is
     /// driving open-loop: SafeStop (the assistance issue will ask for help
     /// here instead).
     pub(super) fn plan_watchdog(&mut self, now_s: f64) {
-        if !matches!(self.mode(), Mode::Autonomous | Mode::AssistanceRequested) {
+        if !self.autonomous() {
             return;
         }
-        let Some(age_s) = self.autonomy.as_ref().map(|a| a.plan_age_s(now_s)) else {
+        let Some((age_s, alive)) = self
+            .autonomy
+            .as_ref()
+            .map(|l| (l.autonomy().plan_age_s(now_s), l.alive()))
+        else {
             return;
         };
         let limit_s = self.params.max_plan_age_ms as f64 * 1e-3;
-        if !self.planner_alive {
+        if !alive {
             self.raise(Event::PlanStale, Some("planner thread stopped"), None);
         } else if age_s > limit_s {
             let detail = format!("plan {:.0} ms old", age_s * 1e3);
@@ -167,7 +194,7 @@ impl VehicleCore {
 
     pub(super) fn safe_stop_command(&self) -> ActuatorCommand {
         ActuatorCommand {
-            steering_rad: self.sim.ego().steering_rad,
+            steering_rad: self.ego.steering_rad,
             accel_mps2: -self.params.safe_stop_decel_mps2,
         }
     }

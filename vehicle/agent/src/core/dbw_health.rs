@@ -1,6 +1,6 @@
 use super::*;
 
-impl VehicleCore {
+impl<S: SensorSource> VehicleCore<S> {
     /// The drive-by-wire box can take commands (always, without one).
     pub(super) fn dbw_healthy(&mut self) -> bool {
         let t = self.t_s;

@@ -1,6 +1,6 @@
 use super::*;
 
-impl VehicleCore {
+impl<S: SensorSource> VehicleCore<S> {
     /// Adds the clock exchange a request or command of `tower` carries,
     /// received at `now_s`. Call only once the sender proved itself (holds
     /// the grant with its token, or asks while nobody holds it).
@@ -139,7 +139,7 @@ impl VehicleCore {
         self.validator.reset();
         self.remote = None;
         self.actuators = ActuatorCommand {
-            steering_rad: self.sim.ego().steering_rad,
+            steering_rad: self.ego.steering_rad,
             accel_mps2: 0.0,
         };
         self.raise(Event::Granted, None, None);

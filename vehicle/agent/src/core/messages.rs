@@ -1,9 +1,9 @@
 use super::*;
 
-impl VehicleCore {
+impl<S: SensorSource> VehicleCore<S> {
     /// The last plan as a message, stamped `stamp_ns`.
     pub fn plan_msg(&self, stamp_ns: u64) -> Option<PlanSet> {
-        let plan = self.autonomy.as_ref()?.plan()?;
+        let plan = self.autonomy.as_ref()?.autonomy().plan()?;
         // Rear-axle poses and speeds of a trajectory, with its candidate's data.
         let traj = |t: &crate::planning::Trajectory| PlannedTrajectory {
             poses: t
@@ -64,7 +64,7 @@ impl VehicleCore {
 
     /// The state message, stamped `stamp_ns`.
     pub fn state_msg(&self, stamp_ns: u64) -> VehicleState {
-        let s = self.sim.ego();
+        let s = &self.ego;
         VehicleState {
             header: Some(header(&self.id, stamp_ns)),
             t_s: self.t_s,
@@ -89,7 +89,7 @@ impl VehicleCore {
             plan_class: self
                 .autonomy
                 .as_ref()
-                .and_then(|a| a.plan())
+                .and_then(|l| l.autonomy().plan())
                 .map(|p| p.class_label())
                 .unwrap_or_default(),
             clock_t_s: self.t_s,
@@ -104,7 +104,10 @@ impl VehicleCore {
         let planning = matches!(self.mode(), Mode::Autonomous | Mode::AssistanceRequested);
         match &self.autonomy {
             None => true,
-            Some(a) => self.planner_alive && (!planning || a.plan().is_none() || a.plan_age_s(self.t_s) <= limit_s),
+            Some(l) => {
+                let a = l.autonomy();
+                l.alive() && (!planning || a.plan().is_none() || a.plan_age_s(self.t_s) <= limit_s)
+            }
         }
     }
 
@@ -118,12 +121,12 @@ impl VehicleCore {
             clock_offset_ns: clock.map_or(0, |e| e.offset_ns),
             clock_uncertainty_ms: clock.map_or(-1.0, |e| e.uncertainty_s * 1e3),
             clock_steps: self.clocks.values().map(|(_, c)| c.steps()).sum(),
-            planner_alive: self.planner_alive,
+            planner_alive: self.autonomy.as_ref().is_none_or(|l| l.alive()),
             plan_age_ms: self
                 .autonomy
                 .as_ref()
-                .filter(|a| a.plan().is_some())
-                .map_or(-1.0, |a| a.plan_age_s(self.t_s) * 1e3),
+                .filter(|l| l.autonomy().plan().is_some())
+                .map_or(-1.0, |l| l.autonomy().plan_age_s(self.t_s) * 1e3),
             commands_rate_limited: self.rate_limited,
             header: Some(header(&self.id, stamp_ns)),
             uptime_s: self.t_s,

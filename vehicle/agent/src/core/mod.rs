@@ -1,5 +1,9 @@
-//! The vehicle's decision core: simulated vehicle, path tracking, modes,
-//! control grant, command validation and deadman, stepped with explicit time.
+//! The vehicle's decision core: path tracking or the plan loop, modes,
+//! control grant, command validation and deadman, stepped with explicit time
+//! over two traits: the [`VehicleInterface`] (actuator targets out, measured
+//! motion and drive-by-wire status in) and the [`SensorSource`] (sensor data
+//! in; the simulated world is one, and moves its ego by the actuator
+//! targets).
 //!
 //! No I/O: the agent feeds it decoded messages and the clock and publishes
 //! what it returns. Remote commands are written to the actuator targets in
@@ -13,16 +17,15 @@
 //! - `grant_protocol.rs`: grant requests, drive commands, tower clocks;
 //! - `dbw_health.rs`: what the drive-by-wire box reports, mapped to modes;
 //! - `messages.rs`: the state, plan, diagnostics and status messages.
-use crate::autonomy::{Autonomy, PlanRequest};
 use crate::control::{ActuatorCommand, PathTracker, TrackerParams};
 use crate::dbw::driver::{DbwCommand, Health};
 use crate::dbw::interface::{VehicleInterface, VehicleMotion};
 use crate::dbw::movebox::gear;
 use crate::dbw::sim_link::SimDbwLink;
-use crate::inputs::AutonomyInputs;
+use crate::inputs::{AutonomyInputs, InputError, InputFeed};
 use crate::modes::{Event, ModeMachine};
-use crate::planning::Plan;
-use crate::sim::{Observations, SimWorld};
+use crate::plan_loop::PlanLoop;
+use crate::sim::SimWorld;
 use crate::teleop::{
     ClockEstimate, ClockParams, ClockSync, CommandLimits, CommandValidator, Deadman, DeadmanParams, Grant,
     GrantManager, Refusal, RejectReason, SampleOutcome, Stage, ValidCommand,
@@ -35,7 +38,7 @@ use tandem_common::msg::{
     PlanSet, PlannedTrajectory, Pose2D, Status, VehicleState,
 };
 use tandem_common::stats::LatencyRecorder;
-use tandem_types::EgoState;
+use tandem_types::{EgoState, SensorFrame, SensorSource};
 
 mod behaviour;
 mod dbw_health;
@@ -125,20 +128,25 @@ impl VehicleInterface for DirectActuation {
     }
 }
 
-/// The vehicle core.
+/// The vehicle core over the sensor source `S` (by default the simulated
+/// world).
 #[derive(Debug)]
-pub struct VehicleCore {
+pub struct VehicleCore<S: SensorSource = SimWorld> {
     id: String,
     map_name: String,
     params: CoreParams,
     path: Polyline,
-    sim: SimWorld,
+    sensors: S,
+    /// The vehicle's state: measured, or the simulated ego's.
+    ego: EgoState,
     vehicle: Box<dyn VehicleInterface>,
     tracker: PathTracker,
-    autonomy: Option<Autonomy>,
-    inputs: AutonomyInputs,
+    autonomy: Option<PlanLoop>,
+    feed: InputFeed,
     planner_name: String,
     planner_ms: f64,
+    /// A plan took over since the last [`VehicleCore::take_new_plan`].
+    new_plan: bool,
     grants: GrantManager,
     validator: CommandValidator,
     deadman: Deadman,
@@ -169,8 +177,6 @@ pub struct VehicleCore {
     stop_cause: Option<Event>,
     /// The grant live when that SafeStop began: its token may resume.
     stop_authority: Option<Grant>,
-    /// The planner (on its thread) still runs.
-    planner_alive: bool,
     /// Commands the agent dropped at its rate bound before decoding.
     rate_limited: u64,
     gaps: CommandGaps,
@@ -227,23 +233,52 @@ fn counters<K: ToString>(map: &BTreeMap<K, u64>) -> Vec<Counter> {
         .collect()
 }
 
-impl VehicleCore {
-    /// New core driving `sim` autonomously along its route to the goal.
-    /// `grant_seed` seeds the grant tokens.
+impl VehicleCore<SimWorld> {
+    /// New core driving `sim` autonomously along its route to the goal,
+    /// the simulated ego actuated directly; the autonomy is fed the
+    /// simulator's ground truth. `grant_seed` seeds the grant tokens.
     pub fn new(id: &str, map_name: &str, params: CoreParams, sim: SimWorld, grant_seed: u64) -> Self {
         let path = sim.path_to_goal();
+        let ego = *sim.ego();
+        let feed = InputFeed::new(AutonomyInputs::default(), &sim).expect("the simulated world has ground truth");
+        Self::over(id, map_name, params, path, ego, sim, feed, grant_seed)
+    }
+
+    /// Simulated ground truth.
+    pub fn sim(&self) -> &SimWorld {
+        &self.sensors
+    }
+}
+
+impl<S: SensorSource> VehicleCore<S> {
+    /// New core over `sensors` with the autonomy fed by `feed`, the vehicle
+    /// at `ego`, driving autonomously along `path`. Actuated directly until
+    /// [`VehicleCore::with_vehicle`], which only a simulated world can be.
+    #[allow(clippy::too_many_arguments)]
+    pub fn over(
+        id: &str,
+        map_name: &str,
+        params: CoreParams,
+        path: Polyline,
+        ego: EgoState,
+        sensors: S,
+        feed: InputFeed,
+        grant_seed: u64,
+    ) -> Self {
         let rejected = RejectReason::ALL.iter().map(|r| (r.as_str(), 0)).collect();
         Self {
             id: id.to_owned(),
             map_name: map_name.to_owned(),
             params,
-            sim,
+            sensors,
+            ego,
             vehicle: Box::new(DirectActuation),
             tracker: PathTracker::new(params.autonomy),
             autonomy: None,
-            inputs: AutonomyInputs::default(),
+            feed,
             planner_name: "tracker".into(),
             planner_ms: 0.0,
+            new_plan: false,
             grants: GrantManager::new(params.grant_expiry_ms as u64, grant_seed),
             validator: CommandValidator::new(params.limits),
             deadman: Deadman::new(params.deadman),
@@ -271,16 +306,9 @@ impl VehicleCore {
             clock_tower: String::new(),
             stop_cause: None,
             stop_authority: None,
-            planner_alive: true,
             rate_limited: 0,
             gaps: CommandGaps::default(),
         }
-    }
-
-    /// The planner thread died (or came back): a dead planner stops the car
-    /// at the next step of autonomous driving.
-    pub fn set_planner_alive(&mut self, alive: bool) {
-        self.planner_alive = alive;
     }
 
     /// Samples the agent dropped at its rate bounds so far.
@@ -307,55 +335,49 @@ impl VehicleCore {
         self.vehicle.name()
     }
 
-    /// Feeds the autonomy from `inputs` (default: the simulator's ground truth).
-    pub fn with_inputs(mut self, inputs: AutonomyInputs) -> Self {
-        self.inputs = inputs;
-        self
+    /// Feeds the autonomy from `inputs` (default: the simulator's ground
+    /// truth); refused when the sensor source cannot give them.
+    pub fn with_inputs(mut self, inputs: AutonomyInputs) -> Result<Self, InputError> {
+        self.feed = InputFeed::new(inputs, &self.sensors)?;
+        Ok(self)
     }
 
     /// What the autonomy is fed.
     pub fn inputs(&self) -> AutonomyInputs {
-        self.inputs
+        self.feed.inputs()
     }
 
     /// Drives autonomously with a planner instead of the path tracker.
     /// `planner_name` is what the status reports.
-    pub fn with_planner(mut self, autonomy: Autonomy, planner_name: &str) -> Self {
-        self.autonomy = Some(autonomy);
+    pub fn with_planner(mut self, plan_loop: PlanLoop, planner_name: &str) -> Self {
+        self.autonomy = Some(plan_loop);
         self.planner_name = planner_name.to_owned();
         self
     }
 
-    /// The planner-driven autonomy, when in use.
-    pub fn autonomy_mut(&mut self) -> Option<&mut Autonomy> {
-        self.autonomy.as_mut()
+    /// The plan loop, when a planner drives.
+    pub fn plan_loop(&self) -> Option<&PlanLoop> {
+        self.autonomy.as_ref()
     }
 
-    /// A planning request when one is due in autonomous mode (for a planner
-    /// running on another thread; see [`Autonomy::take_planner`]).
-    pub fn planning_request(&mut self, now_s: f64) -> Option<PlanRequest> {
-        if !matches!(self.mode(), Mode::Autonomous | Mode::AssistanceRequested) {
-            return None;
-        }
-        if !self.autonomy.as_ref()?.due(now_s) {
-            return None;
-        }
-        let ego = self.inputs.ego(&self.sim);
-        let objects = self.inputs.objects(&self.sim);
-        let a = self.autonomy.as_mut()?;
-        let r = a.request(now_s, &ego, &objects);
-        if r.is_some() {
-            a.mark_pending();
-        }
-        r
+    /// Whether the planner (if any) still runs.
+    pub fn planner_alive(&self) -> bool {
+        self.autonomy.as_ref().is_none_or(|l| l.alive())
     }
 
-    /// A plan computed elsewhere, and the planner's wall time for it.
-    pub fn accept_plan(&mut self, plan: Plan, planner_ms: f64) {
-        if let Some(a) = &mut self.autonomy {
-            a.accept(plan);
-            self.planner_ms = planner_ms;
-        }
+    /// Whether a plan took over since the last call.
+    pub fn take_new_plan(&mut self) -> bool {
+        std::mem::take(&mut self.new_plan)
+    }
+
+    /// The vehicle's state: measured, or the simulated ego's.
+    pub fn ego(&self) -> &EgoState {
+        &self.ego
+    }
+
+    /// The sensor source.
+    pub fn sensors(&self) -> &S {
+        &self.sensors
     }
 
     /// Gaps between consecutive applied commands.
@@ -381,11 +403,6 @@ impl VehicleCore {
     /// Current mode.
     pub fn mode(&self) -> Mode {
         self.modes.mode()
-    }
-
-    /// Simulated ground truth.
-    pub fn sim(&self) -> &SimWorld {
-        &self.sim
     }
 
     /// Current actuator targets.

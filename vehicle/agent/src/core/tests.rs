@@ -1,5 +1,6 @@
 use super::*;
 use crate::config::VehicleConfig;
+use crate::plan_loop::{ComputeDelay, InlineExecutor, PlanExecutor};
 use crate::world::World;
 use std::path::Path;
 
@@ -19,6 +20,52 @@ fn core() -> (VehicleCore, Polyline) {
     let world = World::load(&cfg.world, cfg.sim, &Default::default()).unwrap();
     let path = world.sim.path_to_goal();
     (VehicleCore::new("veh", "track", cfg.core, world.sim, 7), path)
+}
+
+/// A planner "thread" under the test's control: requests made before
+/// `stall_at_s` are planned and answer `delay_s` later in the core's time,
+/// later ones never; every request is kept.
+#[derive(Debug)]
+struct Scripted {
+    inner: InlineExecutor,
+    stall_at_s: f64,
+    requests: std::sync::Arc<std::sync::Mutex<Vec<crate::autonomy::PlanRequest>>>,
+    alive: bool,
+}
+
+impl Scripted {
+    fn new(
+        planner: Box<dyn crate::planning::Planner>,
+        a: &crate::autonomy::Autonomy,
+        delay_s: f64,
+        stall_at_s: f64,
+    ) -> Self {
+        Self {
+            inner: InlineExecutor::new(planner, a, ComputeDelay::Fixed(delay_s)),
+            stall_at_s,
+            requests: Default::default(),
+            alive: true,
+        }
+    }
+}
+
+impl PlanExecutor for Scripted {
+    fn submit(&mut self, t_s: f64, req: crate::autonomy::PlanRequest) -> Option<crate::plan_loop::Computed> {
+        self.requests.lock().unwrap().push(req.clone());
+        (t_s < self.stall_at_s).then(|| self.inner.submit(t_s, req)).flatten()
+    }
+
+    fn ready(&mut self, t_s: f64) -> Vec<crate::plan_loop::ReadyPlan> {
+        self.inner.ready(t_s)
+    }
+
+    fn alive(&self) -> bool {
+        self.alive
+    }
+
+    fn reset(&mut self) {
+        self.inner.reset();
+    }
 }
 
 fn wall(t: f64) -> u64 {
@@ -121,16 +168,11 @@ fn tmpc_drives_the_test_track_through_the_drive_by_wire_chain() {
     let reference = Reference::new(world.sim.path().clone(), world.sim.boundaries(), 1.0);
     let goal = world.sim.goal_s_m();
     let planner = make_planner(PlannerKind::Tmpc, &cfg.planning, ego_geometry(e), 1);
-    let autonomy = Autonomy::new(
-        cfg.planning,
-        planner,
-        reference,
-        cfg.core.autonomy.speed_mps,
-        Some(goal),
-    );
+    let autonomy = Autonomy::new(cfg.planning, reference, cfg.core.autonomy.speed_mps, Some(goal));
+    let plan_loop = PlanLoop::inline(autonomy, planner.unwrap(), ComputeDelay::Zero);
     let mut c = VehicleCore::new("veh", "track", cfg.core, world.sim, 7)
         .with_drive_by_wire(link)
-        .with_planner(autonomy, "tmpc");
+        .with_planner(plan_loop, "tmpc");
     let mut t = 0.0;
     while !c.goal_reached() && t < 90.0 {
         t += DT;
@@ -511,27 +553,15 @@ fn a_stale_plan_or_a_dead_planner_stops_autonomy() {
     let world = World::load(&cfg.world, cfg.sim, &Default::default()).unwrap();
     let reference = Reference::new(world.sim.path().clone(), world.sim.boundaries(), 1.0);
     let goal = world.sim.goal_s_m();
-    let mut planner = make_planner(PlannerKind::Tmpc, &cfg.planning, ego_geometry(&cfg.sim.ego), 1).unwrap();
-    let autonomy = Autonomy::new(cfg.planning, None, reference.clone(), 3.0, Some(goal));
-    let mut c = VehicleCore::new("veh", "track", cfg.core, world.sim, 7).with_planner(autonomy, "tmpc");
+    let planner = make_planner(PlannerKind::Tmpc, &cfg.planning, ego_geometry(&cfg.sim.ego), 1).unwrap();
+    let autonomy = Autonomy::new(cfg.planning, reference.clone(), 3.0, Some(goal));
     // A planner "thread" answering in 30 ms, until it stalls at 3 s.
+    let executor = Scripted::new(planner, &autonomy, 0.03, 3.0);
+    let plan_loop = PlanLoop::new(autonomy, Box::new(executor));
+    let mut c = VehicleCore::new("veh", "track", cfg.core, world.sim, 7).with_planner(plan_loop, "tmpc");
     let mut t = 0.0;
-    let mut pending: Option<(f64, PlanRequest)> = None;
     let mut stale_at = None;
     run(&mut c, &mut t, 4.0, |c, now, _| {
-        if let Some((due, req)) = pending.take() {
-            if now >= due {
-                let plan = Autonomy::run(planner.as_mut(), &reference, 3.0, Some(goal), &req);
-                c.accept_plan(plan, 30.0);
-            } else {
-                pending = Some((due, req));
-            }
-        }
-        if let Some(req) = c.planning_request(now) {
-            if now < 3.0 {
-                pending = Some((now + 0.03, req));
-            }
-        }
         if stale_at.is_none() && c.mode() == Mode::SafeStop {
             stale_at = Some(now);
         }
@@ -549,9 +579,11 @@ fn a_stale_plan_or_a_dead_planner_stops_autonomy() {
     // A dead planner thread: at once.
     let (mut c, _) = core();
     let cfg2 = cfg.clone();
-    let autonomy = Autonomy::new(cfg2.planning, None, reference.clone(), 3.0, Some(goal));
-    c = c.with_planner(autonomy, "tmpc");
-    c.set_planner_alive(false);
+    let autonomy = Autonomy::new(cfg2.planning, reference.clone(), 3.0, Some(goal));
+    let planner = make_planner(PlannerKind::Tmpc, &cfg.planning, ego_geometry(&cfg.sim.ego), 1).unwrap();
+    let mut dead = Scripted::new(planner, &autonomy, 0.03, f64::INFINITY);
+    dead.alive = false;
+    c = c.with_planner(PlanLoop::new(autonomy, Box::new(dead)), "tmpc");
     c.step(0.01, DT);
     assert_eq!(c.mode(), Mode::SafeStop);
     assert!(c.status_msg(0).mode_changes[0]
@@ -562,14 +594,19 @@ fn a_stale_plan_or_a_dead_planner_stops_autonomy() {
 
 #[test]
 fn hand_back_after_40_m_of_remote_driving_finds_the_ego_on_the_route_again() {
-    use crate::autonomy::Autonomy;
-    use crate::planning::Reference;
+    use crate::autonomy::{ego_geometry, make_planner, Autonomy};
+    use crate::planning::{PlannerKind, Reference};
     let cfg = cfg();
     let world = World::load(&cfg.world, cfg.sim, &Default::default()).unwrap();
     let path = world.sim.path_to_goal();
     let reference = Reference::new(world.sim.path().clone(), world.sim.boundaries(), 1.0);
-    let autonomy = Autonomy::new(cfg.planning, None, reference, 3.0, Some(world.sim.goal_s_m()));
-    let mut c = VehicleCore::new("veh", "track", cfg.core, world.sim, 7).with_planner(autonomy, "tmpc");
+    let autonomy = Autonomy::new(cfg.planning, reference, 3.0, Some(world.sim.goal_s_m()));
+    let planner = make_planner(PlannerKind::Tmpc, &cfg.planning, ego_geometry(&cfg.sim.ego), 1).unwrap();
+    // Plans never arrive: the test looks at the request only.
+    let executor = Scripted::new(planner, &autonomy, 0.03, 0.0);
+    let requests = executor.requests.clone();
+    let mut c = VehicleCore::new("veh", "track", cfg.core, world.sim, 7)
+        .with_planner(PlanLoop::new(autonomy, Box::new(executor)), "tmpc");
     let mut t = 0.0;
     let token = acquire(&mut c, t, "rct");
     let mut seq = 0;
@@ -581,7 +618,9 @@ fn hand_back_after_40_m_of_remote_driving_finds_the_ego_on_the_route_again() {
     assert_eq!(c.mode(), Mode::Autonomous);
     let truth = path.project(c.sim().ego().pose.p, None).s;
     assert!(truth > 35.0, "{truth}");
-    let req = c.planning_request(t).expect("a plan is due at hand-back");
+    assert!(requests.lock().unwrap().is_empty(), "no plans while driven remotely");
+    c.step(t + DT, DT);
+    let req = requests.lock().unwrap().pop().expect("a plan is due at hand-back");
     // The plan starts `plan_lead_ms` ahead: where the car, braking
     // without a plan, will be by then.
     let lead = cfg.planning.plan_lead_ms * 1e-3;

@@ -2,12 +2,13 @@
 use crate::autonomy::{ego_geometry, make_planner, Autonomy};
 use crate::config::VehicleConfig;
 use crate::experiment::escape::{escape, set_off_time, Escape, EscapeParams, PoseSample};
+use crate::inputs::{InputError, InputFeed};
+use crate::plan_loop::{Computed, PlanLoop};
 use crate::planning::{Plan, PlannerKind, Prediction, Reference};
 use crate::sim::actors::ActorClass;
 use crate::sim::collision::Footprint;
 use crate::world::{World, WorldError, WorldOptions};
 use std::collections::BTreeMap;
-use std::time::Instant;
 use tandem_common::geometry::Vec2;
 use tandem_common::stats::quantile;
 
@@ -17,6 +18,9 @@ pub enum ExperimentError {
     /// The scenario or its map.
     #[error(transparent)]
     World(#[from] WorldError),
+    /// An autonomy input the world cannot give.
+    #[error(transparent)]
+    Input(#[from] InputError),
     /// A repeat of a run did not reproduce it.
     #[error("{planner} with {pedestrians} pedestrians, seed {seed}: a repeat differs ({what}); the run is not deterministic")]
     NotRepeatable {
@@ -54,40 +58,7 @@ pub struct RunOptions {
     pub compute_delay: ComputeDelay,
 }
 
-/// When a plan starts to drive, counted from its request: the agent plans
-/// on its own thread and drives the previous plan meanwhile.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum ComputeDelay {
-    /// At once, in zero simulated time (what the experiment did before the
-    /// delay was modelled; not what the agent does).
-    Zero,
-    /// After a fixed time, s: a worst case that keeps the runs
-    /// deterministic.
-    Fixed(f64),
-    /// After the planner's measured wall time for that cycle (varies with
-    /// the machine's load, so the runs are not repeatable).
-    Measured,
-}
-
-impl ComputeDelay {
-    /// As written in reports.
-    pub fn describe(self) -> String {
-        match self {
-            Self::Zero => "none (plans drive at once)".into(),
-            Self::Fixed(s) => format!("fixed {:.0} ms", s * 1e3),
-            Self::Measured => "measured (each cycle's wall time)".into(),
-        }
-    }
-
-    /// The delay of a plan that took `wall_s` to compute, s.
-    fn of(self, wall_s: f64) -> f64 {
-        match self {
-            Self::Zero => 0.0,
-            Self::Fixed(s) => s,
-            Self::Measured => wall_s,
-        }
-    }
-}
+pub use crate::plan_loop::ComputeDelay;
 
 /// Which planner output was driving the car.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
@@ -294,19 +265,37 @@ impl RunResult {
     }
 }
 
-/// A plan computed and waiting for its compute delay to pass, with the
-/// predictions it was planned on.
-struct InFlight {
-    ready_t_s: f64,
-    plan: Plan,
-    predictions: Vec<Prediction>,
+/// The plan cycle, at debug level: where it started, and every slot.
+fn log_plan(c: &Computed) {
+    let plan = &c.plan;
+    tracing::debug!(
+        t_s = c.requested_t_s,
+        x0_s_m = c.x0[5],
+        v_mps = c.x0[3],
+        chosen = ?plan.chosen,
+        braking = plan.braking,
+        committed = plan.committed,
+        candidates = %plan
+            .candidates
+            .iter()
+            .map(|c| format!(
+                "{}{}:{}:{}:{:.1}",
+                if c.guided { "g" } else { "f" },
+                c.slot,
+                c.class_label,
+                if c.feasible { "ok" } else { "infeasible" },
+                c.cost
+            ))
+            .collect::<Vec<_>>()
+            .join(" "),
+        "plan"
+    );
 }
 
-/// Runs one scenario with one planner to the goal or the time-out. Plans go
-/// through the agent's path: [`Autonomy::request`], the planner, then
-/// [`Autonomy::accept`] once the compute delay has passed in simulated time
-/// (the previous plan drives meanwhile), and [`Autonomy::track`] every
-/// physics step.
+/// Runs one scenario with one planner to the goal or the time-out, through
+/// the agent's plan loop ([`PlanLoop::tick`]) with the planner inline: each
+/// plan takes over once the compute delay has passed in simulated time (the
+/// previous plan drives meanwhile).
 pub fn run_one(cfg: &VehicleConfig, opts: &RunOptions) -> Result<RunResult, ExperimentError> {
     let w = World::load(
         &cfg.world,
@@ -325,16 +314,16 @@ pub fn run_one(cfg: &VehicleConfig, opts: &RunOptions) -> Result<RunResult, Expe
     let reference = Reference::new(path.clone(), sim.boundaries(), 1.0);
     let speed = w.scenario.reference_speed_mps;
     let ego = ego_geometry(&cfg.sim.ego);
-    let mut planner = make_planner(opts.planner, &cfg.planning, ego, opts.workers).ok_or(ExperimentError::NoPlanner)?;
+    let planner = make_planner(opts.planner, &cfg.planning, ego, opts.workers).ok_or(ExperimentError::NoPlanner)?;
     // The route continues past the goal: drive through it, stop at the end.
     let stop = Some(path.length() - 1.0);
-    let mut autonomy = Autonomy::new(cfg.planning, None, reference.clone(), speed, stop);
+    let autonomy = Autonomy::new(cfg.planning, reference, speed, stop);
+    let mut plan_loop = PlanLoop::inline(autonomy, planner, opts.compute_delay);
+    let mut feed = InputFeed::new(cfg.autonomy, &sim)?;
     let (mut planner_ms, mut qp_ms) = (Vec::new(), Vec::new());
     let (mut braking, mut fallback, mut committed, mut cycles, mut max_slack) = (0, 0, 0, 0, 0.0f64);
     let mut trace = Vec::new();
     let mut contacts = Vec::new();
-    let mut in_flight: Option<InFlight> = None;
-    let mut driving_predictions: Vec<Prediction> = Vec::new();
     let mut progress = path.project(sim.ego().pose.p, None).s;
     let mut distance = 0.0;
     let mut reached_t = None;
@@ -344,23 +333,11 @@ pub fn run_one(cfg: &VehicleConfig, opts: &RunOptions) -> Result<RunResult, Expe
     let mut object_tracks: BTreeMap<u32, (Footprint, Vec<PoseSample>)> = BTreeMap::new();
     while !sim.timed_out() {
         let t = sim.t_s();
-        if in_flight.as_ref().is_some_and(|f| t + 1e-9 >= f.ready_t_s) {
-            let f = in_flight.take().expect("in flight");
-            autonomy.accept(f.plan);
-            driving_predictions = f.predictions;
-        }
-        let ego_state = cfg.autonomy.ego(&sim);
-        let req = if autonomy.due(t) {
-            autonomy.request(t, &ego_state, &cfg.autonomy.objects(&sim))
-        } else {
-            None
-        };
-        if let Some(req) = req {
-            autonomy.mark_pending();
-            let start = Instant::now();
-            let plan = Autonomy::run(planner.as_mut(), &reference, speed, stop, &req);
-            let wall_s = start.elapsed().as_secs_f64();
-            planner_ms.push(wall_s * 1e3);
+        let ego_state = feed.ego(&sim, sim.ego());
+        let tick = plan_loop.tick(t, &ego_state, || feed.objects(&sim, &ego_state));
+        if let Some(c) = &tick.computed {
+            let plan = &c.plan;
+            planner_ms.push(c.wall_ms);
             qp_ms.extend(plan.qp_times_s.iter().map(|s| s * 1e3));
             cycles += 1;
             braking += plan.braking as usize;
@@ -370,55 +347,30 @@ pub fn run_one(cfg: &VehicleConfig, opts: &RunOptions) -> Result<RunResult, Expe
                     (!c.guided && opts.planner != PlannerKind::Lmpcc && opts.planner != PlannerKind::Autoware) as usize;
                 max_slack = max_slack.max(c.max_slack_m);
             }
-            tracing::debug!(
-                t_s = t,
-                x0_s_m = req.x0[5],
-                v_mps = req.x0[3],
-                chosen = ?plan.chosen,
-                braking = plan.braking,
-                committed = plan.committed,
-                candidates = %plan
-                    .candidates
-                    .iter()
-                    .map(|c| format!(
-                        "{}{}:{}:{}:{:.1}",
-                        if c.guided { "g" } else { "f" },
-                        c.slot,
-                        c.class_label,
-                        if c.feasible { "ok" } else { "infeasible" },
-                        c.cost
-                    ))
-                    .collect::<Vec<_>>()
-                    .join(" "),
-                "plan"
-            );
-            let delay = opts.compute_delay.of(wall_s);
-            if delay <= 0.0 {
-                autonomy.accept(plan);
-                driving_predictions = req.obstacles;
-            } else {
-                in_flight = Some(InFlight {
-                    ready_t_s: t + delay,
-                    plan,
-                    predictions: req.obstacles,
-                });
-            }
+            log_plan(c);
         }
-        let cmd = autonomy.track(t, &ego_state);
         let before = sim.ego().pose.p;
-        let seen = sim.monitor().events().len();
-        sim.step(dt, cmd);
+        let obs = sim.step(dt, tick.command);
+        feed.observe(&obs.sensors);
         let now = *sim.ego();
+        let autonomy = plan_loop.autonomy();
         let output = ActiveOutput::of(autonomy.plan(), opts.planner);
-        for e in &sim.monitor().events()[seen..] {
+        for e in &obs.collisions {
             let plan = autonomy.plan();
             let truth = sim
                 .objects()
                 .into_iter()
                 .find(|o| o.id == e.object_id)
                 .map(|o| o.pose.p);
-            let predicted = plan
-                .and_then(|p| predicted_at(&driving_predictions, e.object_id, p.trajectory.t0_s, horizon_dt, e.t_s));
+            let predicted = plan.and_then(|p| {
+                predicted_at(
+                    autonomy.driving_predictions(),
+                    e.object_id,
+                    p.trajectory.t0_s,
+                    horizon_dt,
+                    e.t_s,
+                )
+            });
             contacts.push(CollisionRecord {
                 t_s: e.t_s,
                 object_id: e.object_id,

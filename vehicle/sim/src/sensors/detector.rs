@@ -13,6 +13,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Poisson, StandardNormal};
 use tandem_common::geometry::{wrap_angle, Pose2};
+pub use tandem_types::sensors::{Detection, DetectionFrame};
 
 /// Detector parameters (`[sim.sensors.detector]`).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize, serde::Serialize)]
@@ -34,32 +35,6 @@ pub struct DetectorParams {
     pub miss_probability_far: f64,
     /// Mean number of false positives per frame.
     pub false_positives_per_frame: f64,
-}
-
-/// One detected box.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
-pub struct Detection {
-    /// Class label.
-    pub class: ActorClass,
-    /// Box centre x, y, z in the vehicle frame, metres.
-    pub centre_m: [f64; 3],
-    /// Length, width, height, metres.
-    pub size_m: [f64; 3],
-    /// Yaw in the vehicle frame, radians.
-    pub yaw_rad: f64,
-    /// Confidence 0..1.
-    pub score: f64,
-    /// Ground-truth object, `None` for a false positive (for evaluation only).
-    pub truth_id: Option<u32>,
-}
-
-/// A frame of detections.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
-pub struct DetectionFrame {
-    /// Frame time, seconds.
-    pub t_s: f64,
-    /// Detections.
-    pub detections: Vec<Detection>,
 }
 
 /// The simulated detector.

@@ -7,6 +7,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use tandem_common::geometry::{Pose2, Vec2};
 use tandem_common::lanelet2::point_in_polygon;
+pub use tandem_types::sensors::{FixQuality, GnssFix};
 
 /// GNSS parameters (`[sim.sensors.gnss]`).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize, serde::Serialize)]
@@ -28,30 +29,6 @@ pub struct GnssParams {
     pub degraded_dropout_probability: f64,
     /// Antenna ahead of the rear axle, metres.
     pub antenna_x_m: f64,
-}
-
-/// Quality of a fix.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
-pub enum FixQuality {
-    /// Open sky.
-    Nominal,
-    /// Inside a degraded zone.
-    Degraded,
-}
-
-/// One fix in the local frame.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
-pub struct GnssFix {
-    /// Measurement time, seconds.
-    pub t_s: f64,
-    /// Antenna position east/north, metres.
-    pub x_m: f64,
-    /// North, metres.
-    pub y_m: f64,
-    /// Reported 1σ horizontal accuracy, metres.
-    pub std_m: f64,
-    /// Quality.
-    pub quality: FixQuality,
 }
 
 /// The receiver.

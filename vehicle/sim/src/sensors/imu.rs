@@ -15,6 +15,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
 use crate::ego::EgoState;
+pub use tandem_types::sensors::ImuSample;
 
 /// Standard gravity, m/s².
 const G_MPS2: f64 = 9.806_65;
@@ -47,17 +48,6 @@ pub struct ImuParams {
     /// filled in by the agent's `VehicleConfig::load`.
     #[serde(skip_deserializing, default = "tandem_common::config::set_at_load")]
     pub wheelbase_m: f64,
-}
-
-/// One IMU sample.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
-pub struct ImuSample {
-    /// Sample time, seconds.
-    pub t_s: f64,
-    /// Specific force x, y, z, m/s² (z reads +g at rest).
-    pub specific_force_mps2: [f64; 3],
-    /// Angular rate about x, y, z, rad/s.
-    pub angular_rate_radps: [f64; 3],
 }
 
 /// The IMU.

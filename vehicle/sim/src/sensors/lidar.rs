@@ -29,6 +29,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use tandem_common::geometry::{wrap_angle, Pose2};
+pub use tandem_types::sensors::LidarScan;
 
 /// LiDAR parameters (`[sim.sensors.lidar]`).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize, serde::Serialize)]
@@ -165,58 +166,6 @@ pub fn ray_upright_cylinder(
     best
 }
 
-/// One revolution.
-#[derive(Debug, Clone, PartialEq)]
-pub struct LidarScan {
-    /// Firing time of column 0, seconds.
-    pub t_start_s: f64,
-    /// Time between columns, seconds.
-    pub column_period_s: f64,
-    /// Beams (rows).
-    pub beams: usize,
-    /// Columns.
-    pub columns: usize,
-    /// Beam elevations, radians, lowest first.
-    pub elevations_rad: Vec<f64>,
-    /// Ranges, metres, row-major `[beam][column]`; 0 means no return.
-    pub ranges_m: Vec<f32>,
-    /// Hit object id per return (0: ground or no return).
-    pub labels: Vec<u32>,
-    /// Sensor pose in the plane at each column's firing time.
-    pub column_poses: Vec<Pose2>,
-    /// Mount height, metres.
-    pub mount_z_m: f64,
-}
-
-impl LidarScan {
-    /// Azimuth of column `c` in the sensor frame, radians.
-    pub fn azimuth_rad(&self, c: usize) -> f64 {
-        wrap_angle(c as f64 * std::f64::consts::TAU / self.columns as f64)
-    }
-
-    /// Point of return (`beam`, `column`) in that column's sensor frame, if any.
-    pub fn point(&self, beam: usize, column: usize) -> Option<[f64; 3]> {
-        let r = self.ranges_m[beam * self.columns + column] as f64;
-        if r <= 0.0 {
-            return None;
-        }
-        let (el, az) = (self.elevations_rad[beam], self.azimuth_rad(column));
-        Some([r * el.cos() * az.cos(), r * el.cos() * az.sin(), r * el.sin()])
-    }
-
-    /// Point of a return in the world frame, with the pose of its own column
-    /// (motion compensated).
-    pub fn world_point(&self, beam: usize, column: usize) -> Option<[f64; 3]> {
-        let [x, y, z] = self.point(beam, column)?;
-        Some(transform(self.column_poses[column], self.mount_z_m, [x, y, z]))
-    }
-
-    /// Number of returns.
-    pub fn returns(&self) -> usize {
-        self.ranges_m.iter().filter(|r| **r > 0.0).count()
-    }
-}
-
 /// Beam elevations, radians, lowest first, spread evenly over the field of view.
 fn elevations(p: &LidarParams) -> Vec<f64> {
     let n = p.beams;
@@ -226,11 +175,6 @@ fn elevations(p: &LidarParams) -> Vec<f64> {
             (p.lower_fov_deg + f * (p.upper_fov_deg - p.lower_fov_deg)).to_radians()
         })
         .collect()
-}
-
-fn transform(pose: Pose2, z0: f64, [x, y, z]: [f64; 3]) -> [f64; 3] {
-    let (c, s) = (pose.yaw.cos(), pose.yaw.sin());
-    [pose.p.x + c * x - s * y, pose.p.y + s * x + c * y, z0 + z]
 }
 
 /// The LiDAR: accumulates columns as time passes and emits a scan per revolution.
@@ -579,7 +523,7 @@ mod tests {
             let b = p.beams / 2;
             if let Some(local) = scan.point(b, c) {
                 // Naive: every point seen from the end-of-sweep pose.
-                let [x, _, _] = transform(
+                let [x, _, _] = tandem_types::sensors::transform(
                     Pose2 {
                         p: end.p.plus(Vec2::new(p.mount_x_m, 0.0)),
                         yaw: 0.0,

@@ -9,6 +9,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
 use crate::ego::EgoState;
+pub use tandem_types::sensors::OdometrySample;
 
 /// Odometry parameters (`[sim.sensors.odometry]`).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize, serde::Serialize)]
@@ -29,17 +30,6 @@ pub struct OdometryParams {
     /// Wheelbase, metres: `sim.ego.wheelbase_m`, filled in at load.
     #[serde(skip_deserializing, default = "tandem_common::config::set_at_load")]
     pub wheelbase_m: f64,
-}
-
-/// One odometry sample.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
-pub struct OdometrySample {
-    /// Sample time, seconds.
-    pub t_s: f64,
-    /// Wheel speeds front-left, front-right, rear-left, rear-right, m/s.
-    pub wheel_speeds_mps: [f64; 4],
-    /// Measured road-wheel angle, radians.
-    pub steering_rad: f64,
 }
 
 /// The wheel-speed sensors.
