@@ -657,3 +657,65 @@ fn same_seed_same_run() {
     };
     assert_eq!(go(), go());
 }
+
+/// Fed by the simulated detector, the autonomy plans around detected boxes
+/// (their ids, standing still), never the simulator's truth; the truth
+/// input sees the truth ids. Both ask for plans with obstacles.
+#[test]
+fn the_detector_input_plans_around_detections_and_the_truth_input_around_truth() {
+    use crate::autonomy::{ego_geometry, make_planner, Autonomy};
+    use crate::inputs::{AutonomyInputs, EgoInput, ObjectInput};
+    use crate::planning::{PlannerKind, Reference};
+    let cfg = cfg();
+    let requests_with = |objects: ObjectInput| {
+        let opts = crate::world::WorldOptions {
+            scenario: Some("crossing".into()),
+            pedestrians: Some(4),
+            seed: Some(1001),
+            overrides: vec![],
+        };
+        let world = World::load(&cfg.world, cfg.sim, &opts).unwrap();
+        let reference = Reference::new(world.sim.path().clone(), world.sim.boundaries(), 1.0);
+        let autonomy = Autonomy::new(cfg.planning, reference, 2.0, Some(world.sim.goal_s_m()));
+        let planner = make_planner(PlannerKind::Tmpc, &cfg.planning, ego_geometry(&cfg.sim.ego), 1).unwrap();
+        // Plans never arrive: only the requests matter.
+        let executor = Scripted::new(planner, &autonomy, 0.03, 0.0);
+        let requests = executor.requests.clone();
+        let inputs = AutonomyInputs {
+            objects,
+            ego: EgoInput::SimTruth,
+        };
+        let mut c = VehicleCore::new("veh", "crossing", cfg.core, world.sim, 7)
+            .with_inputs(inputs)
+            .unwrap()
+            .with_planner(PlanLoop::new(autonomy, Box::new(executor)), "tmpc");
+        let mut t = 0.0;
+        // The first request goes out before any detector frame; the loop
+        // resets at a hand-back, so ask again by taking and handing back.
+        run(&mut c, &mut t, 0.5, |_, _, _| {});
+        let token = acquire(&mut c, t, "rct");
+        ask(&mut c, t, "rct", Action::Release, token, true);
+        c.step(t + DT, DT);
+        let truth_ids: Vec<u32> = c.sim().objects().iter().map(|o| o.id).collect();
+        let r = requests.lock().unwrap().clone();
+        (r, truth_ids)
+    };
+    let (detected, truth_ids) = requests_with(ObjectInput::SimDetector);
+    let last = detected.last().expect("requests");
+    assert!(!last.obstacles.is_empty(), "the detector saw something");
+    for o in &last.obstacles {
+        assert!(
+            o.id >= 1_000_000 && !truth_ids.contains(&o.id),
+            "id {} is not a detection's",
+            o.id
+        );
+        assert!(
+            o.mean.windows(2).all(|w| w[0] == w[1]),
+            "untracked: predicted standing still"
+        );
+    }
+    let (truth, truth_ids) = requests_with(ObjectInput::SimTruth);
+    let last = truth.last().expect("requests");
+    assert!(!last.obstacles.is_empty());
+    assert!(last.obstacles.iter().all(|o| truth_ids.contains(&o.id)));
+}
