@@ -252,8 +252,9 @@ impl VehicleCore<SimWorld> {
 
 impl<S: SensorSource> VehicleCore<S> {
     /// New core over `sensors` with the autonomy fed by `feed`, the vehicle
-    /// at `ego`, driving autonomously along `path`. Actuated directly until
-    /// [`VehicleCore::with_vehicle`], which only a simulated world can be.
+    /// at `ego`, driving autonomously along `path`. Until
+    /// [`VehicleCore::with_vehicle`] it actuates a simulated ego directly,
+    /// which needs a simulated world as the sensor source.
     #[allow(clippy::too_many_arguments)]
     pub fn over(
         id: &str,
