@@ -356,11 +356,6 @@ impl<S: SensorSource> VehicleCore<S> {
         self
     }
 
-    /// The plan loop, when a planner drives.
-    pub fn plan_loop(&self) -> Option<&PlanLoop> {
-        self.autonomy.as_ref()
-    }
-
     /// Whether the planner (if any) still runs.
     pub fn planner_alive(&self) -> bool {
         self.autonomy.as_ref().is_none_or(|l| l.alive())
@@ -374,11 +369,6 @@ impl<S: SensorSource> VehicleCore<S> {
     /// The vehicle's state: measured, or the simulated ego's.
     pub fn ego(&self) -> &EgoState {
         &self.ego
-    }
-
-    /// The sensor source.
-    pub fn sensors(&self) -> &S {
-        &self.sensors
     }
 
     /// Gaps between consecutive applied commands.
