@@ -140,7 +140,8 @@ impl<S: SensorSource> VehicleCore<S> {
         let frame = self.sensors.sense(dt_s, motion);
         self.ego = match motion {
             VehicleMotion::Measured(ego) => ego,
-            // Checked at construction: actuation needs a simulated ego.
+            // Only a simulated world is actuated (VehicleCore::over); a
+            // source without a simulated ego leaves the state where it was.
             VehicleMotion::Actuate(_) => self.sensors.simulated_ego().unwrap_or(self.ego),
         };
         self.feed.observe(&frame);
@@ -160,7 +161,7 @@ impl<S: SensorSource> VehicleCore<S> {
         frame
     }
 
-    fn autonomous(&self) -> bool {
+    pub(super) fn autonomous(&self) -> bool {
         matches!(self.mode(), Mode::Autonomous | Mode::AssistanceRequested)
     }
 

@@ -101,7 +101,7 @@ impl<S: SensorSource> VehicleCore<S> {
     /// (true without one; in Remote or SafeStop nothing is planned).
     pub(super) fn planner_ok(&self) -> bool {
         let limit_s = self.params.max_plan_age_ms as f64 * 1e-3;
-        let planning = matches!(self.mode(), Mode::Autonomous | Mode::AssistanceRequested);
+        let planning = self.autonomous();
         match &self.autonomy {
             None => true,
             Some(l) => {
