@@ -34,6 +34,8 @@ pub struct VehicleConfig {
     pub media: crate::media::MediaConfig,
     /// The planner experiment's seed sets and compute-delay model.
     pub experiment: crate::experiment::ExperimentConfig,
+    /// LiDAR perception stages.
+    pub perception: tandem_perception::PerceptionParams,
 }
 
 /// `[vehicle]`: which vehicle the agent drives.
@@ -147,6 +149,7 @@ impl VehicleConfig {
         c.check_core(&mut ck);
         c.check_planning(&mut ck);
         c.check_experiment(&mut ck);
+        c.check_perception(&mut ck);
         ck.finish()?;
         Ok(c)
     }
@@ -524,6 +527,38 @@ impl VehicleConfig {
                 format!("[{ea}, {eb}] overlaps experiment.tuning_seeds [{ta}, {tb}]")
             })
             .within("compute_delay_ms", e.compute_delay_ms, 0.0, 1000.0);
+    }
+
+    fn check_perception(&self, ck: &mut Check) {
+        let (g, c, s) = (
+            &self.perception.ground,
+            &self.perception.cluster,
+            &self.perception.shape,
+        );
+        ck.section("perception.ground")
+            .within("sensor_height_m", g.sensor_height_m as f64, -10.0, 10.0)
+            .above_within("radial_divider_deg", g.radial_divider_deg as f64, 0.0, 90.0)
+            .above_within("global_slope_max_deg", g.global_slope_max_deg as f64, 0.0, 89.0)
+            .above_within("local_slope_max_deg", g.local_slope_max_deg as f64, 0.0, 89.0)
+            .all_positive(&fields!(g; split_points_distance_m, split_height_m));
+        ck.section("perception.cluster")
+            .all_positive(&fields!(c; tolerance_m, voxel_leaf_m))
+            .require("max_points", c.min_points <= c.max_points, || {
+                format!("below perception.cluster.min_points ({})", c.min_points)
+            });
+        ck.section("perception.shape")
+            .above_within("l_shape_step_deg", s.l_shape_step_deg, 0.0, 90.0)
+            .all_positive(&fields!(s; closeness_min_m, pedestrian_max_extent_m));
+        for (name, r) in [
+            ("car_width_m", s.car_width_m),
+            ("car_length_m", s.car_length_m),
+            ("vehicle_height_m", s.vehicle_height_m),
+            ("pedestrian_height_m", s.pedestrian_height_m),
+        ] {
+            ck.require(name, 0.0 <= r[0] && r[0] <= r[1], || {
+                format!("{r:?} is not [low, high]")
+            });
+        }
     }
 
     fn check_planning(&self, ck: &mut Check) {

@@ -37,6 +37,7 @@ pub mod headless;
 pub mod inputs;
 pub use tandem_vehicle_media as media;
 pub mod modes;
+pub mod perceive;
 pub mod plan_loop;
 pub use tandem_planning as planning;
 pub use tandem_sim as sim;

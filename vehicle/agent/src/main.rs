@@ -48,6 +48,24 @@ enum Cmd {
         #[arg(long)]
         bench: bool,
     },
+    /// The single-scan perception stages (ground, clusters, boxes) on one
+    /// point cloud file: writes OUT/objects.json and OUT/bev.png and prints
+    /// a count per class (and, with --truth, how many labelled boxes were found).
+    Perceive {
+        #[command(flatten)]
+        common: ConfigArgs,
+        /// Point cloud file (.pcd, KITTI .bin, nuScenes .pcd.bin).
+        file: PathBuf,
+        /// Its format: pcd, kitti or nuscenes (default: from the name).
+        #[arg(long)]
+        format: Option<tandem_pointcloud::Format>,
+        /// Output directory.
+        #[arg(long, default_value = "reports/perceive")]
+        out: PathBuf,
+        /// Labelled boxes in the sensor frame (`{"boxes": [{"label", "center", "size_lwh", "yaw"}]}`).
+        #[arg(long)]
+        truth: Option<PathBuf>,
+    },
     /// The planner experiment of the paper's Table I: every planner drives
     /// the same seeded runs headless; writes runs.csv, summary.md and plots.
     Experiment {
@@ -316,6 +334,28 @@ fn main() -> anyhow::Result<()> {
             if let Some(p) = &common.summary_json {
                 std::fs::write(p, &json).with_context(|| format!("writing {}", p.display()))?;
             }
+            Ok(())
+        }
+        Cmd::Perceive {
+            common,
+            file,
+            format,
+            out,
+            truth,
+        } => {
+            let path = common.config_path("config/vehicle.toml");
+            let cfg = VehicleConfig::load(&path, &common.overrides)?;
+            let opts = tandem_vehicle::perceive::PerceiveOptions {
+                file,
+                format,
+                out,
+                truth,
+            };
+            let report = tandem_vehicle::perceive::run(&cfg.perception, &opts)?;
+            for line in report.lines() {
+                println!("{line}");
+            }
+            println!("wrote {0}/objects.json and {0}/bev.png", opts.out.display());
             Ok(())
         }
         Cmd::Experiment {

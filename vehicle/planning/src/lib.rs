@@ -12,6 +12,7 @@
 pub mod autoware;
 pub mod guidance;
 pub mod mpc;
+pub mod pass_ahead;
 pub mod plan;
 pub mod prediction;
 pub mod reference;
@@ -86,4 +87,8 @@ pub struct DecisionParams {
     pub fallback: bool,
     /// Cost factor for the class chosen last cycle.
     pub consistency_discount: f64,
+    /// A plan may pass ahead of a moving pedestrian or cyclist (cross its
+    /// path before it does) only at up to this multiple of the reference
+    /// speed; 0 turns the rule off ([`pass_ahead`]).
+    pub pass_ahead_speed_factor: f64,
 }

@@ -7,6 +7,7 @@
 use super::guidance::{classify, GuidanceInput, GuidanceParams, GuidancePlanner, HomotopyClass};
 use super::mpc::model::ix;
 use super::mpc::{EgoGeometry, Mpc, MpcParams, MpcProblem, MpcSolution};
+use super::pass_ahead::hurried_pass;
 use super::plan::{Candidate, Plan, Planner, PlanningInput, Trajectory};
 use super::{DecisionParams, Horizon};
 use tandem_common::geometry::Vec2;
@@ -274,11 +275,18 @@ impl Planner for TmpcPlanner {
                 },
             });
         }
-        // Decision: lowest cost among the feasible, last class discounted.
+        // Decision: lowest cost among the feasible, last class discounted;
+        // a pass ahead of a walker who set off only at a calm speed.
+        let calm = self.decision.pass_ahead_speed_factor * input.reference_speed_mps;
+        let admissible = |c: &Candidate| {
+            c.feasible
+                && (calm <= 0.0
+                    || hurried_pass(&c.trajectory, input.obstacles, self.centre_offset_m, ego_radius, calm).is_none())
+        };
         let chosen = candidates
             .iter()
             .enumerate()
-            .filter(|(_, c)| c.feasible)
+            .filter(|(_, c)| admissible(c))
             .map(|(i, c)| {
                 let k = if c.class_id.is_some() && c.class_id == self.last_class {
                     self.decision.consistency_discount
