@@ -211,8 +211,16 @@ fn build_core(
     let reference = Reference::new(world.sim.path().clone(), world.sim.boundaries(), 1.0);
     let goal_s = world.sim.goal_s_m();
     info!(inputs = %cfg.autonomy.describe(), "autonomy inputs");
+    // The LiDAR stages take tens of ms a scan; inside the 100 Hz control
+    // loop they would miss its deadlines. Until they run on a thread of
+    // their own, the LiDAR input is for the experiment (simulated time).
+    anyhow::ensure!(
+        cfg.autonomy.objects != crate::inputs::ObjectInput::Lidar,
+        "[autonomy] objects = \"lidar\": the perception thread of the agent is not built yet; \
+         use it with `vehicle experiment`, or objects = \"detector\" here"
+    );
     let mut core = VehicleCore::new(&cfg.agent.id, &map_name, params, world.sim, grant_seed)
-        .with_inputs(cfg.autonomy)
+        .with_inputs(cfg.autonomy, crate::inputs::FeedParams::of(cfg))
         .context("[autonomy] in the vehicle configuration")?;
     // The planner runs on its own thread (it takes up to tens of ms; the
     // physics and control loop must not wait for it).

@@ -1,17 +1,30 @@
 //! What the autonomy is fed: the objects it plans around and the ego state
 //! it plans from and tracks with (`[autonomy]` in `config/vehicle.toml`).
 //!
-//! Objects come from the simulator's ground truth (`sim-truth`, an oracle:
-//! exact poses, velocities and footprints) or from the simulated object
-//! detector (`sim-detector`: noisy boxes with misses and false positives,
-//! untracked, so every object stands still to the planner and its id lasts
-//! one frame). The ego state comes from the simulator's ground truth. The
-//! choice is logged at start and written into every experiment report, and
-//! an oracle says so, so no figure measured on it passes for the system's.
-//! The perception and localization issues add the real sources (tracked
-//! LiDAR objects, NDT + EKF) as further variants.
+//! Objects come from
+//! - the simulator's ground truth (`sim-truth`, an oracle: exact poses,
+//!   velocities and footprints);
+//! - the sensor source's object detector, tracked (`detector`: the
+//!   detector's boxes through the multi-object tracker of
+//!   `tandem-perception`, so objects have velocities and stable ids; on the
+//!   simulated world the detector is the simulated one: noisy boxes with
+//!   misses and false positives);
+//! - the same detector untracked (`sim-detector`: every object stands still
+//!   to the planner and its id lasts one frame);
+//! - the LiDAR (`lidar`): each scan deskewed with the ego's twist, ground
+//!   removed, clustered and shaped (`tandem-perception`), the clusters
+//!   tracked; the class comes from the cluster's size (the detector merge
+//!   is not built yet). Perception runs inside `observe`, in the caller's
+//!   thread.
+//!
+//! The ego state comes from the simulator's ground truth (localization,
+//! NDT + EKF, is issue 20). The choice is logged at start and written into
+//! every experiment report, and an oracle says so, so no figure measured on
+//! it passes for the system's.
 use tandem_common::geometry::{Pose2, Vec2};
-use tandem_types::{DetectionFrame, EgoState, Footprint, Object, SensorFrame, SensorSource};
+use tandem_perception::deskew::{deskew, end_time_s, Mount, Twist};
+use tandem_perception::{perceive_scan, Measurement, PerceptionParams, SizeClass, Track, Tracker};
+use tandem_types::{DetectionFrame, EgoState, Footprint, LidarScan, Object, ObjectClass, SensorFrame, SensorSource};
 
 /// Where the autonomy's objects come from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
@@ -22,6 +35,10 @@ pub enum ObjectInput {
     /// The simulated object detector's latest frame, untracked (objects
     /// stand still; ids last one frame).
     SimDetector,
+    /// The sensor source's detector through the multi-object tracker.
+    Detector,
+    /// LiDAR clusters through the multi-object tracker.
+    Lidar,
 }
 
 /// Where the autonomy's ego state comes from.
@@ -57,6 +74,8 @@ impl ObjectInput {
         match self {
             ObjectInput::SimTruth => "sim-truth",
             ObjectInput::SimDetector => "sim-detector",
+            ObjectInput::Detector => "detector",
+            ObjectInput::Lidar => "lidar",
         }
     }
 
@@ -138,16 +157,71 @@ pub enum InputError {
 #[derive(Debug, Clone)]
 pub struct InputFeed {
     inputs: AutonomyInputs,
+    /// `None` for the oracle feed, which perceives nothing.
+    params: Option<FeedParams>,
     detections: Option<DetectionFrame>,
+    tracker: Option<Tracker>,
+}
+
+/// What the perceiving inputs need: the stages' parameters and where the
+/// LiDAR sits on the vehicle (its extrinsic calibration).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FeedParams {
+    /// `[perception]`.
+    pub perception: PerceptionParams,
+    /// The LiDAR's position in the rear-axle frame.
+    pub lidar_mount: Mount,
+}
+
+impl FeedParams {
+    /// From the configuration: `[perception]`, and the LiDAR mount of
+    /// `[sim.sensors.lidar]` (the one place the mount is defined).
+    pub fn of(cfg: &crate::config::VehicleConfig) -> Self {
+        let l = &cfg.sim.sensors.lidar;
+        Self {
+            perception: cfg.perception,
+            lidar_mount: Mount {
+                x_m: l.mount_x_m,
+                y_m: l.mount_y_m,
+            },
+        }
+    }
 }
 
 /// Ids of detector objects start here, apart from the simulator's.
 const DETECTION_ID0: u32 = 1_000_000;
+/// Ids of tracks start here.
+const TRACK_ID0: u32 = 2_000_000;
 
 impl InputFeed {
     /// The feed of `inputs` over `source`; refused when `source` cannot give
     /// one of them.
-    pub fn new(inputs: AutonomyInputs, source: &dyn SensorSource) -> Result<Self, InputError> {
+    /// `params` configure the `detector` and `lidar` inputs.
+    pub fn new(inputs: AutonomyInputs, params: FeedParams, source: &dyn SensorSource) -> Result<Self, InputError> {
+        Self::check(inputs, source)?;
+        let tracked = matches!(inputs.objects, ObjectInput::Detector | ObjectInput::Lidar);
+        Ok(Self {
+            inputs,
+            params: Some(params),
+            detections: None,
+            tracker: tracked.then(|| Tracker::new(params.perception.tracking)),
+        })
+    }
+
+    /// The oracle feed (ground-truth objects and ego).
+    pub fn truth(source: &dyn SensorSource) -> Result<Self, InputError> {
+        let inputs = AutonomyInputs::default();
+        Self::check(inputs, source)?;
+        Ok(Self {
+            inputs,
+            params: None,
+            detections: None,
+            tracker: None,
+        })
+    }
+
+    /// Refuses inputs `source` cannot give.
+    fn check(inputs: AutonomyInputs, source: &dyn SensorSource) -> Result<(), InputError> {
         let missing = |input| InputError::NoGroundTruth {
             input,
             source_name: source.name(),
@@ -158,10 +232,7 @@ impl InputFeed {
         if inputs.ego == EgoInput::SimTruth && source.simulated_ego().is_none() {
             return Err(missing("ego"));
         }
-        Ok(Self {
-            inputs,
-            detections: None,
-        })
+        Ok(())
     }
 
     /// What the autonomy is fed.
@@ -169,10 +240,23 @@ impl InputFeed {
         self.inputs
     }
 
-    /// Takes in what the sensors gave this step.
-    pub fn observe(&mut self, frame: &SensorFrame) {
+    /// Takes in what the sensors gave this step; `ego` is the autonomy's
+    /// ego state at the end of the step (detections and scans are relative
+    /// to it, its twist deskews the scans).
+    pub fn observe(&mut self, frame: &SensorFrame, ego: &EgoState) {
         if let Some(d) = &frame.detections {
+            if let (ObjectInput::Detector, Some(tracker)) = (self.inputs.objects, &mut self.tracker) {
+                tracker.update(d.t_s, &measurements(d, ego.pose));
+            }
             self.detections = Some(d.clone());
+        }
+        if let (ObjectInput::Lidar, Some(tracker), Some(params)) =
+            (self.inputs.objects, &mut self.tracker, &self.params)
+        {
+            for scan in &frame.lidar {
+                let ms = lidar_measurements(scan, ego, params);
+                tracker.update(end_time_s(scan), &ms);
+            }
         }
     }
 
@@ -186,6 +270,11 @@ impl InputFeed {
                 .as_ref()
                 .map(|f| objects_from_detections(f, ego.pose))
                 .unwrap_or_default(),
+            ObjectInput::Detector | ObjectInput::Lidar => self
+                .tracker
+                .as_ref()
+                .map(|t| t.confirmed().map(object_of_track).collect())
+                .unwrap_or_default(),
         }
     }
 
@@ -198,30 +287,120 @@ impl InputFeed {
     }
 }
 
+/// A detection's box centre in the world frame, the detector at `ego`.
+fn to_world(ego: Pose2, centre: [f64; 3]) -> Vec2 {
+    let (c, s) = (ego.yaw.cos(), ego.yaw.sin());
+    let [x, y, _] = centre;
+    Vec2::new(ego.p.x + c * x - s * y, ego.p.y + s * x + c * y)
+}
+
+/// The boxes of a detector frame as tracker measurements, world frame.
+fn measurements(frame: &DetectionFrame, ego: Pose2) -> Vec<Measurement> {
+    frame
+        .detections
+        .iter()
+        .map(|d| {
+            let p = to_world(ego, d.centre_m);
+            Measurement {
+                class: d.class,
+                position: [p.x, p.y],
+                size: d.size_m,
+                yaw: ego.yaw + d.yaw_rad,
+            }
+        })
+        .collect()
+}
+
+/// The clusters of one scan as tracker measurements, world frame: deskewed
+/// with the ego's twist, the ground filter at the scan's own mount height,
+/// the class from the cluster's size.
+fn lidar_measurements(scan: &LidarScan, ego: &EgoState, p: &FeedParams) -> Vec<Measurement> {
+    let twist = Twist {
+        speed_mps: ego.speed_mps,
+        yaw_rate_radps: ego.yaw_rate_radps,
+    };
+    let cloud = deskew(scan, Some(twist), p.lidar_mount);
+    let mut params = p.perception;
+    params.ground.sensor_height_m = scan.mount_z_m as f32;
+    // A scan without a single return (a blinded sensor) measures nothing.
+    let Ok(seen) = perceive_scan(&cloud, &params) else {
+        return Vec::new();
+    };
+    let sensor = Pose2 {
+        p: ego
+            .pose
+            .p
+            .plus(Vec2::new(ego.pose.yaw.cos(), ego.pose.yaw.sin()).scale(p.lidar_mount.x_m))
+            .plus(Vec2::new(-ego.pose.yaw.sin(), ego.pose.yaw.cos()).scale(p.lidar_mount.y_m)),
+        yaw: ego.pose.yaw,
+    };
+    seen.objects
+        .iter()
+        .map(|o| {
+            let c = to_world(sensor, [o.rect.center[0], o.rect.center[1], 0.0]);
+            Measurement {
+                class: match o.class {
+                    SizeClass::Pedestrian => ObjectClass::Pedestrian,
+                    SizeClass::Vehicle => ObjectClass::Car,
+                    SizeClass::Unknown => ObjectClass::Unknown,
+                },
+                position: [c.x, c.y],
+                size: [o.rect.length, o.rect.width, o.z_range[1] - o.z_range[0]],
+                yaw: ego.pose.yaw + o.rect.yaw,
+            }
+        })
+        .collect()
+}
+
+/// A confirmed track as the planner's object: pedestrians and cyclists as
+/// discs of their measured size, the rest as boxes.
+fn object_of_track(t: &Track) -> Object {
+    let [x, y] = t.position();
+    let [vx, vy] = t.velocity();
+    let [l, w, h] = t.size;
+    let footprint = if t.class.is_dynamic() {
+        Footprint::Disc {
+            radius_m: 0.5 * l.max(w),
+        }
+    } else {
+        Footprint::Box {
+            half_length_m: 0.5 * l,
+            half_width_m: 0.5 * w,
+        }
+    };
+    Object {
+        id: TRACK_ID0 + t.id,
+        class: t.class,
+        pose: Pose2 {
+            p: Vec2::new(x, y),
+            yaw: t.yaw,
+        },
+        velocity: Vec2::new(vx, vy),
+        footprint,
+        height_m: h,
+    }
+}
+
 /// The boxes of a detector frame taken at `ego` (rear axle) as objects in
 /// the world frame: standing still, ids by position in the frame.
 pub fn objects_from_detections(frame: &DetectionFrame, ego: Pose2) -> Vec<Object> {
-    let (c, s) = (ego.yaw.cos(), ego.yaw.sin());
     frame
         .detections
         .iter()
         .enumerate()
-        .map(|(i, d)| {
-            let [x, y, _] = d.centre_m;
-            Object {
-                id: DETECTION_ID0 + i as u32,
-                class: d.class,
-                pose: Pose2 {
-                    p: Vec2::new(ego.p.x + c * x - s * y, ego.p.y + s * x + c * y),
-                    yaw: ego.yaw + d.yaw_rad,
-                },
-                velocity: Vec2::new(0.0, 0.0),
-                footprint: Footprint::Box {
-                    half_length_m: 0.5 * d.size_m[0],
-                    half_width_m: 0.5 * d.size_m[1],
-                },
-                height_m: d.size_m[2],
-            }
+        .map(|(i, d)| Object {
+            id: DETECTION_ID0 + i as u32,
+            class: d.class,
+            pose: Pose2 {
+                p: to_world(ego, d.centre_m),
+                yaw: ego.yaw + d.yaw_rad,
+            },
+            velocity: Vec2::new(0.0, 0.0),
+            footprint: Footprint::Box {
+                half_length_m: 0.5 * d.size_m[0],
+                half_width_m: 0.5 * d.size_m[1],
+            },
+            height_m: d.size_m[2],
         })
         .collect()
 }
@@ -277,5 +456,74 @@ mod tests {
         assert_ne!(o[0].id, 7, "the truth id is for evaluation, never an input");
         assert_eq!(o[0].class, ObjectClass::Pedestrian);
         assert!((o[0].height_m - 1.7).abs() < 1e-12);
+    }
+
+    /// A source with a simulated ego at the origin and no ground truth of
+    /// objects, as a car with a detector would be.
+    #[derive(Debug)]
+    struct DetectorOnly;
+
+    impl SensorSource for DetectorOnly {
+        fn sense(&mut self, _dt_s: f64, _motion: tandem_types::VehicleMotion) -> SensorFrame {
+            unreachable!("the feed never senses")
+        }
+        fn simulated_ego(&self) -> Option<EgoState> {
+            Some(EgoState::default())
+        }
+        fn truth_objects(&self) -> Option<Vec<Object>> {
+            None
+        }
+        fn name(&self) -> String {
+            "detector-only".into()
+        }
+    }
+
+    fn params() -> FeedParams {
+        let cfg = crate::config::VehicleConfig::load(std::path::Path::new("../../config/vehicle.toml"), &[]).unwrap();
+        FeedParams::of(&cfg)
+    }
+
+    #[test]
+    fn the_tracked_detector_gives_a_walker_its_velocity_and_one_id() {
+        use tandem_types::{Detection, ObjectClass};
+        let inputs = AutonomyInputs {
+            objects: ObjectInput::Detector,
+            ego: EgoInput::SimTruth,
+        };
+        assert!(
+            InputFeed::new(AutonomyInputs::default(), params(), &DetectorOnly).is_err(),
+            "no truth here"
+        );
+        let mut feed = InputFeed::new(inputs, params(), &DetectorOnly).unwrap();
+        let ego = EgoState::default();
+        for k in 0..30 {
+            let t = k as f64 * 0.1;
+            let frame = SensorFrame {
+                detections: Some(DetectionFrame {
+                    t_s: t,
+                    detections: vec![Detection {
+                        class: ObjectClass::Pedestrian,
+                        centre_m: [10.0, -3.0 + 1.2 * t, 0.85],
+                        size_m: [0.6, 0.6, 1.7],
+                        yaw_rad: 0.0,
+                        score: 0.9,
+                        truth_id: Some(3),
+                    }],
+                }),
+                ..SensorFrame::default()
+            };
+            feed.observe(&frame, &ego);
+        }
+        let objects = feed.objects(&DetectorOnly, &ego);
+        assert_eq!(objects.len(), 1);
+        let o = &objects[0];
+        assert_eq!(o.id, TRACK_ID0 + 1);
+        assert!(
+            (o.velocity.y - 1.2).abs() < 0.1 && o.velocity.x.abs() < 0.1,
+            "{:?}",
+            o.velocity
+        );
+        assert!((o.pose.p.y - (-3.0 + 1.2 * 2.9)).abs() < 0.1, "{:?}", o.pose);
+        assert_eq!(o.footprint, Footprint::Disc { radius_m: 0.3 });
     }
 }

@@ -3,14 +3,17 @@
 //! Euclidean clustering, shape estimation. Pure, deterministic, I/O-free;
 //! nothing here knows the simulator. Design note: `README.md`.
 pub mod cluster;
+pub mod deskew;
 pub mod eval;
 pub mod ground;
 pub mod shape;
+pub mod track;
 
 pub use cluster::ClusterParams;
 pub use ground::{GroundParams, PointClass};
 pub use shape::{Rect, ShapeParams, Shaped, SizeClass};
 use tandem_pointcloud::PointCloud;
+pub use track::{Measurement, Track, Tracker, TrackerParams};
 
 /// `[perception]`: the parameters of every stage.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize, serde::Serialize)]
@@ -22,6 +25,8 @@ pub struct PerceptionParams {
     pub cluster: ClusterParams,
     /// Shape estimation.
     pub shape: ShapeParams,
+    /// Multi-object tracking.
+    pub tracking: TrackerParams,
 }
 
 /// Why a scan could not be perceived.

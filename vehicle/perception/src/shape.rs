@@ -248,9 +248,7 @@ pub fn estimate(cloud: &PointCloud, indices: &[usize], p: &ShapeParams) -> Shape
         && fitted.width <= p.car_width_m[1]
         && fitted.length >= p.car_width_m[0];
     let (class, rect, radius, hull) = if pedestrian {
-        let n = xy.len() as f64;
-        let c = xy.iter().fold([0.0, 0.0], |a, q| [a[0] + q[0] / n, a[1] + q[1] / n]);
-        let r = xy.iter().map(|q| (q[0] - c[0]).hypot(q[1] - c[1])).fold(0.0, f64::max);
+        let (c, r) = seen_cylinder(&xy);
         let square = Rect {
             center: c,
             length: 2.0 * r,
@@ -271,6 +269,27 @@ pub fn estimate(cloud: &PointCloud, indices: &[usize], p: &ShapeParams) -> Shape
         z_range: [zlo, zhi],
         points: indices.len(),
     }
+}
+
+/// Centre and radius of an upright cylinder (a person) from the returns on
+/// the side facing the sensor at the origin. The radius is half the extent
+/// across the line of sight. The returns' centroid lies π/4 · r short of
+/// the axis: returns spaced evenly across the line of sight on a half circle
+/// sit at a mean depth of r · E[cos φ] = π r / 4 in front of the centre. So
+/// the centre is the centroid moved that far away from the sensor.
+pub fn seen_cylinder(xy: &[[f64; 2]]) -> ([f64; 2], f64) {
+    let n = xy.len() as f64;
+    let c = xy.iter().fold([0.0, 0.0], |a, q| [a[0] + q[0] / n, a[1] + q[1] / n]);
+    let d = c[0].hypot(c[1]);
+    if d < 1e-6 {
+        let r = xy.iter().map(|q| (q[0] - c[0]).hypot(q[1] - c[1])).fold(0.0, f64::max);
+        return (c, r);
+    }
+    let (u, v) = ([c[0] / d, c[1] / d], [-c[1] / d, c[0] / d]);
+    let (lo, hi) = bounds(&xy.iter().map(|q| q[0] * v[0] + q[1] * v[1]).collect::<Vec<_>>());
+    let r = (hi - lo) / 2.0;
+    let shift = std::f64::consts::FRAC_PI_4 * r;
+    ([c[0] + shift * u[0], c[1] + shift * u[1]], r)
 }
 
 /// Convex hull, counter-clockwise (parry's).
@@ -392,6 +411,29 @@ mod tests {
         assert!((r.length - 4.4).abs() < 1e-9 && (r.width - 1.7).abs() < 1e-9, "{r:?}");
         assert!(wrap_half(r.yaw).abs() < 1e-9, "length now along x: {r:?}");
         assert!((r.center[0] - 12.05).abs() < 1e-9, "grown away from the sensor: {r:?}");
+    }
+
+    #[test]
+    fn a_person_seen_from_one_side_is_centred_on_the_axis() {
+        // Returns of a 0.3 m cylinder at (10, 2), one every 0.05° of
+        // azimuth from the origin: only the facing half circle.
+        let (cx, cy, r) = (10.0_f64, 2.0_f64, 0.3_f64);
+        let mut xy = Vec::new();
+        for k in 0..2000 {
+            let az = (cy / cx).atan() - 0.05 + k as f64 * 0.00005;
+            let (dx, dy) = (az.cos(), az.sin());
+            // Ray-circle intersection, nearer root.
+            let b = dx * cx + dy * cy;
+            let disc = b * b - (cx * cx + cy * cy - r * r);
+            if disc >= 0.0 {
+                let t = b - disc.sqrt();
+                xy.push([t * dx, t * dy]);
+            }
+        }
+        assert!(xy.len() > 100);
+        let (c, radius) = seen_cylinder(&xy);
+        assert!((radius - r).abs() < 0.01, "radius {radius}");
+        assert!((c[0] - cx).hypot(c[1] - cy) < 0.03, "centre {c:?}");
     }
 
     #[test]

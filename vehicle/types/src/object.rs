@@ -18,6 +18,9 @@ pub enum ObjectClass {
     Cone,
     /// A wall or building face.
     Wall,
+    /// Something perception found but could not class (a LiDAR cluster no
+    /// detection matched); planned around as a static obstacle.
+    Unknown,
 }
 
 impl ObjectClass {
@@ -30,6 +33,7 @@ impl ObjectClass {
             ObjectClass::Barrier => "barrier",
             ObjectClass::Cone => "cone",
             ObjectClass::Wall => "wall",
+            ObjectClass::Unknown => "unknown",
         }
     }
 

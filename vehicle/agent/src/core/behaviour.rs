@@ -144,7 +144,8 @@ impl<S: SensorSource> VehicleCore<S> {
             // source without a simulated ego leaves the state where it was.
             VehicleMotion::Actuate(_) => self.sensors.simulated_ego().unwrap_or(self.ego),
         };
-        self.feed.observe(&frame);
+        let seen_from = self.feed.ego(&self.sensors, &self.ego);
+        self.feed.observe(&frame, &seen_from);
         self.dbw_mode_logic(now_s);
         let after = self.ego;
         self.distance_m += after.pose.p.dist(before);

@@ -22,7 +22,7 @@ use crate::dbw::driver::{DbwCommand, Health};
 use crate::dbw::interface::{VehicleInterface, VehicleMotion};
 use crate::dbw::movebox::gear;
 use crate::dbw::sim_link::SimDbwLink;
-use crate::inputs::{AutonomyInputs, InputError, InputFeed};
+use crate::inputs::{AutonomyInputs, FeedParams, InputError, InputFeed};
 use crate::modes::{Event, ModeMachine};
 use crate::plan_loop::PlanLoop;
 use crate::sim::SimWorld;
@@ -240,7 +240,7 @@ impl VehicleCore<SimWorld> {
     pub fn new(id: &str, map_name: &str, params: CoreParams, sim: SimWorld, grant_seed: u64) -> Self {
         let path = sim.path_to_goal();
         let ego = *sim.ego();
-        let feed = InputFeed::new(AutonomyInputs::default(), &sim).expect("the simulated world has ground truth");
+        let feed = InputFeed::truth(&sim).expect("the simulated world has ground truth");
         Self::over(id, map_name, params, path, ego, sim, feed, grant_seed)
     }
 
@@ -337,9 +337,10 @@ impl<S: SensorSource> VehicleCore<S> {
     }
 
     /// Feeds the autonomy from `inputs` (default: the simulator's ground
-    /// truth); refused when the sensor source cannot give them.
-    pub fn with_inputs(mut self, inputs: AutonomyInputs) -> Result<Self, InputError> {
-        self.feed = InputFeed::new(inputs, &self.sensors)?;
+    /// truth), perceiving with `params`; refused when the sensor source
+    /// cannot give them.
+    pub fn with_inputs(mut self, inputs: AutonomyInputs, params: FeedParams) -> Result<Self, InputError> {
+        self.feed = InputFeed::new(inputs, params, &self.sensors)?;
         Ok(self)
     }
 

@@ -659,10 +659,12 @@ fn same_seed_same_run() {
 }
 
 /// Fed by the simulated detector, the autonomy plans around detected boxes
-/// (their ids, standing still), never the simulator's truth; the truth
-/// input sees the truth ids. Both ask for plans with obstacles.
+/// (their ids, standing still), never the simulator's truth; through the
+/// tracker it plans around tracks (track ids); fed by the LiDAR it plans
+/// around tracked clusters that sit within 0.15 m of the true pedestrians;
+/// the truth input sees the truth ids. All ask for plans with obstacles.
 #[test]
-fn the_detector_input_plans_around_detections_and_the_truth_input_around_truth() {
+fn the_perceived_inputs_plan_around_detections_and_tracks_and_the_truth_input_around_truth() {
     use crate::autonomy::{ego_geometry, make_planner, Autonomy};
     use crate::inputs::{AutonomyInputs, EgoInput, ObjectInput};
     use crate::planning::{PlannerKind, Reference};
@@ -686,7 +688,7 @@ fn the_detector_input_plans_around_detections_and_the_truth_input_around_truth()
             ego: EgoInput::SimTruth,
         };
         let mut c = VehicleCore::new("veh", "crossing", cfg.core, world.sim, 7)
-            .with_inputs(inputs)
+            .with_inputs(inputs, crate::inputs::FeedParams::of(&cfg))
             .unwrap()
             .with_planner(PlanLoop::new(autonomy, Box::new(executor)), "tmpc");
         let mut t = 0.0;
@@ -714,8 +716,43 @@ fn the_detector_input_plans_around_detections_and_the_truth_input_around_truth()
             "untracked: predicted standing still"
         );
     }
+    let (tracked, truth_ids) = requests_with(ObjectInput::Detector);
+    let last = tracked.last().expect("requests");
+    assert!(!last.obstacles.is_empty(), "confirmed tracks after 0.5 s at 10 Hz");
+    for o in &last.obstacles {
+        let track_id = if o.id >= 1_000_000_000 { o.id / 1000 } else { o.id };
+        assert!(
+            track_id > 2_000_000 && !truth_ids.contains(&o.id),
+            "id {} is not a track's",
+            o.id
+        );
+    }
+    let (lidar, truth_ids) = requests_with(ObjectInput::Lidar);
+    let seen = lidar.last().expect("requests");
+    assert!(!seen.obstacles.is_empty(), "LiDAR tracks after 0.5 s at 10 Hz");
+    for o in &seen.obstacles {
+        assert!(
+            o.id > 2_000_000 && !truth_ids.contains(&o.id),
+            "id {} is not a track's",
+            o.id
+        );
+    }
     let (truth, truth_ids) = requests_with(ObjectInput::SimTruth);
     let last = truth.last().expect("requests");
+    // The same seed and times: every LiDAR track sits on a true pedestrian.
+    for o in &seen.obstacles {
+        let nearest = last
+            .obstacles
+            .iter()
+            .map(|t| t.mean[0].dist(o.mean[0]))
+            .fold(f64::MAX, f64::min);
+        assert!(
+            nearest < 0.15,
+            "track {} at {:?} is {nearest:.2} m from any object",
+            o.id,
+            o.mean[0]
+        );
+    }
     assert!(!last.obstacles.is_empty());
     assert!(last.obstacles.iter().all(|o| truth_ids.contains(&o.id)));
 }

@@ -319,7 +319,7 @@ pub fn run_one(cfg: &VehicleConfig, opts: &RunOptions) -> Result<RunResult, Expe
     let stop = Some(path.length() - 1.0);
     let autonomy = Autonomy::new(cfg.planning, reference, speed, stop);
     let mut plan_loop = PlanLoop::inline(autonomy, planner, opts.compute_delay);
-    let mut feed = InputFeed::new(cfg.autonomy, &sim)?;
+    let mut feed = InputFeed::new(cfg.autonomy, crate::inputs::FeedParams::of(cfg), &sim)?;
     let (mut planner_ms, mut qp_ms) = (Vec::new(), Vec::new());
     let (mut braking, mut fallback, mut committed, mut cycles, mut max_slack) = (0, 0, 0, 0, 0.0f64);
     let mut trace = Vec::new();
@@ -351,7 +351,8 @@ pub fn run_one(cfg: &VehicleConfig, opts: &RunOptions) -> Result<RunResult, Expe
         }
         let before = sim.ego().pose.p;
         let obs = sim.step(dt, tick.command);
-        feed.observe(&obs.sensors);
+        let seen_from = feed.ego(&sim, sim.ego());
+        feed.observe(&obs.sensors, &seen_from);
         let now = *sim.ego();
         let autonomy = plan_loop.autonomy();
         let output = ActiveOutput::of(autonomy.plan(), opts.planner);

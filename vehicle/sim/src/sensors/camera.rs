@@ -794,7 +794,8 @@ fn parts_of(class: ActorClass) -> &'static [Part] {
         ActorClass::Car => &CAR,
         ActorClass::Barrier => &BARRIER,
         ActorClass::Cone => &CONE,
-        ActorClass::Wall => &WALL,
+        // The simulator places no unclassed actors; drawn as a block.
+        ActorClass::Wall | ActorClass::Unknown => &WALL,
     }
 }
 

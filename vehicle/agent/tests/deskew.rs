@@ -1,0 +1,101 @@
+//! Deskew against the simulated LiDAR: a scan taken at 10 m/s, moved into
+//! the sensor frame at its last column with the ego's twist, agrees with the
+//! same scene scanned standing at the end pose; uncompensated it is smeared
+//! by the metre driven during the revolution.
+use tandem_common::geometry::{Pose2, Vec2};
+use tandem_perception::deskew::{deskew, Mount, Twist};
+use tandem_sim::sensors::{Lidar, LidarParams, LidarScan, SceneObject, SceneShape};
+
+fn params() -> LidarParams {
+    LidarParams {
+        enabled: true,
+        beams: 32,
+        columns: 1024,
+        rate_hz: 10.0,
+        lower_fov_deg: -22.5,
+        upper_fov_deg: 22.5,
+        min_range_m: 0.5,
+        max_range_m: 120.0,
+        range_noise_m: 0.0,
+        dropout_probability: 0.0,
+        mount_x_m: 1.2,
+        mount_y_m: 0.0,
+        mount_z_m: 1.9,
+    }
+}
+
+/// A wall across the road 20 m ahead and a 2 m cube 8 m ahead, 3 m left.
+fn scene() -> Vec<SceneObject> {
+    let block = |id, x: f64, y: f64, hx: f64, hy: f64| SceneObject {
+        id,
+        shape: SceneShape::Box {
+            pose: Pose2 {
+                p: Vec2::new(x, y),
+                yaw: 0.0,
+            },
+            half_extents_m: [hx, hy],
+            height_m: 2.0,
+        },
+    };
+    vec![block(1, 20.5, 0.0, 0.5, 30.0), block(2, 8.0, 3.0, 1.0, 1.0)]
+}
+
+/// One revolution with the rear axle moving from `from` to `to` along x.
+fn sweep(from: f64, to: f64) -> LidarScan {
+    let mut l = Lidar::new(params(), 3, 0.0);
+    let at = |f: f64| Pose2 {
+        p: Vec2::new(from + (to - from) * f, 0.0),
+        yaw: 0.0,
+    };
+    let mut scans = Vec::new();
+    for k in 0..10 {
+        let (t0, t1) = (k as f64 * 0.01 - 1e-9, (k + 1) as f64 * 0.01 - 1e-9);
+        scans.extend(l.fire(t0, t1, at(k as f64 / 10.0), at((k + 1) as f64 / 10.0), &scene()));
+    }
+    assert_eq!(scans.len(), 1);
+    scans.pop().unwrap()
+}
+
+/// x of the wall's returns straight ahead (|y| < 4 m, x > 15 m, off the
+/// ground) in the scan-end sensor frame: (spread, mean).
+fn wall(cloud: &tandem_pointcloud::PointCloud) -> (f64, f64) {
+    let xs: Vec<f64> = cloud
+        .returns()
+        .filter(|p| p.x > 15.0 && p.y.abs() < 4.0 && p.z > -1.5)
+        .map(|p| p.x as f64)
+        .collect();
+    assert!(xs.len() > 200, "{} wall returns", xs.len());
+    let (lo, hi) = xs.iter().fold((f64::MAX, f64::MIN), |(a, b), &x| (a.min(x), b.max(x)));
+    (hi - lo, xs.iter().sum::<f64>() / xs.len() as f64)
+}
+
+#[test]
+fn a_scan_at_10_mps_deskewed_matches_the_scene_scanned_standing() {
+    let mount = Mount { x_m: 1.2, y_m: 0.0 };
+    let moving = sweep(0.0, 1.0);
+    let standing = sweep(1.0, 1.0);
+    let twist = Twist {
+        speed_mps: 10.0,
+        yaw_rate_radps: 0.0,
+    };
+    let fixed = deskew(&moving, Some(twist), mount);
+    let naive = deskew(&moving, None, mount);
+    let still = deskew(&standing, None, mount);
+    let (s_fixed, m_fixed) = wall(&fixed);
+    let (s_naive, _) = wall(&naive);
+    let (s_still, m_still) = wall(&still);
+    // Standing: the wall face is flat at 20 − 1 − 1.2 = 17.8 m.
+    assert!(s_still < 0.01 && (m_still - 17.8).abs() < 0.01, "{s_still} {m_still}");
+    assert!(s_fixed < 0.02, "deskewed wall spread {s_fixed} m");
+    assert!((m_fixed - m_still).abs() < 0.01, "{m_fixed} vs {m_still}");
+    assert!(s_naive > 0.5, "uncompensated spread {s_naive} m");
+    // The cube's near face (y from 2 to 4 m at x = 7 − 2.2 = 4.8 m ahead of
+    // the end sensor pose) lines up too.
+    let face: Vec<f64> = fixed
+        .returns()
+        .filter(|p| p.y > 2.2 && p.y < 3.8 && p.x > 2.0 && p.x < 6.0 && p.z > -1.5)
+        .map(|p| p.x as f64)
+        .collect();
+    assert!(!face.is_empty());
+    assert!(face.iter().all(|x| (x - 4.8).abs() < 0.03), "{face:?}");
+}
