@@ -17,12 +17,14 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
 use std::process::Command;
 
-const ALGORITHMS: [&str; 5] = [
+const ALGORITHMS: [&str; 7] = [
     "tandem-types",
     "tandem-sim",
     "tandem-planning",
     "tandem-control",
     "tandem-dbw",
+    "tandem-pointcloud",
+    "tandem-perception",
 ];
 const IO: [&str; 6] = ["zenoh", "tokio", "gstreamer", "gstreamer-app", "webrtc", "rtc"];
 const WIRING: [&str; 4] = ["tandem-vehicle", "tandem-vehicle-media", "tandem-tower", "tandem-tests"];
@@ -79,7 +81,7 @@ fn algorithm_crates_link_no_io_no_simulator_and_no_wiring() {
             assert!(!deps.contains("tandem-sim"), "{krate} links the simulator (rule 2)");
         }
         if krate == "tandem-sim" {
-            for bad in ["tandem-planning", "tandem-control", "tandem-dbw"] {
+            for bad in ["tandem-planning", "tandem-control", "tandem-dbw", "tandem-perception"] {
                 assert!(!deps.contains(bad), "the simulator links {bad} (rule 2)");
             }
         }

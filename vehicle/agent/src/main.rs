@@ -65,6 +65,9 @@ enum Cmd {
         /// Labelled boxes in the sensor frame (`{"boxes": [{"label", "center", "size_lwh", "yaw"}]}`).
         #[arg(long)]
         truth: Option<PathBuf>,
+        /// Run the stages this many times and print the time percentiles.
+        #[arg(long, default_value_t = 1)]
+        repeat: usize,
     },
     /// The planner experiment of the paper's Table I: every planner drives
     /// the same seeded runs headless; writes runs.csv, summary.md and plots.
@@ -342,6 +345,7 @@ fn main() -> anyhow::Result<()> {
             format,
             out,
             truth,
+            repeat,
         } => {
             let path = common.config_path("config/vehicle.toml");
             let cfg = VehicleConfig::load(&path, &common.overrides)?;
@@ -350,6 +354,7 @@ fn main() -> anyhow::Result<()> {
                 format,
                 out,
                 truth,
+                repeat,
             };
             let report = tandem_vehicle::perceive::run(&cfg.perception, &opts)?;
             for line in report.lines() {

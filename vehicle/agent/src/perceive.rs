@@ -20,6 +20,8 @@ pub struct PerceiveOptions {
     pub out: PathBuf,
     /// Labelled boxes to measure against (the `kitti_*_boxes.json` layout).
     pub truth: Option<PathBuf>,
+    /// Run the stages this many times and report the time percentiles.
+    pub repeat: usize,
 }
 
 /// A found object as `objects.json` lists it (sensor frame).
@@ -65,8 +67,8 @@ pub struct PerceiveReport {
     pub ground_check: GroundCheck,
     /// One per labelled box, when given.
     pub matches: Vec<BoxMatch>,
-    /// Wall time of the stages, milliseconds.
-    pub stages_ms: f64,
+    /// Wall time of the stages, milliseconds, one per repetition, sorted.
+    pub stages_ms: Vec<f64>,
 }
 
 /// Reference of the ground check: 1 m cells with at least 5 returns; above
@@ -88,9 +90,16 @@ pub fn run(params: &PerceptionParams, opts: &PerceiveOptions) -> anyhow::Result<
         Some(p) => read_truth(p)?,
         None => Vec::new(),
     };
-    let t0 = std::time::Instant::now();
-    let scan = tandem_perception::perceive_scan(&cloud, params).with_context(|| opts.file.display().to_string())?;
-    let stages_ms = t0.elapsed().as_secs_f64() * 1e3;
+    let mut stages_ms = Vec::new();
+    let mut scan = None;
+    for _ in 0..opts.repeat.max(1) {
+        let t0 = std::time::Instant::now();
+        let s = tandem_perception::perceive_scan(&cloud, params).with_context(|| opts.file.display().to_string())?;
+        stages_ms.push(t0.elapsed().as_secs_f64() * 1e3);
+        scan = Some(s);
+    }
+    stages_ms.sort_by(f64::total_cmp);
+    let scan = scan.expect("at least one repetition");
     let objects: Vec<ObjectRecord> = scan.objects.iter().map(record).collect();
     std::fs::create_dir_all(&opts.out).with_context(|| opts.out.display().to_string())?;
     let json = opts.out.join("objects.json");
@@ -129,12 +138,12 @@ impl PerceiveReport {
                 count("unknown")
             ),
             format!(
-                "points: {} ({} returns: {} ground, {} obstacle); stages {:.1} ms",
+                "points: {} ({} returns: {} ground, {} obstacle); stages {}",
                 self.points,
                 self.ground + self.obstacle,
                 self.ground,
                 self.obstacle,
-                self.stages_ms
+                self.timing()
             ),
             format!(
                 "ground check (lowest return per {CHECK_CELL_M} m cell as the local ground): kept {:.1} % of {} returns more than {CHECK_ABOVE_M} m above it, removed {:.1} % of {} within {CHECK_ON_M} m of it",
@@ -168,6 +177,25 @@ impl PerceiveReport {
             ));
         }
         out
+    }
+}
+
+impl PerceiveReport {
+    /// `12.3 ms`, or `p50 / p99 / max over N runs` when repeated.
+    fn timing(&self) -> String {
+        let v = &self.stages_ms;
+        let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
+        if v.len() == 1 {
+            format!("{:.1} ms", v[0])
+        } else {
+            format!(
+                "p50 {:.1} / p99 {:.1} / max {:.1} ms over {} runs",
+                at(0.5),
+                at(0.99),
+                at(1.0),
+                v.len()
+            )
+        }
     }
 }
 
