@@ -327,11 +327,7 @@ fn lidar_measurements(scan: &LidarScan, ego: &EgoState, p: &FeedParams) -> Vec<M
         return Vec::new();
     };
     let sensor = Pose2 {
-        p: ego
-            .pose
-            .p
-            .plus(Vec2::new(ego.pose.yaw.cos(), ego.pose.yaw.sin()).scale(p.lidar_mount.x_m))
-            .plus(Vec2::new(-ego.pose.yaw.sin(), ego.pose.yaw.cos()).scale(p.lidar_mount.y_m)),
+        p: to_world(ego.pose, [p.lidar_mount.x_m, p.lidar_mount.y_m, 0.0]),
         yaw: ego.pose.yaw,
     };
     seen.objects

@@ -2,25 +2,20 @@
 //! the sensor frame at its last column with the ego's twist, agrees with the
 //! same scene scanned standing at the end pose; uncompensated it is smeared
 //! by the metre driven during the revolution.
+use std::path::Path;
 use tandem_common::geometry::{Pose2, Vec2};
 use tandem_perception::deskew::{deskew, Mount, Twist};
 use tandem_sim::sensors::{Lidar, LidarParams, LidarScan, SceneObject, SceneShape};
+use tandem_vehicle::config::VehicleConfig;
 
+/// The configured LiDAR (`[sim.sensors.lidar]`), noise and dropouts off so
+/// the comparison is exact.
 fn params() -> LidarParams {
+    let cfg = VehicleConfig::load(Path::new("../../config/vehicle.toml"), &[]).unwrap();
     LidarParams {
-        enabled: true,
-        beams: 32,
-        columns: 1024,
-        rate_hz: 10.0,
-        lower_fov_deg: -22.5,
-        upper_fov_deg: 22.5,
-        min_range_m: 0.5,
-        max_range_m: 120.0,
         range_noise_m: 0.0,
         dropout_probability: 0.0,
-        mount_x_m: 1.2,
-        mount_y_m: 0.0,
-        mount_z_m: 1.9,
+        ..cfg.sim.sensors.lidar
     }
 }
 
@@ -71,7 +66,11 @@ fn wall(cloud: &tandem_pointcloud::PointCloud) -> (f64, f64) {
 
 #[test]
 fn a_scan_at_10_mps_deskewed_matches_the_scene_scanned_standing() {
-    let mount = Mount { x_m: 1.2, y_m: 0.0 };
+    let p = params();
+    let mount = Mount {
+        x_m: p.mount_x_m,
+        y_m: p.mount_y_m,
+    };
     let moving = sweep(0.0, 1.0);
     let standing = sweep(1.0, 1.0);
     let twist = Twist {
@@ -84,18 +83,19 @@ fn a_scan_at_10_mps_deskewed_matches_the_scene_scanned_standing() {
     let (s_fixed, m_fixed) = wall(&fixed);
     let (s_naive, _) = wall(&naive);
     let (s_still, m_still) = wall(&still);
-    // Standing: the wall face is flat at 20 − 1 − 1.2 = 17.8 m.
-    assert!(s_still < 0.01 && (m_still - 17.8).abs() < 0.01, "{s_still} {m_still}");
+    // Standing at x = 1 m: the wall face is flat at 20 − 1 − mount_x.
+    let face_x = 19.0 - p.mount_x_m;
+    assert!(s_still < 0.01 && (m_still - face_x).abs() < 0.01, "{s_still} {m_still}");
     assert!(s_fixed < 0.02, "deskewed wall spread {s_fixed} m");
     assert!((m_fixed - m_still).abs() < 0.01, "{m_fixed} vs {m_still}");
     assert!(s_naive > 0.5, "uncompensated spread {s_naive} m");
-    // The cube's near face (y from 2 to 4 m at x = 7 − 2.2 = 4.8 m ahead of
-    // the end sensor pose) lines up too.
+    // The cube's near face (y from 2 to 4 m, x = 7 m, i.e. 6 − mount_x ahead
+    // of the end sensor pose) lines up too.
     let face: Vec<f64> = fixed
         .returns()
         .filter(|p| p.y > 2.2 && p.y < 3.8 && p.x > 2.0 && p.x < 6.0 && p.z > -1.5)
         .map(|p| p.x as f64)
         .collect();
     assert!(!face.is_empty());
-    assert!(face.iter().all(|x| (x - 4.8).abs() < 0.03), "{face:?}");
+    assert!(face.iter().all(|x| (x - (6.0 - p.mount_x_m)).abs() < 0.03), "{face:?}");
 }
