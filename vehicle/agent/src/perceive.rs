@@ -5,7 +5,10 @@ use anyhow::Context;
 use plotters::prelude::*;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
-use tandem_perception::eval::{self, BoxMatch, GroundCheck, TruthBox};
+use tandem_perception::eval::{
+    self, BoxMatch, GroundCheck, TruthBox, CHECK_ABOVE_M, CHECK_CELL_M, CHECK_MIN_POINTS, CHECK_ON_M, HIT_CENTRE_M,
+    HIT_IOU,
+};
 use tandem_perception::{PerceptionParams, PointClass, Rect, ScanObjects, SizeClass};
 use tandem_pointcloud::{Format, PointCloud};
 
@@ -70,18 +73,6 @@ pub struct PerceiveReport {
     /// Wall time of the stages, milliseconds, one per repetition, sorted.
     pub stages_ms: Vec<f64>,
 }
-
-/// Reference of the ground check: 1 m cells with at least 5 returns; above
-/// 0.3 m over the cell's lowest return is an obstacle (the measure),
-/// within 0.15 m of it ground.
-const CHECK_CELL_M: f32 = 1.0;
-const CHECK_ABOVE_M: f32 = 0.3;
-const CHECK_ON_M: f32 = 0.15;
-const CHECK_MIN_POINTS: usize = 5;
-/// A labelled box counts as found within 1 m and at an IoU of 0.5.
-pub const HIT_CENTRE_M: f64 = 1.0;
-/// See [`HIT_CENTRE_M`].
-pub const HIT_IOU: f64 = 0.5;
 
 /// Runs the stages on the file and writes `objects.json` and `bev.png`.
 pub fn run(params: &PerceptionParams, opts: &PerceiveOptions) -> anyhow::Result<PerceiveReport> {

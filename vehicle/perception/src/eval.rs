@@ -4,6 +4,23 @@ use super::ground::PointClass;
 use super::shape::{bev_iou, wrap_half, Rect, Shaped, SizeClass};
 use tandem_pointcloud::PointCloud;
 
+/// The reference of [`ground_check`] as `vehicle perceive` and the tests
+/// use it: 1 m cells with at least 5 returns; more than 0.3 m over the
+/// cell's lowest return is an obstacle (the measure), within 0.15 m
+/// of it ground.
+pub const CHECK_CELL_M: f32 = 1.0;
+/// See [`CHECK_CELL_M`].
+pub const CHECK_ABOVE_M: f32 = 0.3;
+/// See [`CHECK_CELL_M`].
+pub const CHECK_ON_M: f32 = 0.15;
+/// See [`CHECK_CELL_M`].
+pub const CHECK_MIN_POINTS: usize = 5;
+/// A labelled box counts as found within 1 m of its centre and at a
+/// bird's-eye IoU of 0.5 ([`BoxMatch::hit`]).
+pub const HIT_CENTRE_M: f64 = 1.0;
+/// See [`HIT_CENTRE_M`].
+pub const HIT_IOU: f64 = 0.5;
+
 /// A labelled box in the sensor frame.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TruthBox {

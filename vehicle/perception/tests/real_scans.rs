@@ -5,7 +5,10 @@
 //! the targets (6/6 cars) are reported there, not assumed here.
 #![cfg_attr(not(shared_lidar), allow(unused))]
 use std::path::{Path, PathBuf};
-use tandem_perception::eval::{ground_check, match_boxes, TruthBox};
+use tandem_perception::eval::{
+    ground_check, match_boxes, TruthBox, CHECK_ABOVE_M, CHECK_CELL_M, CHECK_MIN_POINTS, CHECK_ON_M, HIT_CENTRE_M,
+    HIT_IOU,
+};
 use tandem_perception::{perceive_scan, PerceptionParams, Rect, SizeClass};
 
 fn params(sensor_height_m: f32) -> PerceptionParams {
@@ -64,7 +67,7 @@ fn kitti_cars_are_found_by_clusters_and_l_shapes() {
     let truth = kitti_boxes();
     assert_eq!(truth.len(), 6);
     let matches = match_boxes(&scan.objects, &truth, SizeClass::Vehicle);
-    let hits: Vec<_> = matches.iter().filter(|m| m.hit(1.0, 0.5)).collect();
+    let hits: Vec<_> = matches.iter().filter(|m| m.hit(HIT_CENTRE_M, HIT_IOU)).collect();
     assert!(hits.len() >= 4, "{matches:#?}");
     assert!(hits.iter().all(|m| m.yaw_error_deg <= 20.0), "{matches:#?}");
 }
@@ -83,7 +86,14 @@ fn autoware_scan_ground_is_removed_and_obstacles_kept() {
     assert_eq!((cloud.width, cloud.height), (1024, 64));
     assert_eq!(cloud.returns().count(), 48_048);
     let scan = perceive_scan(&cloud, &params(1.9)).unwrap();
-    let c = ground_check(&cloud, &scan.labels, 1.0, 0.3, 0.15, 5);
+    let c = ground_check(
+        &cloud,
+        &scan.labels,
+        CHECK_CELL_M,
+        CHECK_ABOVE_M,
+        CHECK_ON_M,
+        CHECK_MIN_POINTS,
+    );
     assert!(c.kept_share() >= 0.95, "{c:?}");
     assert!(c.removed_share() >= 0.85, "{c:?}");
 }
