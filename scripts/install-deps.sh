@@ -10,10 +10,12 @@ have() { dpkg-query -W -f='${Status}' "$1" 2>/dev/null | grep -q "install ok ins
 # media: GStreamer 1.22 headers for the bindings, the plugins the camera,
 # microphone and decoder pipelines use (x264/vpx/opus encoders, libav
 # decoders, RTP depayloaders), and xvfb for the tower window test.
+# perception: pcl-tools (PCL 1.13's `pcl_cluster_extraction`), the reference
+# the Euclidean clustering is compared with and timed against.
 for p in build-essential pkg-config python3 python3-venv python3-pip fonts-dejavu-core iproute2 \
   libgstreamer1.0-dev libgstreamer-plugins-base1.0-dev gstreamer1.0-plugins-base \
   gstreamer1.0-plugins-good gstreamer1.0-plugins-bad gstreamer1.0-plugins-ugly \
-  gstreamer1.0-libav gstreamer1.0-x gstreamer1.0-tools xvfb; do
+  gstreamer1.0-libav gstreamer1.0-x gstreamer1.0-tools xvfb pcl-tools; do
   have "$p" || need+=("$p")
 done
 # A Python from elsewhere (pyenv) that can create virtualenvs (ensurepip) is fine

@@ -1,16 +1,35 @@
 //! `netem`: this build machine can run the link-emulation tests (root,
 //! `/dev/net/tun`, `ip netns`); without it those tests are ignored with the
 //! reason instead of passing silently. `shared_traces`: the mahimahi traces of
-//! the shared reference data are there.
+//! the shared reference data are there; `shared_lidar`: its LiDAR scans.
+//! `pcl`: PCL's `pcl_cluster_extraction` is installed.
 fn main() {
     println!("cargo::rustc-check-cfg=cfg(netem)");
     println!("cargo::rustc-check-cfg=cfg(shared_traces)");
+    println!("cargo::rustc-check-cfg=cfg(shared_lidar)");
+    println!("cargo::rustc-check-cfg=cfg(pcl)");
+    println!("cargo:rerun-if-env-changed=PATH");
+    println!("cargo:rerun-if-env-changed=TANDEM_PCL_CLUSTER_EXTRACTION");
     println!("cargo:rerun-if-env-changed=TANDEM_SHARED_DATA");
     let shared = std::env::var_os("TANDEM_SHARED_DATA")
         .map(std::path::PathBuf::from)
         .unwrap_or_else(|| std::path::PathBuf::from("../../shared/data"));
     if shared.join("traces/ATT-LTE-driving.up").is_file() {
         println!("cargo:rustc-cfg=shared_traces");
+    }
+    let lidar = shared.join("lidar");
+    if let (true, Ok(abs)) = (lidar.join("kitti_000008.bin").is_file(), lidar.canonicalize()) {
+        println!("cargo:rustc-cfg=shared_lidar");
+        println!("cargo:rustc-env=TANDEM_SHARED_LIDAR={}", abs.display());
+    }
+    // PCL's clustering tool (pcl-tools), the reference of the clustering test.
+    let pcl = std::env::var_os("TANDEM_PCL_CLUSTER_EXTRACTION").is_some()
+        || std::env::var_os("PATH")
+            .is_some_and(|path| std::env::split_paths(&path).any(|d| d.join("pcl_cluster_extraction").is_file()));
+    if pcl {
+        println!("cargo:rustc-cfg=pcl");
+    } else {
+        println!("cargo:warning=the PCL clustering comparison will be skipped: pcl_cluster_extraction (pcl-tools) is not installed");
     }
     let root = std::process::Command::new("id")
         .arg("-u")

@@ -46,6 +46,10 @@ impl LatencyRecorder {
     pub fn quantile_ms(&self, q: f64) -> f64 {
         self.hist.value_at_quantile(q) as f64 / 1000.0
     }
+    /// Mean in milliseconds (0 when empty).
+    pub fn mean_ms(&self) -> f64 {
+        self.hist.mean() / 1000.0
+    }
     /// Maximum in milliseconds.
     pub fn max_ms(&self) -> f64 {
         self.hist.max() as f64 / 1000.0

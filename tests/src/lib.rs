@@ -2,6 +2,7 @@
 //! `vehicle` and `tower` binaries as processes on loopback with unique ports,
 //! and talks to them through a Zenoh session of its own.
 pub mod netem;
+pub mod pcl;
 pub mod plot;
 
 use anyhow::{anyhow, Context};

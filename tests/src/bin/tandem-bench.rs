@@ -4,6 +4,8 @@
 //!   over repeated `kill -9` of the tower.
 //! - `media`: glass-to-glass video latency on loopback for 1 and 3 cameras,
 //!   with the vehicle's and the tower's CPU use.
+//! - `perception`: the single-scan LiDAR stages on a real scan, each stage's
+//!   share, and our Euclidean clustering side by side with PCL's.
 use anyhow::{anyhow, Context};
 use clap::{Parser, Subcommand};
 use hdrhistogram::Histogram;
@@ -42,6 +44,26 @@ enum Cmd {
         /// Seconds of video per run (after set-up).
         #[arg(long, default_value_t = 30.0)]
         seconds: f64,
+    },
+    /// The LiDAR stages (ground, clusters, shapes) on a real scan, each
+    /// stage's p50 / p99, and the plain 3-D Euclidean clustering of its
+    /// obstacle returns, ours and PCL's (`pcl_cluster_extraction`), timed in
+    /// the same run. Pin it to one core (`taskset -c 1`) for the one-core
+    /// figure.
+    Perception {
+        /// The scan (PCD, KITTI .bin or nuScenes .pcd.bin).
+        #[arg(long)]
+        scan: std::path::PathBuf,
+        /// Height of the sensor above the ground at its foot, metres.
+        #[arg(long)]
+        sensor_height_m: f32,
+        /// Repetitions of our stages.
+        #[arg(long, default_value_t = 100)]
+        repeat: usize,
+        /// Repetitions of the clustering comparison (each starts PCL's tool
+        /// once).
+        #[arg(long, default_value_t = 5)]
+        pcl_repeat: usize,
     },
     /// How long this machine takes the CPU from a busy thread: a spin loop
     /// on each core records every gap between two clock reads over 1 ms
@@ -321,12 +343,120 @@ async fn deadman(kills: u32) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// p50 / p99 / max of `v` (ms) as a table cell.
+fn percentiles(mut v: Vec<f64>) -> String {
+    v.sort_by(f64::total_cmp);
+    let at = |q: f64| tandem_common::stats::quantile(&v, q);
+    format!("{:.2} / {:.2} / {:.2}", at(0.5), at(0.99), at(1.0))
+}
+
+fn perception(scan: &std::path::Path, sensor_height_m: f32, repeat: usize, pcl_repeat: usize) -> anyhow::Result<()> {
+    use std::time::Instant;
+    use tandem_perception::{cluster, ground, shape};
+    let mut params = tandem_tests::pcl::perception_params()?;
+    params.ground.sensor_height_m = sensor_height_m;
+    let cloud = tandem_pointcloud::read(scan, None).with_context(|| scan.display().to_string())?;
+    let ms = |t: Instant| t.elapsed().as_secs_f64() * 1e3;
+    let (mut t_ground, mut t_cluster, mut t_shape, mut t_all) = (vec![], vec![], vec![], vec![]);
+    let bar = ProgressBar::new((repeat + pcl_repeat) as u64);
+    let mut counts = (0, 0);
+    for _ in 0..repeat.max(1) {
+        let t0 = Instant::now();
+        let labels = ground::classify(&cloud, &params.ground);
+        t_ground.push(ms(t0));
+        let t1 = Instant::now();
+        let clusters = cluster::cluster(&cloud, &labels, &params.cluster);
+        t_cluster.push(ms(t1));
+        let t2 = Instant::now();
+        let shapes: Vec<_> = clusters
+            .iter()
+            .map(|c| shape::estimate(&cloud, c, &params.shape))
+            .collect();
+        t_shape.push(ms(t2));
+        t_all.push(ms(t0));
+        counts = (
+            labels
+                .iter()
+                .filter(|l| **l == tandem_perception::PointClass::Obstacle)
+                .count(),
+            shapes.len(),
+        );
+        bar.inc(1);
+    }
+    let points = tandem_tests::pcl::obstacle_points(scan, &params, sensor_height_m)?;
+    let c = params.cluster;
+    let dir = std::env::temp_dir().join(format!("tandem-bench-pcl-{}", std::process::id()));
+    let (mut ours, mut theirs, mut same) = (vec![], vec![], true);
+    for _ in 0..pcl_repeat.max(1) {
+        let t = Instant::now();
+        let mine = cluster::euclidean_clusters(&points, c.tolerance_m, c.min_points, c.max_points);
+        ours.push(ms(t));
+        let pcl = tandem_tests::pcl::clusters(&points, c.tolerance_m, c.min_points, c.max_points, &dir)?;
+        theirs.push(pcl.compute_ms);
+        same &= pcl.clusters == mine;
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    let _ = std::fs::remove_dir_all(&dir);
+    let total: f64 = t_all.iter().sum();
+    let share = |v: &[f64]| 100.0 * v.iter().sum::<f64>() / total;
+    println!(
+        "{}: {} points, {} obstacle returns, {} objects; {} repetitions",
+        scan.display(),
+        cloud.len(),
+        counts.0,
+        counts.1,
+        t_all.len()
+    );
+    println!("| stage | p50 / p99 / max ms | share |");
+    println!("|---|---|---|");
+    println!(
+        "| ground (scan ground filter) | {} | {:.0} % |",
+        percentiles(t_ground.clone()),
+        share(&t_ground)
+    );
+    println!(
+        "| clusters (voxel grid, 2-D) | {} | {:.0} % |",
+        percentiles(t_cluster.clone()),
+        share(&t_cluster)
+    );
+    println!(
+        "| shapes | {} | {:.0} % |",
+        percentiles(t_shape.clone()),
+        share(&t_shape)
+    );
+    println!("| all three | {} | 100 % |", percentiles(t_all));
+    let med = |v: &[f64]| tandem_common::stats::quantile(&tandem_common::stats::sorted(v.to_vec()), 0.5);
+    println!();
+    println!(
+        "plain 3-D Euclidean clustering of the {} obstacle returns (tolerance {} m, {}..={} points), {} runs: \
+         ours p50 {:.1} ms, PCL's EuclideanClusterExtraction p50 {:.1} ms (k-d tree build + extraction, as the tool times it); \
+         PCL / ours = {:.2}; same clusters: {}",
+        points.len(),
+        c.tolerance_m,
+        c.min_points,
+        c.max_points,
+        ours.len(),
+        med(&ours),
+        med(&theirs),
+        med(&theirs) / med(&ours),
+        if same { "yes" } else { "NO" }
+    );
+    Ok(())
+}
+
 fn main() -> anyhow::Result<()> {
     let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
     match Cli::parse().cmd {
         Cmd::Latency { commands } => rt.block_on(latency(commands)),
         Cmd::Deadman { kills } => rt.block_on(deadman(kills)),
         Cmd::Media { cameras, seconds } => rt.block_on(media(cameras, seconds)),
+        Cmd::Perception {
+            scan,
+            sensor_height_m,
+            repeat,
+            pcl_repeat,
+        } => perception(&scan, sensor_height_m, repeat, pcl_repeat),
         Cmd::Stalls { seconds } => {
             spin_stalls(seconds);
             Ok(())

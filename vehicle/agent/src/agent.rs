@@ -121,8 +121,9 @@ pub struct PerceptionSummary {
     pub scans: u64,
     /// Scans dropped because a newer one was waiting.
     pub scans_dropped: u64,
-    /// Longest perception of one scan, ms.
-    pub scan_ms_max: f64,
+    /// Wall time of each LiDAR stage (deskew → track, and the whole scan):
+    /// p50, p99, max and share, ms.
+    pub stages: Vec<crate::perceiver::StageTime>,
     /// Confirmed tracks at the end.
     pub objects_at_end: usize,
 }
@@ -684,7 +685,7 @@ fn summarise(c: &VehicleCore, vid: &str, duration_s: f64) -> RunSummary {
         perception: c.perceived().map(|p| PerceptionSummary {
             scans: p.scans,
             scans_dropped: p.scans_dropped,
-            scan_ms_max: p.scan_ms_max,
+            stages: p.stages.clone(),
             objects_at_end: p.objects.len(),
         }),
         command_gaps: c.command_gaps().clone(),

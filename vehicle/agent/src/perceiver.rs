@@ -14,8 +14,9 @@
 //! (deterministic, in simulated time).
 use std::time::Instant;
 use tandem_common::geometry::{Pose2, Vec2};
+use tandem_common::stats::LatencyRecorder;
 use tandem_perception::deskew::{deskew, end_time_s, Mount, Twist};
-use tandem_perception::{merge, perceive_scan, Measurement, PerceptionParams, Track, Tracker};
+use tandem_perception::{cluster, ground, merge, shape, Measurement, PerceptionParams, Track, Tracker};
 use tandem_types::{DetectionFrame, EgoState, Footprint, LidarScan, Object, ObjectClass};
 
 /// What the perceiving inputs need: the stages' parameters and where the
@@ -65,7 +66,65 @@ pub struct Perceiver {
     /// its boxes in the world frame.
     detections: Option<(f64, Vec<Measurement>)>,
     scans: u64,
-    scan_ms_max: f64,
+    times: StageTimes,
+}
+
+/// The stages of a LiDAR scan, in order, as [`StageTimes`] names them.
+pub const STAGES: [&str; 7] = ["deskew", "ground", "clusters", "shapes", "merge", "track", "whole"];
+
+/// Wall time of each stage over the scans perceived, in [`STAGES`] order
+/// (`whole` is the scan from deskew to track). Diagnostics only: wall time
+/// is not deterministic, so nothing decides on it.
+#[derive(Debug, Clone, Default)]
+pub struct StageTimes {
+    stages: [LatencyRecorder; 7],
+}
+
+/// One stage's times over a run, ms.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct StageTime {
+    /// The stage (one of [`STAGES`]).
+    pub stage: &'static str,
+    /// Median, ms.
+    pub p50_ms: f64,
+    /// 99th percentile, ms.
+    pub p99_ms: f64,
+    /// Longest, ms.
+    pub max_ms: f64,
+    /// Share of the whole scan's mean time, percent.
+    pub share_pct: f64,
+}
+
+impl StageTimes {
+    fn record(&mut self, stage: usize, since: Instant) -> Instant {
+        let now = Instant::now();
+        self.stages[stage].record_s((now - since).as_secs_f64());
+        now
+    }
+
+    /// Scans timed.
+    pub fn scans(&self) -> u64 {
+        self.stages[6].count()
+    }
+
+    /// Each stage's percentiles and share; empty before the first scan.
+    pub fn summary(&self) -> Vec<StageTime> {
+        if self.scans() == 0 {
+            return Vec::new();
+        }
+        let whole = self.stages[6].mean_ms().max(1e-9);
+        STAGES
+            .iter()
+            .zip(&self.stages)
+            .map(|(stage, r)| StageTime {
+                stage,
+                p50_ms: r.quantile_ms(0.5),
+                p99_ms: r.quantile_ms(0.99),
+                max_ms: r.max_ms(),
+                share_pct: 100.0 * r.mean_ms() / whole,
+            })
+            .collect()
+    }
 }
 
 impl Perceiver {
@@ -77,7 +136,7 @@ impl Perceiver {
             tracker: Tracker::new(params.perception.tracking),
             detections: None,
             scans: 0,
-            scan_ms_max: 0.0,
+            times: StageTimes::default(),
         }
     }
 
@@ -98,7 +157,8 @@ impl Perceiver {
                 for scan in scans {
                     let started = Instant::now();
                     let t_s = end_time_s(scan);
-                    let clusters = lidar_measurements(scan, ego, &self.params);
+                    let clusters = lidar_measurements(scan, ego, &self.params, &mut self.times);
+                    let merging = Instant::now();
                     let m = &self.params.perception.merge;
                     let boxes = match self.detections.take() {
                         Some((t, boxes)) if (t - t_s).abs() <= m.max_time_offset_s => boxes,
@@ -109,9 +169,11 @@ impl Perceiver {
                     };
                     let merged: Vec<Measurement> =
                         merge(&boxes, &clusters, m).into_iter().map(|o| o.measurement).collect();
+                    let tracking = self.times.record(4, merging);
                     self.tracker.update(t_s, &merged);
+                    self.times.record(5, tracking);
+                    self.times.record(6, started);
                     self.scans += 1;
-                    self.scan_ms_max = self.scan_ms_max.max(started.elapsed().as_secs_f64() * 1e3);
                 }
             }
         }
@@ -134,10 +196,14 @@ impl Perceiver {
             .collect()
     }
 
-    /// Scans perceived so far, and the longest one's wall time, ms (not
-    /// deterministic: for diagnostics only).
-    pub fn scan_stats(&self) -> (u64, f64) {
-        (self.scans, self.scan_ms_max)
+    /// Scans perceived so far.
+    pub fn scans(&self) -> u64 {
+        self.scans
+    }
+
+    /// The stages' wall times so far (not deterministic: diagnostics only).
+    pub fn stage_times(&self) -> &StageTimes {
+        &self.times
     }
 }
 
@@ -167,24 +233,38 @@ fn measurements(frame: &DetectionFrame, ego: Pose2) -> Vec<Measurement> {
 
 /// The clusters of one scan as measurements, world frame, unclassified:
 /// deskewed with the ego's twist, the ground filter at the scan's own mount
-/// height.
-fn lidar_measurements(scan: &LidarScan, ego: &EgoState, p: &FeedParams) -> Vec<Measurement> {
+/// height. Each stage's time goes into `times`.
+fn lidar_measurements(scan: &LidarScan, ego: &EgoState, p: &FeedParams, times: &mut StageTimes) -> Vec<Measurement> {
     let twist = Twist {
         speed_mps: ego.speed_mps,
         yaw_rate_radps: ego.yaw_rate_radps,
     };
+    let t = Instant::now();
     let cloud = deskew(scan, Some(twist), p.lidar_mount);
-    let mut params = p.perception;
-    params.ground.sensor_height_m = scan.mount_z_m as f32;
+    let t = times.record(0, t);
     // A scan without a single return (a blinded sensor) measures nothing.
-    let Ok(seen) = perceive_scan(&cloud, &params) else {
+    if cloud.returns().next().is_none() {
         return Vec::new();
+    }
+    let params = &p.perception;
+    let ground = ground::GroundParams {
+        sensor_height_m: scan.mount_z_m as f32,
+        ..params.ground
     };
+    let labels = ground::classify(&cloud, &ground);
+    let t = times.record(1, t);
+    let clusters = cluster::cluster(&cloud, &labels, &params.cluster);
+    let t = times.record(2, t);
+    let shapes: Vec<_> = clusters
+        .iter()
+        .map(|c| shape::estimate(&cloud, c, &params.shape))
+        .collect();
+    times.record(3, t);
     let sensor = Pose2 {
         p: to_world(ego.pose, [p.lidar_mount.x_m, p.lidar_mount.y_m, 0.0]),
         yaw: ego.pose.yaw,
     };
-    seen.objects
+    shapes
         .iter()
         .map(|o| {
             let c = to_world(sensor, [o.rect.center[0], o.rect.center[1], 0.0]);

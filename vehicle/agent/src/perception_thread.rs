@@ -52,8 +52,8 @@ pub struct Perceived {
     pub scans: u64,
     /// Scans dropped because a newer one was waiting.
     pub scans_dropped: u64,
-    /// Longest perception of a scan, ms.
-    pub scan_ms_max: f64,
+    /// Wall time of each LiDAR stage so far (empty without LiDAR scans).
+    pub stages: Vec<crate::perceiver::StageTime>,
 }
 
 /// The perception thread.
@@ -190,7 +190,7 @@ fn run(mut perceiver: Perceiver, mut lidar: Option<Lidar>, rx: Receiver<Input>, 
             t_s = Some(step.t_s);
         }
         seq += 1;
-        let (scans, scan_ms_max) = perceiver.scan_stats();
+        let scans = perceiver.scans();
         let mut o = out.lock().unwrap_or_else(|e| e.into_inner());
         *o = Perceived {
             seq,
@@ -199,7 +199,7 @@ fn run(mut perceiver: Perceiver, mut lidar: Option<Lidar>, rx: Receiver<Input>, 
             position_cov: perceiver.position_covariances(),
             scans,
             scans_dropped: dropped,
-            scan_ms_max,
+            stages: perceiver.stage_times().summary(),
         };
         drop(o);
         if stop {
