@@ -42,6 +42,7 @@ wire_message!(
     Status,
     PlanSet,
     TrackedObjects,
+    ObstaclePoints,
     MediaSignal,
     MediaStats
 );

@@ -128,6 +128,14 @@ pub fn objects(vid: &str) -> Stream {
     }
 }
 
+/// The obstacle returns of the latest perceived LiDAR scan, thinned, 2 Hz.
+pub fn points(vid: &str) -> Stream {
+    Stream {
+        key: vehicle(vid, "points"),
+        qos: qos::DATA,
+    }
+}
+
 /// Full status snapshot queryable.
 pub fn status(vid: &str) -> Stream {
     Stream {

@@ -1,16 +1,18 @@
-//! Perception in the real agent: `vehicle run` with `objects = "lidar"`
-//! perceives on its own thread and publishes the tracked objects, their
+//! Perception in the real agent: `vehicle run` with its default `objects =
+//! "lidar"` perceives on its own thread and publishes the tracked objects, their
 //! covariances and the planner's predictions on the objects key at 10 Hz,
-//! labelled as not an oracle; a headless tower receives them and keeps the
-//! bird's-eye view as a PNG with the walkers drawn; the default run labels
-//! its ground truth as the oracle.
+//! labelled as not an oracle, and the thinned obstacle returns of its scans
+//! on the points key; a headless tower receives both and keeps the
+//! bird's-eye view as a PNG with the walkers and the returns drawn; a run
+//! on the simulator's truth labels it as the oracle and sends no points.
 use std::time::{Duration, Instant};
 use tandem_common::keys;
-use tandem_common::msg::{ObjectClass, TrackedObjects};
+use tandem_common::msg::{ObjectClass, ObstaclePoints, TrackedObjects};
 use tandem_tests::*;
 
-/// The objects messages of `vid` over `secs` seconds.
-async fn objects_of(ep: &Endpoints, vid: &str, extra: &[&str], secs: u64) -> (Vec<TrackedObjects>, Proc) {
+/// The objects messages of `vid` over `secs` seconds, and how many points
+/// messages came meanwhile.
+async fn objects_of(ep: &Endpoints, vid: &str, extra: &[&str], secs: u64) -> (Vec<TrackedObjects>, usize, Proc) {
     let logs = log_dir(&format!("perception-{vid}"));
     let mut args = vec!["--scenario", "crossing", "--pedestrians", "2"];
     args.extend_from_slice(extra);
@@ -24,6 +26,7 @@ async fn objects_of(ep: &Endpoints, vid: &str, extra: &[&str], secs: u64) -> (Ve
         .subscribe::<TrackedObjects>(keys::objects(vid).key)
         .await
         .unwrap();
+    let mut points = client.subscribe::<ObstaclePoints>(keys::points(vid).key).await.unwrap();
     let start = Instant::now();
     let mut got = Vec::new();
     while start.elapsed() < Duration::from_secs(secs) {
@@ -31,13 +34,20 @@ async fn objects_of(ep: &Endpoints, vid: &str, extra: &[&str], secs: u64) -> (Ve
             got.push(m);
         }
     }
-    (got, veh)
+    let mut n_points = 0;
+    while points.try_recv().is_ok() {
+        n_points += 1;
+    }
+    (got, n_points, veh)
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_agent_publishes_lidar_tracks_with_predictions_and_labels_the_oracle() {
     let ep = Endpoints::new();
-    let (got, veh) = objects_of(&ep, "veh-o", &["--set", "autonomy.objects=lidar"], 5).await;
+    // The default inputs: LiDAR perception.
+    let (got, n_points, veh) = objects_of(&ep, "veh-o", &[], 5).await;
+    // 2 Hz for 5 s.
+    assert!(n_points >= 5, "{n_points} points messages in 5 s");
     // 10 Hz for 5 s; generous for a loaded debug build.
     assert!(got.len() >= 20, "{} objects messages in 5 s", got.len());
     let times: Vec<f64> = got.iter().map(|m| m.t_s).collect();
@@ -81,15 +91,24 @@ async fn the_agent_publishes_lidar_tracks_with_predictions_and_labels_the_oracle
     assert!(summary["objects_received"].as_u64().unwrap() >= 15, "{summary}");
     assert_eq!(summary["objects_oracle"].as_u64(), Some(0), "{summary}");
     assert_eq!(summary["objects_decode_errors"].as_u64(), Some(0), "{summary}");
+    // 2 Hz for 4 s.
+    assert!(summary["points_received"].as_u64().unwrap() >= 4, "{summary}");
+    assert_eq!(summary["points_decode_errors"].as_u64(), Some(0), "{summary}");
     assert!(summary["bev_written"].as_u64().unwrap() >= 2, "{summary}");
     let img = image::open(&png).expect("the view is a PNG").to_rgb8();
     assert_eq!(img.dimensions(), (900, 900));
     // Walkers are drawn in the pedestrian green of tandem_tower::bev.
     let green = img.pixels().filter(|p| p.0 == [44, 160, 44]).count();
     assert!(green > 20, "{green} walker pixels in {}", png.display());
+    // The walkers' returns in tandem_tower::bev::POINT_COLOUR (the crossing
+    // has no other obstacle).
+    let dots = img.pixels().filter(|p| p.0 == [20, 20, 120]).count();
+    assert!(dots > 10, "{dots} point pixels in {}", png.display());
     drop(veh);
 
-    let (truth, _veh) = objects_of(&Endpoints::new(), "veh-t", &[], 2).await;
+    let (truth, n_points, _veh) =
+        objects_of(&Endpoints::new(), "veh-t", &["--set", "autonomy.objects=sim-truth"], 2).await;
+    assert_eq!(n_points, 0, "no points without LiDAR perception");
     assert!(truth.len() >= 5, "{} objects messages in 2 s", truth.len());
     for m in &truth {
         assert!(

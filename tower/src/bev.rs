@@ -1,16 +1,17 @@
 //! The bird's-eye view of what the vehicle's autonomy plans around: the
-//! ego, the objects of `tandem/v/<vid>/objects` (boxes or discs coloured by
-//! class, track ids) and the planner's predictions (mean paths and 2σ
+//! ego, the thinned obstacle returns of its latest LiDAR scan
+//! (`tandem/v/<vid>/points`, dark blue dots on top, when the vehicle perceives
+//! with LiDAR), the objects of `tandem/v/<vid>/objects` (boxes or discs coloured
+//! by class, track ids) and the planner's predictions (mean paths and 2σ
 //! ellipses), in the world frame around the ego; the inputs tag in the
 //! title, and ORACLE in red when the objects are the simulator's truth.
 //!
 //! Drawn with plotters into a PNG (`tower run --bev-png FILE`, headless or
-//! not). Known limits: no LiDAR points (they are not on the key space), no
-//! live window yet; the ego is drawn with a nominal 4.6 × 1.8 m footprint
-//! (the tower does not know the car's size).
+//! not). Known limits: no live window yet; the ego is drawn with a nominal
+//! 4.6 × 1.8 m footprint (the tower does not know the car's size).
 use plotters::prelude::*;
 use std::path::Path;
-use tandem_common::msg::{ObjectClass, TrackedObject, TrackedObjects, VehicleState};
+use tandem_common::msg::{ObjectClass, ObstaclePoints, TrackedObject, TrackedObjects, VehicleState};
 
 /// Half the side of the square drawn around the ego, metres.
 pub const VIEW_HALF_M: f64 = 30.0;
@@ -71,7 +72,25 @@ fn object_outline(o: &TrackedObject) -> Vec<(f64, f64)> {
 
 /// Draws `objects` around `ego` (or around the origin without a state) into
 /// the PNG at `out`.
-pub fn render_png(out: &Path, ego: Option<&VehicleState>, objects: &TrackedObjects) -> Result<(), String> {
+/// The colour of the obstacle returns: a dark blue no class, text or grid
+/// line uses (those are class colours or greys).
+pub const POINT_COLOUR: RGBColor = RGBColor(20, 20, 120);
+
+/// World positions of the returns of a points message.
+pub fn point_positions(p: &ObstaclePoints) -> impl Iterator<Item = (f64, f64)> + '_ {
+    p.dx_cm
+        .iter()
+        .zip(&p.dy_cm)
+        .map(|(dx, dy)| (p.origin_x_m + *dx as f64 / 100.0, p.origin_y_m + *dy as f64 / 100.0))
+}
+
+/// Draws the view into a PNG at `out`; `points` under the objects.
+pub fn render_png(
+    out: &Path,
+    ego: Option<&VehicleState>,
+    objects: &TrackedObjects,
+    points: Option<&ObstaclePoints>,
+) -> Result<(), String> {
     tandem_common::plot::register_font()?;
     let e = ego.and_then(|s| s.pose).unwrap_or_default();
     let (cx, cy) = (e.x_m, e.y_m);
@@ -136,15 +155,26 @@ pub fn render_png(out: &Path, ego: Option<&VehicleState>, objects: &TrackedObjec
                 .map_err(|e| err(&e))?;
         }
     }
+    // The returns on top: the points inside a box show what it was fitted to.
+    if let Some(p) = points {
+        chart
+            .draw_series(point_positions(p).map(|q| Circle::new(q, 1, POINT_COLOUR.filled())))
+            .map_err(|e| err(&e))?;
+    }
     root.present().map_err(|e| err(&e))?;
     Ok(())
 }
 
 /// Writes the view to `out` through a temporary file and a rename, so a
 /// reader never sees half an image.
-pub fn write_png(out: &Path, ego: Option<&VehicleState>, objects: &TrackedObjects) -> Result<(), String> {
+pub fn write_png(
+    out: &Path,
+    ego: Option<&VehicleState>,
+    objects: &TrackedObjects,
+    points: Option<&ObstaclePoints>,
+) -> Result<(), String> {
     let tmp = out.with_extension("tmp.png");
-    render_png(&tmp, ego, objects)?;
+    render_png(&tmp, ego, objects, points)?;
     std::fs::rename(&tmp, out).map_err(|e| format!("{}: {e}", out.display()))
 }
 
@@ -196,13 +226,30 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("tandem-bev-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let out = dir.join("bev.png");
-        write_png(&out, None, &msg).unwrap();
+        let count = |img: &[u8], c: RGBColor| img.chunks(3).filter(|p| p == &[c.0, c.1, c.2]).count();
+        write_png(&out, None, &msg, None).unwrap();
         let mut img = vec![0u8; (VIEW_PX * VIEW_PX * 3) as usize];
         let decoded = png_rgb(&out, &mut img);
         assert_eq!(decoded, (VIEW_PX, VIEW_PX));
         let green = class_colour(ObjectClass::Pedestrian as i32);
-        let n = img.chunks(3).filter(|p| p == &[green.0, green.1, green.2]).count();
+        let n = count(&img, green);
         assert!(n > 20, "{n} walker pixels");
+        assert_eq!(count(&img, POINT_COLOUR), 0, "no points without a points message");
+        // A wall of returns 20 m ahead, 5 m long.
+        let wall = ObstaclePoints {
+            origin_x_m: 1.0,
+            origin_y_m: 0.0,
+            dx_cm: vec![1900; 26],
+            dy_cm: (0..26).map(|i| -250 + 20 * i).collect(),
+            returns: 400,
+            ..Default::default()
+        };
+        assert_eq!(point_positions(&wall).next(), Some((20.0, -2.5)));
+        write_png(&out, None, &msg, Some(&wall)).unwrap();
+        png_rgb(&out, &mut img);
+        let dots = count(&img, POINT_COLOUR);
+        assert!(dots > 26, "{dots} point pixels");
+        assert!(count(&img, green) > 20, "the walker is still drawn");
         std::fs::remove_dir_all(&dir).ok();
     }
 

@@ -15,8 +15,8 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tandem_common::codec::{self, header};
 use tandem_common::msg::{
-    grant_request::Action, mode_name, DriveCommand, GrantReply, GrantRequest, Mode, Status, TrackedObjects,
-    VehicleState,
+    grant_request::Action, mode_name, DriveCommand, GrantReply, GrantRequest, Mode, ObstaclePoints, Status,
+    TrackedObjects, VehicleState,
 };
 use tandem_common::stats::LatencyRecorder;
 use tandem_common::sync::lock;
@@ -104,6 +104,10 @@ pub struct StationSummary {
     pub objects_decode_errors: u64,
     /// Of the objects messages, those that carried the simulator's truth.
     pub objects_oracle: u64,
+    /// Obstacle points messages received (the vehicle perceives with LiDAR).
+    pub points_received: u64,
+    /// Points samples that could not be decoded or were malformed (rejected).
+    pub points_decode_errors: u64,
     /// Bird's-eye views written.
     pub bev_written: u64,
 }
@@ -122,6 +126,10 @@ struct Seen {
     states: HashMap<String, Received>,
     /// The driven vehicle's latest objects.
     objects: Option<TrackedObjects>,
+    /// The driven vehicle's latest obstacle returns.
+    points: Option<ObstaclePoints>,
+    points_received: u64,
+    points_decode_errors: u64,
     objects_received: u64,
     objects_decode_errors: u64,
     objects_oracle: u64,
@@ -300,6 +308,7 @@ pub async fn run(mut opts: StationOptions) -> anyhow::Result<StationSummary> {
     )
     .await?;
     let _objects = observe_objects(&z, &vid, &seen).await?;
+    let _points = observe_points(&z, &vid, &seen).await?;
     let bev_task = opts
         .bev_png
         .clone()
@@ -388,6 +397,8 @@ pub async fn run(mut opts: StationOptions) -> anyhow::Result<StationSummary> {
         summary.plan_classes.clone_from(&g.plan_classes);
         summary.objects_received = g.objects_received;
         summary.objects_decode_errors = g.objects_decode_errors;
+        summary.points_received = g.points_received;
+        summary.points_decode_errors = g.points_decode_errors;
         summary.objects_oracle = g.objects_oracle;
         summary.bev_written += g.bev_written;
     }
@@ -488,17 +499,46 @@ async fn observe_objects(
         .map_err(|e| anyhow!("declaring the objects subscriber: {e}"))
 }
 
+/// The driven vehicle's obstacle returns (`tandem/v/<vid>/points`), latest
+/// kept.
+async fn observe_points(
+    z: &zenoh::Session,
+    vid: &str,
+    seen: &Arc<Mutex<Seen>>,
+) -> anyhow::Result<zenoh::pubsub::Subscriber<()>> {
+    let seen = seen.clone();
+    z.declare_subscriber(keys::points(vid).key)
+        .callback(move |s| {
+            let enc = session::encoding_str(s.encoding());
+            let mut g = lock(&seen);
+            match codec::decode::<ObstaclePoints>(&s.payload().to_bytes(), Some(&enc)) {
+                Ok(p) if p.dx_cm.len() == p.dy_cm.len() => {
+                    g.points_received += 1;
+                    g.points = Some(p);
+                }
+                // A pair count that does not match is malformed too.
+                _ => g.points_decode_errors += 1,
+            }
+        })
+        .await
+        .map_err(|e| anyhow!("declaring the points subscriber: {e}"))
+}
+
 /// Writes the bird's-eye view of `vid`'s latest objects to `out`; whether
 /// one was written (nothing received yet, or the write failed: logged).
 fn write_bev(out: &std::path::Path, vid: &str, seen: &Mutex<Seen>) -> bool {
-    let (objects, state) = {
+    let (objects, state, points) = {
         let g = lock(seen);
-        (g.objects.clone(), g.states.get(vid).map(|r| r.state.clone()))
+        (
+            g.objects.clone(),
+            g.states.get(vid).map(|r| r.state.clone()),
+            g.points.clone(),
+        )
     };
     let Some(objects) = objects else {
         return false;
     };
-    match crate::bev::write_png(out, state.as_ref(), &objects) {
+    match crate::bev::write_png(out, state.as_ref(), &objects, points.as_ref()) {
         Ok(()) => true,
         Err(e) => {
             warn!(error = %e, "writing the bird's-eye view");

@@ -124,7 +124,11 @@ pub fn run_case(
         format!("media.bind_addrs=[\"{VEHICLE_ADDR}:0\"]"),
         format!("media.bind_addrs=[\"{TOWER_ADDR}:0\"]"),
     );
-    let mut veh_args = vec!["--duration-s", &d];
+    // The suite measures the link. The oracle's objects keep the LiDAR ray
+    // casting and perception of a debug agent off these 2-core machines:
+    // with them, three cameras and the planner, a release to autonomy met a
+    // 310 ms old plan (a SafeStop) in the handover case.
+    let mut veh_args = vec!["--duration-s", &d, "--set", "autonomy.objects=sim-truth"];
     if video {
         veh_args.extend(["--set", "media.enabled=true", "--set", &veh_bind]);
     }

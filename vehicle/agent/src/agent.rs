@@ -26,7 +26,8 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tandem_common::codec::{self, header};
 use tandem_common::msg::{
-    mode_name, Diagnostics, DriveCommand, GrantReply, GrantRequest, Mode, PlanSet, TrackedObjects, VehicleState,
+    mode_name, Diagnostics, DriveCommand, GrantReply, GrantRequest, Mode, ObstaclePoints, PlanSet, TrackedObjects,
+    VehicleState,
 };
 use tandem_common::sync::lock;
 use tandem_common::{keys, session, time::wall_ns};
@@ -444,6 +445,7 @@ struct Publishers {
     state: zenoh::pubsub::Publisher<'static>,
     plan: zenoh::pubsub::Publisher<'static>,
     objects: zenoh::pubsub::Publisher<'static>,
+    points: zenoh::pubsub::Publisher<'static>,
     diag: zenoh::pubsub::Publisher<'static>,
 }
 
@@ -458,6 +460,7 @@ impl Publishers {
             state: declare("state", keys::state(vid)).await?,
             plan: declare("plan", keys::plan(vid)).await?,
             objects: declare("objects", keys::objects(vid)).await?,
+            points: declare("points", keys::points(vid)).await?,
             diag: declare("diagnostics", keys::diag(vid)).await?,
         })
     }
@@ -478,6 +481,7 @@ struct LoopIo<'a> {
 struct CycleOut {
     state: Option<VehicleState>,
     objects: Option<TrackedObjects>,
+    points: Option<ObstaclePoints>,
     diag: Option<Diagnostics>,
     plan: Option<PlanSet>,
     goal: bool,
@@ -492,6 +496,7 @@ async fn control_loop(io: &mut LoopIo<'_>, cfg: &VehicleConfig, opts: &AgentOpti
     let every = |hz: f64| (cfg.agent.physics_hz / hz).round().max(1.0) as u64;
     let (state_every, diag_every, scene_every) = (every(cfg.agent.state_hz), every(cfg.agent.diag_hz), every(SCENE_HZ));
     let objects_every = every(cfg.agent.objects_hz);
+    let points_every = every(cfg.agent.points_hz);
     let mut tick = tokio::time::interval(period);
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let mut last = io.clock.elapsed().as_secs_f64();
@@ -538,6 +543,7 @@ async fn control_loop(io: &mut LoopIo<'_>, cfg: &VehicleConfig, opts: &AgentOpti
                 plan: if c.take_new_plan() { c.plan_msg(stamp) } else { None },
                 state: n.is_multiple_of(state_every).then(|| c.state_msg(stamp)),
                 objects: n.is_multiple_of(objects_every).then(|| c.objects_msg(stamp)),
+                points: n.is_multiple_of(points_every).then(|| c.points_msg(stamp)).flatten(),
                 diag: n.is_multiple_of(diag_every).then(|| c.diagnostics_msg(stamp)),
                 goal: c.goal_reached(),
                 mode: c.mode(),
@@ -615,6 +621,11 @@ async fn publish(io: &LoopIo<'_>, out: &CycleOut) {
     if let Some(p) = &out.plan {
         if let Err(e) = session::put(&io.publishers.plan, p).await {
             warn!(error = %e, "plan publication failed");
+        }
+    }
+    if let Some(p) = &out.points {
+        if let Err(e) = session::put(&io.publishers.points, p).await {
+            warn!(error = %e, "points publication failed");
         }
     }
     if let Some(o) = &out.objects {

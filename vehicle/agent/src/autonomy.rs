@@ -204,7 +204,7 @@ impl Autonomy {
         let x0 = forecast(self.plan.as_ref(), now, t_s, lead, self.cfg.mpc.brake_decel_mps2);
         let mut actors = actors_from_objects(objects, &self.cfg.prediction);
         for a in actors.iter_mut().filter(|a| a.dynamic) {
-            a.position = a.position.plus(a.velocity.scale(lead));
+            a.advance(lead);
         }
         let obstacles = predict(
             &actors,

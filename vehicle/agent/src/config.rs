@@ -75,6 +75,8 @@ pub struct AgentConfig {
     pub diag_hz: f64,
     /// Objects publication rate (`tandem/v/<vid>/objects`), Hz.
     pub objects_hz: f64,
+    /// Obstacle points publication rate (`tandem/v/<vid>/points`), Hz.
+    pub points_hz: f64,
     /// Rate bounds of the open control keys, checked before decoding.
     pub rate_bounds: RateBounds,
 }
@@ -177,10 +179,12 @@ impl VehicleConfig {
             .above_within("state_hz", a.state_hz, 0.0, 1000.0)
             .above_within("diag_hz", a.diag_hz, 0.0, 1000.0)
             .above_within("objects_hz", a.objects_hz, 0.0, 1000.0)
+            .above_within("points_hz", a.points_hz, 0.0, 1000.0)
             // All are published from the physics loop: no faster than it.
             .at_most("state_hz", a.state_hz, "agent.physics_hz", a.physics_hz)
             .at_most("diag_hz", a.diag_hz, "agent.physics_hz", a.physics_hz)
-            .at_most("objects_hz", a.objects_hz, "agent.physics_hz", a.physics_hz);
+            .at_most("objects_hz", a.objects_hz, "agent.physics_hz", a.physics_hz)
+            .at_most("points_hz", a.points_hz, "agent.physics_hz", a.physics_hz);
         let w = &self.world;
         ck.section("world").require(
             "origin_lat_deg",

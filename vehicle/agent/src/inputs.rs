@@ -271,6 +271,17 @@ impl InputFeed {
         }
     }
 
+    /// The latest LiDAR scan's thinned obstacle returns (`None` without
+    /// LiDAR perception or before its first scan).
+    pub fn points(&self) -> Option<std::sync::Arc<crate::perceiver::ScanPoints>> {
+        let p = match &self.perception {
+            Perception::Inline(p) => std::sync::Arc::new(p.points().clone()),
+            Perception::Threaded(t) => t.latest().points,
+            _ => return None,
+        };
+        (!p.points.is_empty() || p.returns > 0).then_some(p)
+    }
+
     /// Takes in what the sensors gave this step; `ego` is the autonomy's
     /// ego state at the end of the step (detections and scans are relative
     /// to it, its twist deskews the scans).
@@ -303,25 +314,6 @@ impl InputFeed {
         }
     }
 
-    /// The objects with their position covariances (xx, xy, yy, m²; zero
-    /// for the oracle and the untracked detector, which give none).
-    pub fn objects_with_covariance(&self, source: &dyn SensorSource, ego: &EgoState) -> Vec<(Object, [f64; 3])> {
-        let (objects, covs) = match &self.perception {
-            Perception::Inline(p) => (p.objects(), p.position_covariances()),
-            Perception::Threaded(t) => {
-                let l = t.latest();
-                (l.objects, l.position_cov)
-            }
-            Perception::Oracle | Perception::Untracked(_) => (self.objects(source, ego), Vec::new()),
-        };
-        let n = objects.len();
-        objects
-            .into_iter()
-            .zip(covs.into_iter().chain(std::iter::repeat([0.0; 3])))
-            .take(n)
-            .collect()
-    }
-
     /// The ego state the autonomy sees now; `measured` is what the vehicle
     /// interface reports.
     pub fn ego(&self, source: &dyn SensorSource, measured: &EgoState) -> EgoState {
@@ -351,6 +343,7 @@ pub fn objects_from_detections(frame: &DetectionFrame, ego: Pose2) -> Vec<Object
                 half_width_m: 0.5 * d.size_m[1],
             },
             height_m: d.size_m[2],
+            uncertainty: None,
         })
         .collect()
 }

@@ -16,8 +16,8 @@ use std::time::Instant;
 use tandem_common::geometry::{Pose2, Vec2};
 use tandem_common::stats::LatencyRecorder;
 use tandem_perception::deskew::{deskew, end_time_s, Mount, Twist};
-use tandem_perception::{cluster, ground, merge, shape, Measurement, PerceptionParams, Track, Tracker};
-use tandem_types::{DetectionFrame, EgoState, Footprint, LidarScan, Object, ObjectClass};
+use tandem_perception::{bev, cluster, ground, merge, shape, Measurement, PerceptionParams, Track, Tracker};
+use tandem_types::{DetectionFrame, EgoState, Footprint, LidarScan, Object, ObjectClass, Uncertainty};
 
 /// What the perceiving inputs need: the stages' parameters and where the
 /// LiDAR sits on the vehicle (its extrinsic calibration).
@@ -67,6 +67,21 @@ pub struct Perceiver {
     detections: Option<(f64, Vec<Measurement>)>,
     scans: u64,
     times: StageTimes,
+    points: ScanPoints,
+}
+
+/// The thinned obstacle returns of the latest scan, world frame, for the
+/// tower's bird's-eye view.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ScanPoints {
+    /// Vehicle time of the scan's end, seconds.
+    pub t_s: f64,
+    /// The sensor's position then, world frame, metres.
+    pub origin: Vec2,
+    /// The points, world frame, metres.
+    pub points: Vec<Vec2>,
+    /// Obstacle returns before thinning.
+    pub returns: usize,
 }
 
 /// The stages of a LiDAR scan, in order, as [`StageTimes`] names them.
@@ -137,6 +152,7 @@ impl Perceiver {
             detections: None,
             scans: 0,
             times: StageTimes::default(),
+            points: ScanPoints::default(),
         }
     }
 
@@ -157,7 +173,8 @@ impl Perceiver {
                 for scan in scans {
                     let started = Instant::now();
                     let t_s = end_time_s(scan);
-                    let clusters = lidar_measurements(scan, ego, &self.params, &mut self.times);
+                    let (clusters, points) = lidar_measurements(scan, ego, &self.params, &mut self.times);
+                    self.points = ScanPoints { t_s, ..points };
                     let merging = Instant::now();
                     let m = &self.params.perception.merge;
                     let boxes = match self.detections.take() {
@@ -184,16 +201,9 @@ impl Perceiver {
         self.tracker.confirmed().map(object_of_track).collect()
     }
 
-    /// Position covariances (xx, xy, yy, m²) of the same tracks, in the
-    /// same order.
-    pub fn position_covariances(&self) -> Vec<[f64; 3]> {
-        self.tracker
-            .confirmed()
-            .map(|t| {
-                let c = t.position_cov();
-                [c[(0, 0)], c[(0, 1)], c[(1, 1)]]
-            })
-            .collect()
+    /// The thinned obstacle returns of the latest scan (empty before one).
+    pub fn points(&self) -> &ScanPoints {
+        &self.points
     }
 
     /// Scans perceived so far.
@@ -233,8 +243,14 @@ fn measurements(frame: &DetectionFrame, ego: Pose2) -> Vec<Measurement> {
 
 /// The clusters of one scan as measurements, world frame, unclassified:
 /// deskewed with the ego's twist, the ground filter at the scan's own mount
-/// height. Each stage's time goes into `times`.
-fn lidar_measurements(scan: &LidarScan, ego: &EgoState, p: &FeedParams, times: &mut StageTimes) -> Vec<Measurement> {
+/// height; and the scan's thinned obstacle returns (time left at 0). Each
+/// stage's time goes into `times`.
+fn lidar_measurements(
+    scan: &LidarScan,
+    ego: &EgoState,
+    p: &FeedParams,
+    times: &mut StageTimes,
+) -> (Vec<Measurement>, ScanPoints) {
     let twist = Twist {
         speed_mps: ego.speed_mps,
         yaw_rate_radps: ego.yaw_rate_radps,
@@ -244,7 +260,7 @@ fn lidar_measurements(scan: &LidarScan, ego: &EgoState, p: &FeedParams, times: &
     let t = times.record(0, t);
     // A scan without a single return (a blinded sensor) measures nothing.
     if cloud.returns().next().is_none() {
-        return Vec::new();
+        return (Vec::new(), ScanPoints::default());
     }
     let params = &p.perception;
     let ground = ground::GroundParams {
@@ -264,7 +280,16 @@ fn lidar_measurements(scan: &LidarScan, ego: &EgoState, p: &FeedParams, times: &
         p: to_world(ego.pose, [p.lidar_mount.x_m, p.lidar_mount.y_m, 0.0]),
         yaw: ego.pose.yaw,
     };
-    shapes
+    let points = ScanPoints {
+        t_s: 0.0,
+        origin: sensor.p,
+        points: bev::thin(&cloud, &labels, &params.bev)
+            .iter()
+            .map(|q| to_world(sensor, [q[0] as f64, q[1] as f64, 0.0]))
+            .collect(),
+        returns: labels.iter().filter(|l| **l == ground::PointClass::Obstacle).count(),
+    };
+    let measurements = shapes
         .iter()
         .map(|o| {
             let c = to_world(sensor, [o.rect.center[0], o.rect.center[1], 0.0]);
@@ -275,7 +300,8 @@ fn lidar_measurements(scan: &LidarScan, ego: &EgoState, p: &FeedParams, times: &
                 yaw: ego.pose.yaw + o.rect.yaw,
             }
         })
-        .collect()
+        .collect();
+    (measurements, points)
 }
 
 /// A confirmed track as the planner's object: pedestrians and cyclists as
@@ -304,5 +330,14 @@ fn object_of_track(t: &Track) -> Object {
         velocity: Vec2::new(vx, vy),
         footprint,
         height_m: h,
+        uncertainty: Some(Uncertainty {
+            position_cov: sym(t.position_cov()),
+            velocity_cov: sym(t.velocity_cov()),
+        }),
     }
+}
+
+/// (xx, xy, yy) of a 2×2 covariance.
+fn sym(c: impl std::ops::Index<(usize, usize), Output = f64>) -> [f64; 3] {
+    [c[(0, 0)], c[(0, 1)], c[(1, 1)]]
 }

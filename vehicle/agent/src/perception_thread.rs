@@ -46,14 +46,14 @@ pub struct Perceived {
     pub t_s: f64,
     /// The confirmed tracks as objects, world frame.
     pub objects: Vec<Object>,
-    /// Their position covariances (xx, xy, yy), m².
-    pub position_cov: Vec<[f64; 3]>,
     /// Scans perceived.
     pub scans: u64,
     /// Scans dropped because a newer one was waiting.
     pub scans_dropped: u64,
     /// Wall time of each LiDAR stage so far (empty without LiDAR scans).
     pub stages: Vec<crate::perceiver::StageTime>,
+    /// The latest scan's thinned obstacle returns.
+    pub points: std::sync::Arc<crate::perceiver::ScanPoints>,
 }
 
 /// The perception thread.
@@ -196,10 +196,14 @@ fn run(mut perceiver: Perceiver, mut lidar: Option<Lidar>, rx: Receiver<Input>, 
             seq,
             t_s: t_s.unwrap_or(o.t_s),
             objects: perceiver.objects(),
-            position_cov: perceiver.position_covariances(),
             scans,
             scans_dropped: dropped,
             stages: perceiver.stage_times().summary(),
+            points: if o.points.t_s == perceiver.points().t_s {
+                o.points.clone()
+            } else {
+                std::sync::Arc::new(perceiver.points().clone())
+            },
         };
         drop(o);
         if stop {

@@ -13,7 +13,6 @@
 use super::ground::PointClass;
 use rstar::primitives::GeomWithData;
 use rstar::RTree;
-use std::collections::BTreeMap;
 use tandem_pointcloud::PointCloud;
 
 /// `[perception.cluster]`.
@@ -72,23 +71,31 @@ pub fn euclidean_clusters(points: &[[f32; 3]], tolerance: f32, min: usize, max: 
     clusters
 }
 
+/// A voxel's integer key.
+type Voxel = (i32, i32, i32);
+
 /// The obstacle returns of `cloud` (`labels` from the ground filter) grouped
 /// into clusters: indices into the cloud, each sorted.
 pub fn cluster(cloud: &PointCloud, labels: &[PointClass], p: &ClusterParams) -> Vec<Vec<usize>> {
     let leaf = p.voxel_leaf_m.max(1e-3);
-    let mut voxels: BTreeMap<(i32, i32, i32), Vec<usize>> = BTreeMap::new();
-    for (i, (pt, l)) in cloud.points.iter().zip(labels).enumerate() {
-        if *l == PointClass::Obstacle {
-            let key = |v: f32| (v / leaf).floor() as i32;
-            voxels.entry((key(pt.x), key(pt.y), key(pt.z))).or_default().push(i);
-        }
-    }
-    let members: Vec<&Vec<usize>> = voxels.values().collect();
+    let key = |v: f32| (v / leaf).floor() as i32;
+    // (voxel, point) sorted: the voxels in key order, each one's points in
+    // index order (a sort, not a map of vectors: this stage runs per scan).
+    let mut keyed: Vec<(Voxel, usize)> = cloud
+        .points
+        .iter()
+        .zip(labels)
+        .enumerate()
+        .filter(|(_, (_, l))| **l == PointClass::Obstacle)
+        .map(|(i, (pt, _))| ((key(pt.x), key(pt.y), key(pt.z)), i))
+        .collect();
+    keyed.sort_unstable();
+    let members: Vec<&[(Voxel, usize)]> = keyed.chunk_by(|a, b| a.0 == b.0).collect();
     let centroids: Vec<[f32; 3]> = members
         .iter()
-        .map(|idx| {
-            let n = idx.len() as f32;
-            let s = idx.iter().fold([0.0_f32; 3], |a, &i| {
+        .map(|voxel| {
+            let n = voxel.len() as f32;
+            let s = voxel.iter().fold([0.0_f32; 3], |a, &(_, i)| {
                 let q = cloud.points[i];
                 [a[0] + q.x, a[1] + q.y, a[2] + q.z]
             });
@@ -98,7 +105,7 @@ pub fn cluster(cloud: &PointCloud, labels: &[PointClass], p: &ClusterParams) -> 
     euclidean_clusters(&centroids, p.tolerance_m, 1, usize::MAX)
         .into_iter()
         .map(|vs| {
-            let mut pts: Vec<usize> = vs.iter().flat_map(|&v| members[v].iter().copied()).collect();
+            let mut pts: Vec<usize> = vs.iter().flat_map(|&v| members[v].iter().map(|&(_, i)| i)).collect();
             pts.sort_unstable();
             pts
         })
@@ -109,6 +116,7 @@ pub fn cluster(cloud: &PointCloud, labels: &[PointClass], p: &ClusterParams) -> 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::collections::BTreeMap;
     use tandem_pointcloud::Point;
 
     fn blob(cx: f32, cy: f32, n: usize) -> Vec<Point> {

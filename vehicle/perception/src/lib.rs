@@ -3,6 +3,7 @@
 //! Euclidean clustering, shape estimation — then the merge of the
 //! detector's boxes with the clusters, and the tracker. Pure, deterministic, I/O-free;
 //! nothing here knows the simulator. Design note: `README.md`.
+pub mod bev;
 pub mod cluster;
 pub mod deskew;
 pub mod detector;
@@ -13,6 +14,7 @@ pub mod mot;
 pub mod shape;
 pub mod track;
 
+pub use bev::BevParams;
 pub use cluster::ClusterParams;
 pub use detector::{DetectorError, ObjectDetector};
 pub use ground::{GroundParams, PointClass};
@@ -35,6 +37,8 @@ pub struct PerceptionParams {
     pub merge: MergeParams,
     /// Multi-object tracking.
     pub tracking: TrackerParams,
+    /// The thinned obstacle returns for the tower's bird's-eye view.
+    pub bev: BevParams,
 }
 
 /// Why a scan could not be perceived.

@@ -115,9 +115,12 @@ pub struct Shaped {
 pub fn l_shape(xy: &[[f64; 2]], p: &ShapeParams) -> Rect {
     let steps = (90.0 / p.l_shape_step_deg.max(0.01)).round().max(1.0) as usize;
     let mut best = (f64::NEG_INFINITY, 0.0);
+    // One buffer for every heading's projections: the search is the hot
+    // loop of the shape stage.
+    let mut along = vec![[0.0; 2]; xy.len()];
     for k in 0..steps {
         let theta = (k as f64 * p.l_shape_step_deg).to_radians();
-        let score = closeness(xy, theta, p.closeness_min_m);
+        let score = closeness(xy, theta, p.closeness_min_m, &mut along);
         if score > best.0 {
             best = (score, theta);
         }
@@ -125,18 +128,23 @@ pub fn l_shape(xy: &[[f64; 2]], p: &ShapeParams) -> Rect {
     rectangle(xy, best.1)
 }
 
-/// Zhang et al.'s closeness score of heading `theta`.
-fn closeness(xy: &[[f64; 2]], theta: f64, d0: f64) -> f64 {
+/// Zhang et al.'s closeness score of heading `theta`; `along` is scratch
+/// space of `xy.len()`.
+fn closeness(xy: &[[f64; 2]], theta: f64, d0: f64, along: &mut [[f64; 2]]) -> f64 {
     let (c, s) = (theta.cos(), theta.sin());
-    let c1: Vec<f64> = xy.iter().map(|q| q[0] * c + q[1] * s).collect();
-    let c2: Vec<f64> = xy.iter().map(|q| -q[0] * s + q[1] * c).collect();
-    let (min1, max1) = bounds(&c1);
-    let (min2, max2) = bounds(&c2);
-    c1.iter()
-        .zip(&c2)
-        .map(|(a, b)| {
-            let d1 = (max1 - a).min(a - min1);
-            let d2 = (max2 - b).min(b - min2);
+    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+    for (q, a) in xy.iter().zip(along.iter_mut()) {
+        *a = [q[0] * c + q[1] * s, -q[0] * s + q[1] * c];
+        for i in 0..2 {
+            lo[i] = lo[i].min(a[i]);
+            hi[i] = hi[i].max(a[i]);
+        }
+    }
+    along
+        .iter()
+        .map(|a| {
+            let d1 = (hi[0] - a[0]).min(a[0] - lo[0]);
+            let d2 = (hi[1] - a[1]).min(a[1] - lo[1]);
             1.0 / d1.min(d2).max(d0)
         })
         .sum()

@@ -253,6 +253,7 @@ mod tests {
             velocity: Vec2::default(),
             footprint: PED,
             height_m: 1.75,
+            uncertainty: None,
         };
         for k in 0..100 {
             let x = k as f64 * 0.05;

@@ -204,6 +204,7 @@ impl SimWorld {
                     velocity: Vec2::default(),
                     footprint,
                     height_m: h,
+                    uncertainty: None,
                 });
             }
         }
@@ -398,6 +399,7 @@ impl SimWorld {
                 radius_m: p.pedestrians.radius_m,
             },
             height_m: p.pedestrians.height_m,
+            uncertainty: None,
         }));
         out.extend(self.cyclists.iter().map(|c| ObjectTruth {
             id: c.id,
@@ -409,6 +411,7 @@ impl SimWorld {
                 half_width_m: 0.5 * p.cyclists.width_m,
             },
             height_m: p.cyclists.height_m,
+            uncertainty: None,
         }));
         out
     }

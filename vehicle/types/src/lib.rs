@@ -21,7 +21,7 @@ pub mod trajectory;
 pub use actuator::ActuatorCommand;
 pub use ego::EgoState;
 pub use motion::VehicleMotion;
-pub use object::{Footprint, Object, ObjectClass};
+pub use object::{Footprint, Object, ObjectClass, Uncertainty};
 pub use sensors::{
     Detection, DetectionFrame, FixQuality, GnssFix, ImuSample, LidarScan, OdometrySample, SensorFrame, SensorSource,
 };

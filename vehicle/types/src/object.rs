@@ -73,6 +73,15 @@ impl Footprint {
     }
 }
 
+/// How well a perceived object's state is known: its track's posterior.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Uncertainty {
+    /// Position covariance (xx, xy, yy), m².
+    pub position_cov: [f64; 3],
+    /// Velocity covariance (xx, xy, yy), (m/s)².
+    pub velocity_cov: [f64; 3],
+}
+
 /// One object at one instant.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Object {
@@ -88,4 +97,7 @@ pub struct Object {
     pub footprint: Footprint,
     /// Height, metres.
     pub height_m: f64,
+    /// The estimate's uncertainty; `None` for the simulator's ground truth
+    /// (exact) and for untracked detections (unknown).
+    pub uncertainty: Option<Uncertainty>,
 }

@@ -63,9 +63,10 @@ impl<S: SensorSource> VehicleCore<S> {
             .map_or((0.0, 0.0), |p| (p.trajectory.t0_s, p.trajectory.dt_s));
         let objects = self
             .feed
-            .objects_with_covariance(&self.sensors, &ego)
+            .objects(&self.sensors, &ego)
             .into_iter()
-            .map(|(o, [xx, xy, yy])| {
+            .map(|o| {
+                let [xx, xy, yy] = o.uncertainty.map_or([0.0; 3], |u| u.position_cov);
                 let (length_m, width_m) = match o.footprint {
                     tandem_types::Footprint::Disc { radius_m } => (2.0 * radius_m, 2.0 * radius_m),
                     tandem_types::Footprint::Box {
@@ -120,6 +121,22 @@ impl<S: SensorSource> VehicleCore<S> {
             prediction_dt_s: dt,
             objects,
         }
+    }
+
+    /// The latest perceived scan's thinned obstacle returns, stamped
+    /// `stamp_ns` (`None` without LiDAR perception or before its first scan).
+    pub fn points_msg(&self, stamp_ns: u64) -> Option<ObstaclePoints> {
+        let p = self.feed.points()?;
+        let cm = |v: f64| (v * 100.0).round().clamp(i32::MIN as f64, i32::MAX as f64) as i32;
+        Some(ObstaclePoints {
+            header: Some(header(&self.id, stamp_ns)),
+            t_s: p.t_s,
+            origin_x_m: p.origin.x,
+            origin_y_m: p.origin.y,
+            dx_cm: p.points.iter().map(|q| cm(q.x - p.origin.x)).collect(),
+            dy_cm: p.points.iter().map(|q| cm(q.y - p.origin.y)).collect(),
+            returns: p.returns as u32,
+        })
     }
 
     pub(super) fn deadman_stage(&self) -> DeadmanStage {

@@ -35,7 +35,8 @@ use tandem_common::codec::header;
 use tandem_common::geometry::Polyline;
 use tandem_common::msg::{
     grant_request::Action, Counter, DeadmanStage, Diagnostics, DriveCommand, Gaussian2D, Gear, GrantReply,
-    GrantRequest, Mode, PlanSet, PlannedTrajectory, Pose2D, Status, TrackedObject, TrackedObjects, VehicleState,
+    GrantRequest, Mode, ObstaclePoints, PlanSet, PlannedTrajectory, Pose2D, Status, TrackedObject, TrackedObjects,
+    VehicleState,
 };
 use tandem_common::stats::LatencyRecorder;
 use tandem_types::{EgoState, SensorFrame, SensorSource};

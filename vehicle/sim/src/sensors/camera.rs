@@ -1357,6 +1357,7 @@ mod tests {
             velocity: Vec2::default(),
             footprint: Footprint::Disc { radius_m: 0.3 },
             height_m: 1.75,
+            uncertainty: None,
         }
     }
 
@@ -1487,6 +1488,7 @@ mod tests {
                 velocity: Vec2::default(),
                 footprint: Footprint::Disc { radius_m: 0.2 },
                 height_m: 0.75,
+                uncertainty: None,
             },
             ObjectTruth {
                 id: 9,
@@ -1501,6 +1503,7 @@ mod tests {
                     half_width_m: 0.9,
                 },
                 height_m: 1.5,
+                uncertainty: None,
             },
         ];
         let mut colours = HashSet::new();
@@ -1531,6 +1534,7 @@ mod tests {
                 half_width_m: 20.0,
             },
             height_m: 20.0,
+            uncertainty: None,
         };
         let cam = CameraParams::front();
         let with = render(&cam, &raster, EGO, &[wall]);
@@ -1558,6 +1562,7 @@ mod tests {
                 half_width_m: 1.0,
             },
             height_m: 1.5,
+            uncertainty: None,
         };
         let cam = CameraParams::front();
         assert!(render(&cam, &raster, EGO, &[car]) != render(&cam, &raster, EGO, &[]));
@@ -1676,6 +1681,7 @@ mod tests {
                     }
                 },
                 height_m: 1.6,
+                uncertainty: None,
             })
             .collect();
         let cams: Vec<CameraRenderer> = CameraParams::default_rig()

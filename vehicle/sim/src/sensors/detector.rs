@@ -605,6 +605,7 @@ mod tests {
             velocity: Vec2::default(),
             footprint: Footprint::Disc { radius_m },
             height_m,
+            uncertainty: None,
         }
     }
 
@@ -622,6 +623,7 @@ mod tests {
                 half_width_m: 0.9,
             },
             height_m: 1.5,
+            uncertainty: None,
         }
     }
 
@@ -790,6 +792,7 @@ mod tests {
                 half_width_m: 0.15,
             },
             height_m: 3.0,
+            uncertainty: None,
         };
         let scene = [wall, ped(2, 19.2, 0.0), ped(3, 1.2, 15.0), car(4, -8.0, -9.0, 0.4)];
         let expected = det.expected_lidar_returns(ego, &scene);
