@@ -65,7 +65,6 @@ pub struct Perceiver {
     /// The latest detector frame not yet merged with a scan: its time and
     /// its boxes in the world frame.
     detections: Option<(f64, Vec<Measurement>)>,
-    scans: u64,
     times: StageTimes,
     points: ScanPoints,
 }
@@ -150,7 +149,6 @@ impl Perceiver {
             params,
             tracker: Tracker::new(params.perception.tracking),
             detections: None,
-            scans: 0,
             times: StageTimes::default(),
             points: ScanPoints::default(),
         }
@@ -190,7 +188,6 @@ impl Perceiver {
                     self.tracker.update(t_s, &merged);
                     self.times.record(5, tracking);
                     self.times.record(6, started);
-                    self.scans += 1;
                 }
             }
         }
@@ -208,7 +205,7 @@ impl Perceiver {
 
     /// Scans perceived so far.
     pub fn scans(&self) -> u64 {
-        self.scans
+        self.times.scans()
     }
 
     /// The stages' wall times so far (not deterministic: diagnostics only).
