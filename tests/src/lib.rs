@@ -4,6 +4,7 @@
 pub mod netem;
 pub mod pcl;
 pub mod plot;
+pub mod x11;
 
 use anyhow::{anyhow, Context};
 use std::path::{Path, PathBuf};

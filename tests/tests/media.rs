@@ -64,10 +64,12 @@ async fn every_camera_reaches_the_tower_with_its_latency_measured() {
         vehicle_with_client_args("media-loopback", "veh-m", &vehicle_media_args("127.0.0.1"))
             .await
             .unwrap();
-    // The offer carries the session id the keyframe requests below need.
+    // The offer carries the session id the keyframe requests below need,
+    // and each synthetic camera's calibration.
     let offered = std::sync::Arc::new(std::sync::Mutex::new(None::<u64>));
+    let calibrations = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
     let _offers = {
-        let offered = offered.clone();
+        let (offered, calibrations) = (offered.clone(), calibrations.clone());
         client
             .session
             .declare_subscriber(keys::media_to_tower("veh-m", "rct-m").key)
@@ -75,6 +77,7 @@ async fn every_camera_reaches_the_tower_with_its_latency_measured() {
                 if let Ok(m) = codec::decode::<MediaSignal>(&s.payload().to_bytes(), None) {
                     if matches!(m.body, Some(Body::OfferSdp(_))) {
                         *offered.lock().unwrap() = Some(m.session_id);
+                        *calibrations.lock().unwrap() = m.cameras;
                     }
                 }
             })
@@ -96,12 +99,23 @@ async fn every_camera_reaches_the_tower_with_its_latency_measured() {
     // exist and one of another session.
     wait_for_video(&tower);
     let sid = offered.lock().unwrap().expect("the vehicle's offer was seen");
+    // config/vehicle.toml's three synthetic cameras, as configured.
+    let cal = calibrations.lock().unwrap().clone();
+    let names: Vec<&str> = cal.iter().map(|c| c.name.as_str()).collect();
+    assert_eq!(names, ["front", "front-left", "front-right"], "{cal:?}");
+    assert!(
+        cal.iter()
+            .all(|c| c.hfov_deg == 75.0 && c.width_px == 640 && c.height_px == 360 && c.z_m == 1.45),
+        "{cal:?}"
+    );
+    assert_eq!(cal[1].yaw_deg, 55.0, "{cal:?}");
     let key = keys::media_to_vehicle("veh-m", "rct-m").key;
     for (session_id, camera) in [(sid, "front"), (sid, "front"), (sid, "rear-nope"), (sid ^ 1, "front")] {
         let m = MediaSignal {
             header: Some(header("rct-m", tandem_common::time::wall_ns())),
             session_id,
             body: Some(Body::KeyframeCamera(camera.into())),
+            cameras: Vec::new(),
         };
         client
             .session
@@ -299,39 +313,35 @@ async fn under_a_bandwidth_cap_the_bitrate_settles_below_it_without_freezing() {
 }
 
 /// A screenshot of the tower's video window under Xvfb shows the camera
-/// picture with its overlay.
+/// picture with its status overlay and the vehicle's tracked walkers drawn
+/// as boxes (the vehicle sends the camera's calibration with its offer).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn the_tower_window_shows_the_camera_image_with_its_overlay() {
-    // `make test` installs xvfb; without it this fails rather than passes.
-    let display = format!(":{}", 90 + std::process::id() % 100);
-    let mut xvfb = std::process::Command::new("Xvfb")
-        .args([display.as_str(), "-screen", "0", "1280x800x24", "-nolisten", "tcp"])
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .expect("Xvfb (Debian package xvfb, installed by make test)");
-    std::thread::sleep(Duration::from_millis(800));
-    std::env::set_var("DISPLAY", &display);
-    let (ep, logs, _veh, _client) = vehicle_with_client_args("media-window", "veh-w", &vehicle_media_args("127.0.0.1"))
-        .await
-        .unwrap();
+async fn the_tower_window_shows_the_camera_image_with_its_overlay_and_the_tracked_walkers() {
+    let xvfb = tandem_tests::x11::Xvfb::start(0).unwrap();
+    std::env::set_var("DISPLAY", &xvfb.display);
+    // Walkers ahead of the car from the start, tracked from its LiDAR.
+    let mut vargs = vehicle_media_args("127.0.0.1");
+    vargs.extend(["--scenario", "crossing", "--pedestrians", "4"].map(String::from));
+    let (ep, logs, _veh, _client) = vehicle_with_client_args("media-window", "veh-w", &vargs).await.unwrap();
     let report_dir = logs.join("report");
-    // One camera, so one window at a known place (the root window's origin).
+    // One camera, so one window at a known place (the root window's origin);
+    // no bird's-eye view window over it.
     let mut args = media_args("127.0.0.1", &report_dir, 12.0, true);
     args.extend(["--set".into(), "media.cameras=[\"front\"]".into()]);
+    args.extend(["--set".into(), "bev.window=\"none\"".into()]);
     let mut tower = spawn_tower(&ep, "rct-w", &refs(&args), &logs).unwrap();
     wait_for_video(&tower);
     // Let the overlay get its first status line (1 Hz).
     std::thread::sleep(Duration::from_secs(3));
-    let shot = logs.join("tower-window.png");
-    let (w, h, rgb) = screenshot(&display, &shot).expect("screenshot");
+    let shot_path = logs.join("tower-window.png");
+    let shot = tandem_tests::x11::screenshot(&xvfb.display, &shot_path).expect("screenshot");
     tower.kill9();
-    let _ = xvfb.kill();
-    let _ = xvfb.wait();
+    drop(xvfb);
+    let (w, h) = (shot.width, shot.height);
     // The camera picture: many distinct colours, not a uniform window.
     let mut colours = std::collections::HashSet::new();
     let mut yellow = 0usize;
-    for px in rgb.chunks_exact(3) {
+    for px in shot.rgb.chunks_exact(3) {
         colours.insert((px[0] / 16, px[1] / 16, px[2] / 16));
         if px[0] > 200 && px[1] > 200 && px[2] < 60 {
             yellow += 1;
@@ -341,52 +351,23 @@ async fn the_tower_window_shows_the_camera_image_with_its_overlay() {
         colours.len() > 20,
         "screenshot {w}x{h} has only {} colours ({})",
         colours.len(),
-        shot.display()
+        shot_path.display()
     );
     // The overlay text is drawn in yellow, a colour the synthetic scene never uses.
-    assert!(yellow > 200, "only {yellow} overlay pixels in {}", shot.display());
+    assert!(yellow > 200, "only {yellow} overlay pixels in {}", shot_path.display());
     // And it is the vehicle's picture: the window (at the root's origin on a
     // bare X server) carries the front camera's pixel code.
     let (cw, ch) = (640usize, 360usize);
     assert!(w >= cw && h >= ch, "screen {w}x{h}");
     let mut window = Vec::with_capacity(cw * ch * 3);
     for y in 0..ch {
-        window.extend_from_slice(&rgb[y * w * 3..y * w * 3 + cw * 3]);
+        window.extend_from_slice(&shot.rgb[y * w * 3..y * w * 3 + cw * 3]);
     }
     let stamp = tandem_common::media::pixel_code::read_rgb(&window, cw, ch, cw * 3)
-        .unwrap_or_else(|e| panic!("no pixel code in the window ({e}): {}", shot.display()));
+        .unwrap_or_else(|e| panic!("no pixel code in the window ({e}): {}", shot_path.display()));
     assert_eq!(stamp.camera, 0, "front camera");
-}
-
-/// Grabs the root window of `display` as RGB and saves it as PNG.
-fn screenshot(display: &str, png: &Path) -> anyhow::Result<(usize, usize, Vec<u8>)> {
-    use gstreamer::prelude::*;
-    let desc = format!(
-        "ximagesrc display-name={display} use-damage=false num-buffers=1 ! videoconvert ! video/x-raw,format=RGB ! tee name=t \
-         t. ! queue ! appsink name=sink sync=false t. ! queue ! pngenc ! filesink location=\"{}\"",
-        png.display()
-    );
-    let p = tandem_common::media::gst::Pipeline::parse("screenshot", &desc)?;
-    let sink = p.app_sink("sink")?;
-    p.play()?;
-    let sample = sink
-        .try_pull_sample(gstreamer::ClockTime::from_seconds(5))
-        .ok_or_else(|| anyhow::anyhow!("no screenshot: {:?}", p.take_error()))?;
-    let caps = sample.caps().ok_or_else(|| anyhow::anyhow!("no caps"))?;
-    let s = caps.structure(0).ok_or_else(|| anyhow::anyhow!("no caps structure"))?;
-    let (w, h) = (s.get::<i32>("width")? as usize, s.get::<i32>("height")? as usize);
-    let map = sample
-        .buffer()
-        .ok_or_else(|| anyhow::anyhow!("no buffer"))?
-        .map_readable()?;
-    let stride = (w * 3).div_ceil(4) * 4;
-    let mut rgb = Vec::with_capacity(w * h * 3);
-    for y in 0..h {
-        rgb.extend_from_slice(&map[y * stride..y * stride + w * 3]);
-    }
-    // Let the PNG branch finish.
-    if let Some(bus) = p.inner().bus() {
-        let _ = bus.timed_pop_filtered(gstreamer::ClockTime::from_seconds(3), &[gstreamer::MessageType::Eos]);
-    }
-    Ok((w, h, rgb))
+    // The walkers' boxes, in the pedestrian green of tandem_tower::bev (lines
+    // drawn without anti-aliasing, so exactly that colour).
+    let boxes = shot.count_in(cw, ch, [44, 160, 44]);
+    assert!(boxes > 40, "{boxes} box pixels in {}", shot_path.display());
 }

@@ -6,8 +6,9 @@
 //! ellipses), in the world frame around the ego; the inputs tag in the
 //! title, and ORACLE in red when the objects are the simulator's truth.
 //!
-//! Drawn with plotters into a PNG (`tower run --bev-png FILE`, headless or
-//! not). Known limits: no live window yet; the ego is drawn with a nominal
+//! Drawn with plotters, around the ego (or around the origin without a
+//! state), into a PNG (`tower run --bev-png FILE`, headless or not) and into
+//! the live window of [`crate::bev_window`]. Known limits: the ego is drawn with a nominal
 //! 4.6 × 1.8 m footprint (the tower does not know the car's size).
 use plotters::prelude::*;
 use std::path::Path;
@@ -70,8 +71,6 @@ fn object_outline(o: &TrackedObject) -> Vec<(f64, f64)> {
     }
 }
 
-/// Draws `objects` around `ego` (or around the origin without a state) into
-/// the PNG at `out`.
 /// The colour of the obstacle returns: a dark blue no class, text or grid
 /// line uses (those are class colours or greys).
 pub const POINT_COLOUR: RGBColor = RGBColor(20, 20, 120);
@@ -84,9 +83,34 @@ pub fn point_positions(p: &ObstaclePoints) -> impl Iterator<Item = (f64, f64)> +
         .map(|(dx, dy)| (p.origin_x_m + *dx as f64 / 100.0, p.origin_y_m + *dy as f64 / 100.0))
 }
 
-/// Draws the view into a PNG at `out`; `points` under the objects.
+/// Draws the view into a PNG at `out`; `points` on top of the objects.
 pub fn render_png(
     out: &Path,
+    ego: Option<&VehicleState>,
+    objects: &TrackedObjects,
+    points: Option<&ObstaclePoints>,
+) -> Result<(), String> {
+    let root = BitMapBackend::new(out, (VIEW_PX, VIEW_PX)).into_drawing_area();
+    draw_view(&root, ego, objects, points).map_err(|e| format!("{}: {e}", out.display()))
+}
+
+/// The view as packed RGB, `VIEW_PX` × `VIEW_PX` (the live window's frame).
+pub fn render_rgb(
+    ego: Option<&VehicleState>,
+    objects: &TrackedObjects,
+    points: Option<&ObstaclePoints>,
+) -> Result<Vec<u8>, String> {
+    let mut rgb = vec![0u8; VIEW_PX as usize * VIEW_PX as usize * 3];
+    {
+        let root = BitMapBackend::with_buffer(&mut rgb, (VIEW_PX, VIEW_PX)).into_drawing_area();
+        draw_view(&root, ego, objects, points)?;
+    }
+    Ok(rgb)
+}
+
+/// Draws the view on `root`.
+fn draw_view<DB: DrawingBackend>(
+    root: &DrawingArea<DB, plotters::coord::Shift>,
     ego: Option<&VehicleState>,
     objects: &TrackedObjects,
     points: Option<&ObstaclePoints>,
@@ -94,8 +118,7 @@ pub fn render_png(
     tandem_common::plot::register_font()?;
     let e = ego.and_then(|s| s.pose).unwrap_or_default();
     let (cx, cy) = (e.x_m, e.y_m);
-    let err = |e: &dyn std::fmt::Display| format!("{}: {e}", out.display());
-    let root = BitMapBackend::new(out, (VIEW_PX, VIEW_PX)).into_drawing_area();
+    let err = |e: &dyn std::fmt::Display| e.to_string();
     root.fill(&WHITE).map_err(|e| err(&e))?;
     let title = format!(
         "{} objects at t = {:.1} s; {}{}",
@@ -109,7 +132,7 @@ pub fn render_png(
         }
     );
     let colour = if objects.oracle { RED } else { BLACK };
-    let mut chart = ChartBuilder::on(&root)
+    let mut chart = ChartBuilder::on(root)
         .caption(title, ("sans-serif", 16).into_font().color(&colour))
         .margin(10)
         .x_label_area_size(35)

@@ -19,6 +19,19 @@ pub struct TowerConfig {
     pub keyboard: KeyboardParams,
     /// Vehicle video and audio.
     pub media: crate::media::MediaConfig,
+    /// The bird's-eye view of what the vehicle plans around.
+    pub bev: BevConfig,
+}
+
+/// `[bev]`: the live bird's-eye view window.
+#[derive(Debug, Clone, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BevConfig {
+    /// `auto`: a window when a display exists and the station is not
+    /// headless; `none`: never.
+    pub window: crate::media::config::Display,
+    /// Redraws per second, Hz.
+    pub window_hz: f64,
 }
 
 /// Runtime wiring.
@@ -130,6 +143,9 @@ impl TowerConfig {
             .require("duplicate_id_wait_ms", s.duplicate_id_wait_ms <= 60_000, || {
                 format!("{} is above 60000 ms", s.duplicate_id_wait_ms)
             });
+        // Drawing takes tens of ms; more than 30 Hz would only load the tower.
+        ck.section("bev")
+            .above_within("window_hz", self.bev.window_hz, 0.0, 30.0);
         let v = &self.virtual_operator.params;
         ck.section("virtual_operator")
             .all_positive(&fields!(v; speed_mps, pedal_gain_per_s, max_accel_mps2, max_decel_mps2))
@@ -185,6 +201,8 @@ mod tests {
             ("station.grant_retry_ms=0", "station.grant_retry_ms"),
             ("station.max_state_age_ms=5", "station.max_state_age_ms"),
             ("station.commands_lost_after_ms=0", "station.commands_lost_after_ms"),
+            ("bev.window_hz=0", "bev.window_hz"),
+            ("bev.window_hz=100", "bev.window_hz"),
             ("virtual_operator.speed_mps=-1.0", "virtual_operator.speed_mps"),
             ("virtual_operator.max_decel_mps2=nan", "virtual_operator.max_decel_mps2"),
             (

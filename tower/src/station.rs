@@ -313,6 +313,7 @@ pub async fn run(mut opts: StationOptions) -> anyhow::Result<StationSummary> {
         .bev_png
         .clone()
         .map(|out| tokio::spawn(keep_bev(out, vid.clone(), seen.clone())));
+    let bev_window = open_bev_window(&cfg.bev, opts.headless, &seen, &vid);
     let media = if cfg.media.enabled {
         let mopts = MediaClientOptions {
             config: cfg.media.clone(),
@@ -321,6 +322,7 @@ pub async fn run(mut opts: StationOptions) -> anyhow::Result<StationSummary> {
             headless: opts.headless,
             record_dir: opts.record_dir.clone(),
             report_dir: opts.media_report_dir.clone(),
+            world: Some(world_source(&seen, &vid)),
         };
         Some(Arc::new(MediaClient::start(z.clone(), mopts).await?))
     } else {
@@ -369,7 +371,7 @@ pub async fn run(mut opts: StationOptions) -> anyhow::Result<StationSummary> {
     summary.losses = outcome.losses;
     summary.paused_stale_state = outcome.paused;
     status_task.abort();
-    if let Some(t) = bev_task {
+    for t in bev_task.into_iter().chain(bev_window) {
         t.abort();
         let _ = t.await;
     }
@@ -522,6 +524,44 @@ async fn observe_points(
         })
         .await
         .map_err(|e| anyhow!("declaring the points subscriber: {e}"))
+}
+
+/// The live bird's-eye view window, when wanted and it opens (a failure is
+/// logged: the station drives on without it).
+fn open_bev_window(
+    cfg: &crate::config::BevConfig,
+    headless: bool,
+    seen: &Arc<Mutex<Seen>>,
+    vid: &str,
+) -> Option<tokio::task::JoinHandle<()>> {
+    use crate::bev_window::{self, BevWindow};
+    if !bev_window::wanted(cfg, headless) {
+        return None;
+    }
+    let window = match BevWindow::open() {
+        Ok(w) => w,
+        Err(e) => {
+            warn!(error = %e, "the bird's-eye view window did not open");
+            return None;
+        }
+    };
+    info!(hz = cfg.window_hz, "bird's-eye view window open");
+    let (seen, vid) = (seen.clone(), vid.to_owned());
+    let view: bev_window::ViewSource = Arc::new(move || {
+        let g = lock(&seen);
+        let objects = g.objects.clone()?;
+        Some((g.states.get(&vid).map(|r| r.state.clone()), objects, g.points.clone()))
+    });
+    Some(tokio::spawn(bev_window::run(window, cfg.window_hz, view)))
+}
+
+/// The latest state and objects of `vid`, for the camera windows.
+fn world_source(seen: &Arc<Mutex<Seen>>, vid: &str) -> crate::media::camera_overlay::WorldSource {
+    let (seen, vid) = (seen.clone(), vid.to_owned());
+    crate::media::camera_overlay::WorldSource(Arc::new(move || {
+        let g = lock(&seen);
+        Some((g.states.get(&vid)?.state.clone(), g.objects.clone()?))
+    }))
 }
 
 /// Writes the bird's-eye view of `vid`'s latest objects to `out`; whether

@@ -6,6 +6,7 @@
 //! candidates), so a link loss, a vehicle-side failure or a tower restart
 //! all heal the same way.
 use super::audio_out::AudioOut;
+use super::camera_overlay::{Pinhole, WorldSource};
 use super::config::{Display, MediaConfig};
 use super::decoder::{CameraDecoder, DecoderOptions};
 use super::report::{AudioReport, CameraMeter, MediaReport};
@@ -22,7 +23,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tandem_common::codec::{self, header};
 use tandem_common::media::webrtc::{gathered_local_sdp, receiving_media_engine, video_codec_of_mime};
-use tandem_common::msg::{media_signal::Body, MediaRequest, MediaSignal, MediaStats};
+use tandem_common::msg::{media_signal::Body, CameraCalibration, MediaRequest, MediaSignal, MediaStats};
 use tandem_common::sync::lock;
 use tandem_common::{keys, session, time::wall_ns};
 use tracing::{debug, info, warn};
@@ -49,6 +50,8 @@ pub struct MediaClientOptions {
     pub record_dir: Option<PathBuf>,
     /// Write the latency report here (periodically and at the end).
     pub report_dir: Option<PathBuf>,
+    /// The latest vehicle state and objects, drawn into the camera windows.
+    pub world: Option<WorldSource>,
 }
 
 /// What every task of the client shares.
@@ -57,6 +60,8 @@ struct Shared {
     window: bool,
     meters: Mutex<BTreeMap<String, Arc<Mutex<CameraMeter>>>>,
     decoders: Mutex<BTreeMap<String, Arc<CameraDecoder>>>,
+    /// The cameras' calibrations of the vehicle's latest offer.
+    calibrations: Mutex<BTreeMap<String, CameraCalibration>>,
     audio: Arc<Mutex<AudioReport>>,
     overlay: Mutex<String>,
     report: Mutex<MediaReport>,
@@ -104,6 +109,7 @@ impl MediaClient {
             window,
             meters: Mutex::new(BTreeMap::new()),
             decoders: Mutex::new(BTreeMap::new()),
+            calibrations: Mutex::new(BTreeMap::new()),
             audio: Arc::new(Mutex::new(AudioReport::default())),
             overlay: Mutex::new(String::new()),
             rtt_ms: Mutex::new(None),
@@ -286,6 +292,32 @@ impl PeerConnectionEventHandler for Events {
     }
 }
 
+/// What camera `name`'s window draws the vehicle's objects with: its
+/// calibration from the offer and the station's latest state and objects
+/// (`None` without either, or for a calibration that describes no camera).
+fn boxes(shared: &Shared, name: &str) -> Option<(Pinhole, WorldSource)> {
+    let world = shared.opts.world.clone()?;
+    let calibration = lock(&shared.calibrations).get(name).cloned();
+    match calibration.as_ref().map(Pinhole::new) {
+        Some(Some(cam)) => Some((cam, world)),
+        Some(None) => {
+            warn!(
+                camera = name,
+                ?calibration,
+                "the vehicle's calibration of this camera describes no camera"
+            );
+            None
+        }
+        None => {
+            debug!(
+                camera = name,
+                "no calibration of this camera: its window shows no objects"
+            );
+            None
+        }
+    }
+}
+
 /// Moves one track's RTP packets into its decoder.
 async fn pump(shared: Arc<Shared>, track: Arc<dyn TrackRemote>, requested: Instant) {
     let kind = track.kind().await;
@@ -337,6 +369,7 @@ async fn pump(shared: Arc<Shared>, track: Arc<dyn TrackRemote>, requested: Insta
                 overlay_font: o.config.overlay_font.clone(),
                 overlay_argb: o.config.overlay_argb,
                 record: o.record_dir.as_ref().map(|d| d.join(format!("{name}.mkv"))),
+                boxes: boxes(&shared, &name),
             };
             let (tx, camera) = (shared.incoming.clone(), name.clone());
             let wanted = move || {
@@ -375,6 +408,7 @@ impl Client {
             header: Some(header(&self.shared.opts.tower, wall_ns())),
             session_id,
             body: Some(body),
+            cameras: Vec::new(),
         };
         if let Err(e) = session::put(&self.publisher, &m).await {
             warn!(error = %e, "media signal publication failed");
@@ -527,6 +561,7 @@ impl Client {
         }
         match m.body {
             Some(Body::OfferSdp(sdp)) if s.pc.is_none() => {
+                *lock(&self.shared.calibrations) = m.cameras.into_iter().map(|c| (c.name.clone(), c)).collect();
                 if let Err(e) = self.answer(sdp).await {
                     warn!(error = %e, "answering the vehicle's offer");
                 }

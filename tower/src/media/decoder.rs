@@ -6,12 +6,16 @@
 //! loss NACK did not repair), and that request goes to the vehicle.
 //! - `→ decoder → RGB → tee → appsink`: every picture's pixel code is read
 //!   in the streaming thread (no copy, no queue that could drop a frame
-//!   unseen), and `→ textoverlay → ximagesink` when a display exists;
+//!   unseen), and `→ textoverlay → overlaycomposition → ximagesink` when a
+//!   display exists (the status text, and the vehicle's objects drawn by
+//!   [`camera_overlay`] when the vehicle sent the camera's calibration);
 //! - `→ matroskamux → filesink` when recording (the encoded stream as sent,
 //!   no re-encode).
+use super::camera_overlay::{self, Pinhole, WorldSource};
 use super::report::CameraMeter;
 use gstreamer as gst;
 use gstreamer::prelude::*;
+use gstreamer_video as gst_video;
 use std::path::Path;
 use std::sync::{Arc, Mutex};
 use tandem_common::media::gst::{GstError, Pipeline};
@@ -33,6 +37,9 @@ pub struct DecoderOptions {
     pub overlay_argb: u32,
     /// Record the encoded stream to this Matroska file.
     pub record: Option<std::path::PathBuf>,
+    /// Draw the vehicle's objects into the window: the camera's model and
+    /// where the latest pose and objects come from.
+    pub boxes: Option<(Pinhole, WorldSource)>,
 }
 
 /// A running camera decoder; stops when dropped.
@@ -60,7 +67,8 @@ fn description(codec: VideoCodec, pt: u8, o: &DecoderOptions) -> String {
     if o.window {
         d += &format!(
             " raw. ! queue max-size-buffers=2 leaky=downstream ! textoverlay name=overlay valignment=bottom \
-             halignment=left line-alignment=left font-desc=\"{font}\" color={argb} ! videoconvert ! ximagesink sync=false",
+             halignment=left line-alignment=left font-desc=\"{font}\" color={argb} ! overlaycomposition name=boxes \
+             ! videoconvert ! ximagesink sync=false",
             font = o.overlay_font,
             argb = o.overlay_argb
         );
@@ -73,6 +81,66 @@ fn description(codec: VideoCodec, pt: u8, o: &DecoderOptions) -> String {
         );
     }
     d
+}
+
+/// Has `element` (an `overlaycomposition`) draw the objects of `world` as
+/// `cam` sees them over every frame; a frame is left as it is when there is
+/// nothing to draw or drawing failed (logged once).
+fn draw_boxes(element: &gst::Element, cam: Pinhole, world: WorldSource) {
+    let warned = std::sync::atomic::AtomicBool::new(false);
+    element.connect("draw", false, move |args| {
+        let none = || Some(None::<gst_video::VideoOverlayComposition>.to_value());
+        let Some(sample) = args.get(1).and_then(|a| a.get::<gst::Sample>().ok()) else {
+            return none();
+        };
+        let Some((w, h)) = sample.caps().and_then(|c| {
+            let st = c.structure(0)?;
+            Some((st.get::<i32>("width").ok()?, st.get::<i32>("height").ok()?))
+        }) else {
+            return none();
+        };
+        let Some((state, objects)) = world.latest() else {
+            return none();
+        };
+        let (w, h) = (w.max(1) as u32, h.max(1) as u32);
+        let outlines = camera_overlay::project(&cam, &state, &objects, w, h);
+        if outlines.is_empty() {
+            return none();
+        }
+        match camera_overlay::draw(&outlines, w, h).and_then(|p| composition(p).map_err(|e| e.to_string())) {
+            Ok(c) => Some(Some(c).to_value()),
+            Err(e) => {
+                if !warned.swap(true, std::sync::atomic::Ordering::Relaxed) {
+                    tracing::warn!(error = %e, "drawing the objects into the camera picture");
+                }
+                none()
+            }
+        }
+    });
+}
+
+/// `p` as an overlay composition of one full-frame rectangle.
+fn composition(p: camera_overlay::OverlayPicture) -> Result<gst_video::VideoOverlayComposition, gst::glib::BoolError> {
+    let (w, h) = (p.width, p.height);
+    let mut buffer = gst::Buffer::from_mut_slice(p.bgra);
+    if let Some(b) = buffer.get_mut() {
+        gst_video::VideoMeta::add(
+            b,
+            gst_video::VideoFrameFlags::empty(),
+            gst_video::VideoFormat::Bgra,
+            w,
+            h,
+        )?;
+    }
+    let rect = gst_video::VideoOverlayRectangle::new_raw(
+        &buffer,
+        0,
+        0,
+        w,
+        h,
+        gst_video::VideoOverlayFormatFlags::PREMULTIPLIED_ALPHA,
+    );
+    gst_video::VideoOverlayComposition::new([&rect])
 }
 
 impl CameraDecoder {
@@ -93,6 +161,9 @@ impl CameraDecoder {
         let pipeline = Pipeline::parse(&format!("camera {name} decoder"), &description(codec, pt, o))?;
         let src = pipeline.app_src("src")?;
         let overlay = if o.window {
+            if let Some((cam, world)) = &o.boxes {
+                draw_boxes(&pipeline.element("boxes")?, cam.clone(), world.clone());
+            }
             Some(pipeline.element("overlay")?)
         } else {
             None

@@ -3,12 +3,15 @@
 //! - [`config`]: `[media]` of `tower.toml`.
 //! - [`decoder`]: one camera's RTP → GStreamer decode → latency read-out,
 //!   window with overlay, recording.
+//! - [`camera_overlay`]: the vehicle's objects projected into a camera's
+//!   picture through the calibration the vehicle sent.
 //! - [`audio_out`]: the cabin audio track: decode, play or record, level.
 //! - [`report`]: glass-to-glass latency, frame rate, loss and bitrate per
 //!   camera over time; JSON, Markdown and a plot.
 //! - [`client`]: signalling with the vehicle over Zenoh and the peer
 //!   connection; asks again when video stalls.
 pub mod audio_out;
+pub mod camera_overlay;
 pub mod client;
 pub mod config;
 pub mod decoder;

@@ -19,7 +19,7 @@ use std::sync::atomic::Ordering;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tandem_common::codec::{self, header};
-use tandem_common::msg::{media_signal::Body, CameraStats, MediaSignal, MediaStats};
+use tandem_common::msg::{media_signal::Body, CameraCalibration, CameraStats, MediaSignal, MediaStats};
 use tandem_common::sync::lock;
 use tandem_common::{keys, session, time::wall_ns};
 use tandem_sim::sensors::camera::GroundRaster;
@@ -33,6 +33,28 @@ const FEED_GRACE: Duration = Duration::from_secs(10);
 const SETUP_TIMEOUT: Duration = Duration::from_secs(10);
 /// Control period of the quality ladder.
 const CONTROL_PERIOD: Duration = Duration::from_millis(200);
+
+/// The pinhole model and mount of each camera in `wanted` (all when empty)
+/// whose calibration is known: the synthetic cameras (a capture device's
+/// calibration is not configured yet).
+fn calibrations(cfg: &MediaConfig, wanted: &[String]) -> Vec<CameraCalibration> {
+    cfg.cameras
+        .iter()
+        .filter(|c| wanted.is_empty() || wanted.contains(&c.name))
+        .filter_map(super::video_feed::camera_params)
+        .map(|p| CameraCalibration {
+            name: p.name,
+            x_m: p.x_m,
+            y_m: p.y_m,
+            z_m: p.z_m,
+            yaw_deg: p.yaw_deg,
+            pitch_deg: p.pitch_deg,
+            hfov_deg: p.hfov_deg,
+            width_px: p.width_px,
+            height_px: p.height_px,
+        })
+        .collect()
+}
 
 /// Counters of the media service, for the diagnostics.
 #[derive(Debug, Default, Clone)]
@@ -191,6 +213,7 @@ impl State {
             header: Some(header(&self.vid, wall_ns())),
             session_id,
             body: Some(body),
+            cameras: Vec::new(),
         }
     }
 
@@ -240,7 +263,8 @@ impl State {
                         self.peers.insert(tid.to_owned(), peer);
                         lock(&self.counters).sessions += 1;
                         info!(tower = tid, session = sid, "media offer sent");
-                        let m = self.signal(sid, Body::OfferSdp(sdp));
+                        let mut m = self.signal(sid, Body::OfferSdp(sdp));
+                        m.cameras = calibrations(&self.cfg, &req.cameras);
                         self.send(tid, m).await;
                     }
                     Err(e) => {

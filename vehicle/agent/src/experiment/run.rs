@@ -132,7 +132,8 @@ pub struct CollisionRecord {
     pub plan_age_s: f64,
     /// Distance between the object's true position at contact and where the
     /// driving plan's prediction put it at that time, m (NaN when the plan
-    /// did not predict it).
+    /// did not predict it; with tracked inputs, the nearest track's
+    /// prediction within [`TRACK_MATCH_M`], NaN: no track predicted there).
     pub prediction_error_m: f64,
     /// How long the object had been moving since it last set off (stepped
     /// off the kerb or walked on after a pause), s.
@@ -146,16 +147,34 @@ pub struct CollisionRecord {
 
 /// Where `predictions` put object `id` at `t_s`, for a plan requested at
 /// `t0_s` with steps of `dt_s` (linear between steps, clamped to the horizon).
-fn predicted_at(predictions: &[Prediction], id: u32, t0_s: f64, dt_s: f64, t_s: f64) -> Option<Vec2> {
-    let p = predictions.iter().find(|p| p.id == id)?;
-    let last = p.mean.len().checked_sub(1)?;
-    let k = ((t_s - t0_s) / dt_s).max(0.0);
-    let (i, f) = (k.floor() as usize, k.fract());
-    if i >= last {
-        return Some(p.mean[last]);
+/// With tracked inputs the predictions carry track ids, not the simulator's:
+/// then the prediction nearest to the object's true position `truth` at
+/// `t_s` stands for it, if within [`TRACK_MATCH_M`] (a walker the perception
+/// lost, or predicted further off, has none).
+fn predicted_at(predictions: &[Prediction], id: u32, truth: Vec2, t0_s: f64, dt_s: f64, t_s: f64) -> Option<Vec2> {
+    let at = |p: &Prediction| -> Option<Vec2> {
+        let last = p.mean.len().checked_sub(1)?;
+        let k = ((t_s - t0_s) / dt_s).max(0.0);
+        let (i, f) = (k.floor() as usize, k.fract());
+        if i >= last {
+            return Some(p.mean[last]);
+        }
+        Some(p.mean[i].scale(1.0 - f).plus(p.mean[i + 1].scale(f)))
+    };
+    if let Some(p) = predictions.iter().find(|p| p.id == id) {
+        return at(p);
     }
-    Some(p.mean[i].scale(1.0 - f).plus(p.mean[i + 1].scale(f)))
+    predictions
+        .iter()
+        .filter(|p| p.id >= crate::inputs::TRACK_ID0)
+        .filter_map(at)
+        .filter(|q| q.dist(truth) <= TRACK_MATCH_M)
+        .min_by(|a, b| a.dist(truth).total_cmp(&b.dist(truth)))
 }
+
+/// A track's prediction this close to an object's true position at contact
+/// is taken as that object's, m.
+pub const TRACK_MATCH_M: f64 = 2.0;
 
 /// One sample of a run for plots: time, ego position and speed, and the
 /// pedestrians' positions.
@@ -373,10 +392,11 @@ pub fn run_one(cfg: &VehicleConfig, opts: &RunOptions) -> Result<RunResult, Expe
                 .into_iter()
                 .find(|o| o.id == e.object_id)
                 .map(|o| o.pose.p);
-            let predicted = plan.and_then(|p| {
+            let predicted = plan.zip(truth).and_then(|(p, truth)| {
                 predicted_at(
                     autonomy.driving_predictions(),
                     e.object_id,
+                    truth,
                     p.trajectory.t0_s,
                     horizon_dt,
                     e.t_s,
@@ -598,6 +618,7 @@ mod tests {
 #[cfg(test)]
 mod prediction_tests {
     use super::*;
+    use crate::inputs::TRACK_ID0;
     use crate::planning::Cov2;
 
     #[test]
@@ -609,10 +630,30 @@ mod prediction_tests {
             mean: vec![Vec2::new(0.0, 0.0), Vec2::new(1.0, 0.0), Vec2::new(2.0, 2.0)],
             cov: vec![Cov2::default(); 3],
         };
-        let at = |t| predicted_at(std::slice::from_ref(&p), 3, 10.0, 0.2, t).expect("predicted");
+        let far = Vec2::new(50.0, 50.0);
+        let at = |t| predicted_at(std::slice::from_ref(&p), 3, far, 10.0, 0.2, t).expect("predicted");
         assert!(at(10.1).dist(Vec2::new(0.5, 0.0)) < 1e-9);
         assert!(at(10.3).dist(Vec2::new(1.5, 1.0)) < 1e-9);
         assert!(at(99.0).dist(Vec2::new(2.0, 2.0)) < 1e-9);
-        assert!(predicted_at(&[p], 4, 10.0, 0.2, 10.1).is_none());
+        assert!(predicted_at(&[p], 4, Vec2::new(0.5, 0.0), 10.0, 0.2, 10.1).is_none());
+    }
+
+    /// Tracks carry their own ids: the one whose prediction is nearest the
+    /// object, within the match distance, stands for it.
+    #[test]
+    fn with_tracks_the_nearest_prediction_within_the_match_distance_stands_for_the_object() {
+        let track = |id, x: f64| Prediction {
+            id,
+            radius_m: 0.3,
+            dynamic: true,
+            mean: vec![Vec2::new(x, 0.0), Vec2::new(x + 1.0, 0.0)],
+            cov: vec![Cov2::default(); 2],
+        };
+        let tracks = [track(TRACK_ID0 + 1, 0.0), track(TRACK_ID0 + 2, 3.0)];
+        let near = predicted_at(&tracks, 17, Vec2::new(3.2, 0.4), 10.0, 0.2, 10.0).expect("matched");
+        assert!(near.dist(Vec2::new(3.0, 0.0)) < 1e-9);
+        assert!(predicted_at(&tracks, 17, Vec2::new(8.0, 0.0), 10.0, 0.2, 10.0).is_none());
+        // A simulator id is never matched by distance.
+        assert!(predicted_at(&[track(5, 0.0)], 17, Vec2::new(0.1, 0.0), 10.0, 0.2, 10.0).is_none());
     }
 }
