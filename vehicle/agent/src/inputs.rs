@@ -11,10 +11,10 @@
 //!   misses and false positives);
 //! - the same detector untracked (`sim-detector`: every object stands still
 //!   to the planner and its id lasts one frame);
-//! - the LiDAR (`lidar`): each scan deskewed with the ego's twist, ground
-//!   removed, clustered and shaped (`tandem-perception`), the clusters
-//!   tracked; the class comes from the cluster's size (the detector merge
-//!   is not built yet).
+//! - the LiDAR (`lidar`): each scan deskewed with the twist odometry and IMU
+//!   measured, ground removed, clustered and shaped (`tandem-perception`),
+//!   the clusters merged with the detector's boxes (which give the class)
+//!   and tracked.
 //!
 //! The perceiving inputs ([`crate::perceiver`]) run inline in `observe`
 //! (experiments: deterministic, simulated time) or on the perception thread
@@ -28,6 +28,7 @@ use crate::perceiver::{to_world, Perceiver, Percept};
 pub use crate::perceiver::{FeedParams, TRACK_ID0};
 use crate::perception_thread::PerceptionThread;
 use tandem_common::geometry::{Pose2, Vec2};
+use tandem_perception::deskew::TwistEstimator;
 use tandem_types::{DetectionFrame, EgoState, Footprint, Object, SensorFrame, SensorSource};
 
 /// Where the autonomy's objects come from.
@@ -165,6 +166,8 @@ pub enum InputError {
 pub struct InputFeed {
     inputs: AutonomyInputs,
     perception: Perception,
+    /// The ego's twist from odometry and IMU, for the deskew.
+    twist: TwistEstimator,
 }
 
 /// How the objects are made.
@@ -205,7 +208,11 @@ impl InputFeed {
             (ObjectInput::SimDetector, None) => Perception::Untracked(None),
             _ => Perception::Oracle,
         };
-        Ok(Self { inputs, perception })
+        Ok(Self {
+            inputs,
+            perception,
+            twist: TwistEstimator::default(),
+        })
     }
 
     /// The feed of `inputs` over the simulated world `sim`, perceiving on a
@@ -231,6 +238,7 @@ impl InputFeed {
         Ok(Self {
             inputs,
             perception: Perception::Oracle,
+            twist: TwistEstimator::default(),
         })
     }
 
@@ -284,8 +292,10 @@ impl InputFeed {
 
     /// Takes in what the sensors gave this step; `ego` is the autonomy's
     /// ego state at the end of the step (detections and scans are relative
-    /// to it, its twist deskews the scans).
+    /// to it); the step's odometry and IMU samples give the twist that
+    /// deskews the scans.
     pub fn observe(&mut self, frame: &SensorFrame, ego: &EgoState) {
+        let twist = self.twist.update(frame.odometry.as_ref(), &frame.imu);
         match &mut self.perception {
             Perception::Oracle => {}
             Perception::Untracked(latest) => {
@@ -293,10 +303,10 @@ impl InputFeed {
                     *latest = Some(d.clone());
                 }
             }
-            Perception::Inline(p) => p.observe(frame.detections.as_ref(), &frame.lidar, ego),
+            Perception::Inline(p) => p.observe(frame.detections.as_ref(), &frame.lidar, ego, twist),
             // Every step, so that the sweeps the world put into the queue
             // meet the ego state of their step.
-            Perception::Threaded(t) => t.submit(frame.t_s, frame.detections.as_ref(), &frame.lidar, ego),
+            Perception::Threaded(t) => t.submit(frame.t_s, frame.detections.as_ref(), &frame.lidar, ego, twist),
         }
     }
 

@@ -2,7 +2,7 @@
 //! or `"lidar"`): sensor data in, tracked objects in the world frame out.
 //!
 //! - `detector`: the sensor source's detector boxes, tracked.
-//! - `lidar`: each scan deskewed with the ego's twist, ground removed,
+//! - `lidar`: each scan deskewed with the twist odometry and IMU measured, ground removed,
 //!   clustered and shaped (`tandem-perception`); the clusters merged with
 //!   the detector frame of the same revolution (minimum-cost flow:
 //!   matched clusters take the detection's class and box, unmatched
@@ -156,8 +156,9 @@ impl Perceiver {
 
     /// Takes in the detections and scans of one step; `ego` is the
     /// autonomy's ego state at the end of the step (detections and scans are
-    /// relative to it, its twist deskews the scans).
-    pub fn observe(&mut self, detections: Option<&DetectionFrame>, scans: &[LidarScan], ego: &EgoState) {
+    /// relative to it), `twist` the one measured by odometry and IMU (it
+    /// deskews the scans).
+    pub fn observe(&mut self, detections: Option<&DetectionFrame>, scans: &[LidarScan], ego: &EgoState, twist: Twist) {
         match self.from {
             Percept::Detector => {
                 if let Some(d) = detections {
@@ -171,7 +172,7 @@ impl Perceiver {
                 for scan in scans {
                     let started = Instant::now();
                     let t_s = end_time_s(scan);
-                    let (clusters, points) = lidar_measurements(scan, ego, &self.params, &mut self.times);
+                    let (clusters, points) = lidar_measurements(scan, ego, twist, &self.params, &mut self.times);
                     self.points = ScanPoints { t_s, ..points };
                     let merging = Instant::now();
                     let m = &self.params.perception.merge;
@@ -239,19 +240,16 @@ fn measurements(frame: &DetectionFrame, ego: Pose2) -> Vec<Measurement> {
 }
 
 /// The clusters of one scan as measurements, world frame, unclassified:
-/// deskewed with the ego's twist, the ground filter at the scan's own mount
+/// deskewed with the measured `twist`, the ground filter at the scan's own mount
 /// height; and the scan's thinned obstacle returns (time left at 0). Each
 /// stage's time goes into `times`.
 fn lidar_measurements(
     scan: &LidarScan,
     ego: &EgoState,
+    twist: Twist,
     p: &FeedParams,
     times: &mut StageTimes,
 ) -> (Vec<Measurement>, ScanPoints) {
-    let twist = Twist {
-        speed_mps: ego.speed_mps,
-        yaw_rate_radps: ego.yaw_rate_radps,
-    };
     let t = Instant::now();
     let cloud = deskew(scan, Some(twist), p.lidar_mount);
     let t = times.record(0, t);

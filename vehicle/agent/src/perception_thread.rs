@@ -18,6 +18,7 @@ use crate::perceiver::{Perceiver, Percept};
 use std::sync::mpsc::{channel, Receiver, Sender};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
+use tandem_perception::deskew::Twist;
 use tandem_sim::sensors::{Lidar, LidarSink, LidarSweep};
 use tandem_sim::SimWorld;
 use tandem_types::{DetectionFrame, EgoState, LidarScan, Object};
@@ -33,6 +34,7 @@ enum Input {
         detections: Option<DetectionFrame>,
         scans: Vec<LidarScan>,
         ego: EgoState,
+        twist: Twist,
     },
     Stop,
 }
@@ -94,12 +96,20 @@ impl PerceptionThread {
 
     /// Sends the detections and scans of the step that ended at `t_s`,
     /// seen from `ego`.
-    pub fn submit(&self, t_s: f64, detections: Option<&DetectionFrame>, scans: &[LidarScan], ego: &EgoState) {
+    pub fn submit(
+        &self,
+        t_s: f64,
+        detections: Option<&DetectionFrame>,
+        scans: &[LidarScan],
+        ego: &EgoState,
+        twist: Twist,
+    ) {
         let _ = self.tx.send(Input::Step {
             t_s,
             detections: detections.cloned(),
             scans: scans.to_vec(),
             ego: *ego,
+            twist,
         });
     }
 
@@ -134,6 +144,7 @@ struct Step {
     detections: Option<DetectionFrame>,
     scans: Vec<LidarScan>,
     ego: EgoState,
+    twist: Twist,
 }
 
 /// One drained batch: the steps in order, each with the scans completed
@@ -155,6 +166,7 @@ fn steps_of(batch: Vec<Input>, lidar: &mut Option<Lidar>, fired: &mut Vec<LidarS
                 detections,
                 mut scans,
                 ego,
+                twist,
             } => {
                 scans.append(fired);
                 steps.push(Step {
@@ -162,6 +174,7 @@ fn steps_of(batch: Vec<Input>, lidar: &mut Option<Lidar>, fired: &mut Vec<LidarS
                     detections,
                     scans,
                     ego,
+                    twist,
                 });
             }
             Input::Stop => stop = true,
@@ -186,7 +199,7 @@ fn run(mut perceiver: Perceiver, mut lidar: Option<Lidar>, rx: Receiver<Input>, 
             let n = step.scans.len();
             dropped += (n - keep) as u64;
             step.scans.drain(..n - keep);
-            perceiver.observe(step.detections.as_ref(), &step.scans, &step.ego);
+            perceiver.observe(step.detections.as_ref(), &step.scans, &step.ego, step.twist);
             t_s = Some(step.t_s);
         }
         seq += 1;

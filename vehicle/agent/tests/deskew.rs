@@ -99,3 +99,46 @@ fn a_scan_at_10_mps_deskewed_matches_the_scene_scanned_standing() {
     assert!(!face.is_empty());
     assert!(face.iter().all(|x| (x - (6.0 - p.mount_x_m)).abs() < 0.03), "{face:?}");
 }
+
+/// The twist the perception deskews with comes from the simulated wheel
+/// odometry and IMU, not from the ego's truth: driving the test track's
+/// straights and curves, it stays within the sensors' noise and bias of the
+/// true rear-axle speed and yaw rate.
+#[test]
+fn the_measured_twist_follows_the_true_one_around_the_track() {
+    use tandem_perception::deskew::TwistEstimator;
+    use tandem_vehicle::headless::drive;
+    use tandem_vehicle::world::{World, WorldOptions};
+    let cfg = VehicleConfig::load(
+        Path::new("../../config/vehicle.toml"),
+        &["sim.sensors.lidar.enabled=false".into()],
+    )
+    .unwrap();
+    let opts = WorldOptions {
+        scenario: Some("track".into()),
+        pedestrians: None,
+        seed: None,
+        overrides: Vec::new(),
+    };
+    let mut sim = World::load(&cfg.world, cfg.sim, &opts).unwrap().sim;
+    let mut est = TwistEstimator::default();
+    let (mut worst_speed, mut worst_rate, mut max_rate, mut n) = (0.0f64, 0.0f64, 0.0f64, 0);
+    drive(&mut sim, cfg.core.autonomy, 0.01, 40.0, |w, o| {
+        let t = est.update(o.sensors.odometry.as_ref(), &o.sensors.imu);
+        let truth = w.ego();
+        // After the first odometry sample and away from the start's jerk.
+        if o.sensors.t_s > 1.0 {
+            worst_speed = worst_speed.max((t.speed_mps - truth.speed_mps).abs());
+            worst_rate = worst_rate.max((t.yaw_rate_radps - truth.yaw_rate_radps).abs());
+            max_rate = max_rate.max(truth.yaw_rate_radps.abs());
+            n += 1;
+        }
+    });
+    assert!(n > 2000, "{n} steps");
+    assert!(max_rate > 0.1, "the drive has curves ({max_rate} rad/s)");
+    // Odometry: 0.02 m/s noise, 0.2 % scale, up to one 20 ms sample old at
+    // up to ~2 m/s² (~0.04 m/s); gyro: 0.002 rad/s bias, 0.001 noise, and
+    // the yaw rate changing within a 10 ms step.
+    assert!(worst_speed < 0.15, "speed off by up to {worst_speed} m/s");
+    assert!(worst_rate < 0.02, "yaw rate off by up to {worst_rate} rad/s");
+}
