@@ -4,7 +4,7 @@ SHELL := /bin/bash
 export CARGO_TARGET_DIR ?= /var/tmp/tandem-target
 CARGO ?= cargo
 
-.PHONY: deps demo test lint bench bench-latency bench-deadman bench-sim bench-can bench-planner bench-media experiment experiment-variants link netem-test netem-repeat
+.PHONY: deps demo test lint bench bench-overlay bench-latency bench-deadman bench-sim bench-can bench-planner bench-media experiment experiment-variants link netem-test netem-repeat
 
 deps:
 	@scripts/install-deps.sh
@@ -27,7 +27,7 @@ lint:
 	$(CARGO) fmt --all -- --check
 	$(CARGO) clippy --workspace --all-targets -- -D warnings
 
-bench: bench-latency bench-deadman bench-sim bench-can bench-planner bench-media
+bench: bench-latency bench-deadman bench-sim bench-can bench-planner bench-media bench-overlay
 
 bench-latency: deps
 	$(CARGO) build --release --bins
@@ -38,6 +38,11 @@ bench-latency: deps
 bench-media: deps
 	$(CARGO) build --release --bins
 	TANDEM_BIN_DIR=$(CARGO_TARGET_DIR)/release $(CARGO_TARGET_DIR)/release/tandem-bench media --cameras 1,3 --seconds 30
+
+# The tower's drawing per frame: objects into a camera picture, the bird's-eye view.
+bench-overlay: deps
+	$(CARGO) build --release --bin tandem-bench
+	taskset -c 1 $(CARGO_TARGET_DIR)/release/tandem-bench overlay --objects 4,20 --frames 300
 
 bench-deadman: deps
 	$(CARGO) build --release --bins

@@ -6,6 +6,8 @@
 //!   with the vehicle's and the tower's CPU use.
 //! - `perception`: the single-scan LiDAR stages on a real scan, each stage's
 //!   share, and our Euclidean clustering side by side with PCL's.
+//! - `overlay`: the tower's drawing per frame: objects projected into a
+//!   camera picture, and the bird's-eye view.
 use anyhow::{anyhow, Context};
 use clap::{Parser, Subcommand};
 use hdrhistogram::Histogram;
@@ -64,6 +66,17 @@ enum Cmd {
         /// once).
         #[arg(long, default_value_t = 5)]
         pcl_repeat: usize,
+    },
+    /// The tower's drawing: the objects projected and drawn into a 640 × 360
+    /// camera picture (every frame of every camera window), and the 900 ×
+    /// 900 bird's-eye view with 2000 points (the live window, 5 Hz).
+    Overlay {
+        /// Objects in view.
+        #[arg(long, value_delimiter = ',', default_value = "4,20")]
+        objects: Vec<usize>,
+        /// Frames drawn per figure.
+        #[arg(long, default_value_t = 300)]
+        frames: usize,
     },
     /// How long this machine takes the CPU from a busy thread: a spin loop
     /// on each core records every gap between two clock reads over 1 ms
@@ -157,6 +170,86 @@ async fn media(cameras: Vec<usize>, seconds: f64) -> anyhow::Result<()> {
             pct(t0, t1)
         );
         eprintln!("report: {}", report.display());
+    }
+    Ok(())
+}
+
+/// Times the tower's camera overlay and bird's-eye view.
+fn overlay(counts: &[usize], frames: usize) -> anyhow::Result<()> {
+    use tandem_common::msg::{
+        CameraCalibration, ObjectClass, ObstaclePoints, Pose2D, TrackedObject, TrackedObjects, VehicleState,
+    };
+    use tandem_tower::media::camera_overlay::{draw, project, Pinhole};
+    let cal = CameraCalibration {
+        name: "front".into(),
+        x_m: 1.9,
+        z_m: 1.45,
+        pitch_deg: 8.0,
+        hfov_deg: 75.0,
+        width_px: 640,
+        height_px: 360,
+        ..Default::default()
+    };
+    let cam = Pinhole::new(&cal).ok_or_else(|| anyhow!("calibration"))?;
+    let state = VehicleState {
+        pose: Some(Pose2D::default()),
+        ..Default::default()
+    };
+    println!("| objects | camera overlay p50 ms | p99 ms | bird's-eye view p50 ms | p99 ms |");
+    println!("|---|---|---|---|---|");
+    for &n in counts {
+        // Walkers spread over the view, 6–30 m ahead.
+        let objects = TrackedObjects {
+            objects: (0..n)
+                .map(|k| TrackedObject {
+                    id: 2_000_000 + k as u32,
+                    class: ObjectClass::Pedestrian as i32,
+                    pose: Some(Pose2D {
+                        x_m: 6.0 + 24.0 * (k as f64 + 0.5) / n as f64,
+                        y_m: -5.0 + 10.0 * ((k * 7) % n) as f64 / n as f64,
+                        yaw_rad: 0.0,
+                    }),
+                    length_m: 0.6,
+                    width_m: 0.6,
+                    height_m: 1.75,
+                    ..Default::default()
+                })
+                .collect(),
+            ..Default::default()
+        };
+        let points = ObstaclePoints {
+            dx_cm: (0..2000).map(|k| (k % 50) * 60 - 1500).collect(),
+            dy_cm: (0..2000).map(|k| (k / 50) * 70 - 1400).collect(),
+            ..Default::default()
+        };
+        let mut cam_h = Histogram::<u64>::new(3)?;
+        let mut bev_h = Histogram::<u64>::new(3)?;
+        let b = bar(frames as u64, &format!("{n} objects"));
+        for i in 0..frames {
+            let t = std::time::Instant::now();
+            let outlines = project(&cam, &state, &objects, 640, 360);
+            let pic = draw(&outlines, 640, 360).map_err(|e| anyhow!(e))?;
+            std::hint::black_box(pic);
+            cam_h.record(t.elapsed().as_micros() as u64)?;
+            // The view is drawn at 5 Hz: a sixth as many frames.
+            if i % 6 == 0 {
+                let t = std::time::Instant::now();
+                let rgb =
+                    tandem_tower::bev::render_rgb(Some(&state), &objects, Some(&points)).map_err(|e| anyhow!(e))?;
+                std::hint::black_box(rgb);
+                bev_h.record(t.elapsed().as_micros() as u64)?;
+            }
+            b.inc(1);
+        }
+        b.finish_and_clear();
+        let ms = |h: &Histogram<u64>, q| h.value_at_quantile(q) as f64 / 1000.0;
+        println!(
+            "| {n} | {:.2} | {:.2} | {:.1} | {:.1} |",
+            ms(&cam_h, 0.5),
+            ms(&cam_h, 0.99),
+            ms(&bev_h, 0.5),
+            ms(&bev_h, 0.99)
+        );
     }
     Ok(())
 }
@@ -457,6 +550,7 @@ fn main() -> anyhow::Result<()> {
             repeat,
             pcl_repeat,
         } => perception(&scan, sensor_height_m, repeat, pcl_repeat),
+        Cmd::Overlay { objects, frames } => overlay(&objects, frames),
         Cmd::Stalls { seconds } => {
             spin_stalls(seconds);
             Ok(())
