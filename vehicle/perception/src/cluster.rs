@@ -2,7 +2,8 @@
 //! Autoware's `voxel_grid_based_euclidean_cluster`.
 //!
 //! The obstacle returns are reduced to one centroid per occupied voxel of
-//! `voxel_leaf_m`; the centroids are clustered by Euclidean distance
+//! `voxel_leaf_m` across and unbounded in height (a column, as in Autoware);
+//! the centroids are clustered by Euclidean distance
 //! (`tolerance_m`, in the ground plane unless `use_height`), neighbours found
 //! with an R*-tree (`rstar`); each cluster takes every return of its voxels
 //! and is kept with `min_points..=max_points` returns (Autoware's defaults:
@@ -71,8 +72,8 @@ pub fn euclidean_clusters(points: &[[f32; 3]], tolerance: f32, min: usize, max: 
     clusters
 }
 
-/// A voxel's integer key.
-type Voxel = (i32, i32, i32);
+/// A voxel's integer key: its column in the ground plane.
+type Voxel = (i32, i32);
 
 /// The obstacle returns of `cloud` (`labels` from the ground filter) grouped
 /// into clusters: indices into the cloud, each sorted.
@@ -87,7 +88,10 @@ pub fn cluster(cloud: &PointCloud, labels: &[PointClass], p: &ClusterParams) -> 
         .zip(labels)
         .enumerate()
         .filter(|(_, (_, l))| **l == PointClass::Obstacle)
-        .map(|(i, (pt, _))| ((key(pt.x), key(pt.y), key(pt.z)), i))
+        // A voxel is a whole column, as Autoware's (its voxel grid is 0.3 m
+        // across and 100 km high, `use_height` or not): a wall is one voxel
+        // per column, not one per 0.3 m of its height.
+        .map(|(i, (pt, _))| ((key(pt.x), key(pt.y)), i))
         .collect();
     keyed.sort_unstable();
     let members: Vec<&[(Voxel, usize)]> = keyed.chunk_by(|a, b| a.0 == b.0).collect();
@@ -136,12 +140,15 @@ mod tests {
     }
 
     #[test]
-    fn two_pedestrians_half_a_metre_apart_are_one_cluster_at_autoware_defaults() {
-        // Bodies of 0.4 m: surfaces 0.5 m apart are within the 0.7 m
-        // tolerance. Autoware's defaults merge them; a tolerance below the
-        // gap separates them.
-        let (cloud, labels) = cloud_of(vec![blob(5.0, 0.0, 60), blob(5.0, 0.9, 60)]);
+    fn two_pedestrians_a_third_of_a_metre_apart_are_one_cluster_at_autoware_defaults() {
+        // Bodies of 0.4 m: surfaces 0.3 m apart put the nearest column
+        // centroids well within the 0.7 m tolerance. Autoware's defaults
+        // merge them; a tolerance below the gap separates them; a metre
+        // apart they are two at the defaults too.
+        let (cloud, labels) = cloud_of(vec![blob(5.0, 0.0, 60), blob(5.0, 0.7, 60)]);
         assert_eq!(cluster(&cloud, &labels, &crate::configured().cluster).len(), 1);
+        let (apart, apart_labels) = cloud_of(vec![blob(5.0, 0.0, 60), blob(5.0, 1.4, 60)]);
+        assert_eq!(cluster(&apart, &apart_labels, &crate::configured().cluster).len(), 2);
         let tight = ClusterParams {
             tolerance_m: 0.3,
             voxel_leaf_m: 0.1,
