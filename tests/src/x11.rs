@@ -13,26 +13,45 @@ pub struct Xvfb {
 }
 
 impl Xvfb {
-    /// Starts a 1280 × 1000 × 24 server on a display number derived from
-    /// this process id plus `offset` (tests in one process pick different
-    /// offsets), and waits until it accepts clients.
+    /// Starts a 1280 × 1000 × 24 server on the first free display from a
+    /// number derived from this process id plus `offset`, and waits until it
+    /// accepts clients. A display another server holds (its lock file
+    /// exists, or our server exits at once, or the lock names another pid)
+    /// is skipped.
     pub fn start(offset: u32) -> anyhow::Result<Self> {
-        let display = format!(":{}", 90 + (std::process::id() + offset) % 400);
-        let child = std::process::Command::new("Xvfb")
-            .args([display.as_str(), "-screen", "0", "1280x1000x24", "-nolisten", "tcp"])
-            .stdout(std::process::Stdio::null())
-            .stderr(std::process::Stdio::null())
-            .spawn()
-            .context("Xvfb (Debian package xvfb, installed by make test)")?;
-        let socket = format!("/tmp/.X11-unix/X{}", &display[1..]);
-        let t0 = std::time::Instant::now();
-        while !Path::new(&socket).exists() {
-            if t0.elapsed() > Duration::from_secs(10) {
-                return Err(anyhow!("Xvfb {display}: no socket {socket} after 10 s"));
+        let first = 90 + (std::process::id() + offset) % 400;
+        for n in (first..first + 50).map(|n| 90 + (n - 90) % 400) {
+            if Path::new(&format!("/tmp/.X{n}-lock")).exists() {
+                continue;
             }
-            std::thread::sleep(Duration::from_millis(50));
+            let display = format!(":{n}");
+            let mut child = std::process::Command::new("Xvfb")
+                .args([display.as_str(), "-screen", "0", "1280x1000x24", "-nolisten", "tcp"])
+                .stdout(std::process::Stdio::null())
+                .stderr(std::process::Stdio::null())
+                .spawn()
+                .context("Xvfb (Debian package xvfb, installed by make test)")?;
+            let socket = format!("/tmp/.X11-unix/X{n}");
+            let t0 = std::time::Instant::now();
+            loop {
+                if child.try_wait()?.is_some() {
+                    // Lost the race for this display: try the next one.
+                    break;
+                }
+                // Ours once the lock names our server's pid (Xvfb writes it).
+                let lock = std::fs::read_to_string(format!("/tmp/.X{n}-lock")).unwrap_or_default();
+                if Path::new(&socket).exists() && lock.trim().parse::<u32>().ok() == Some(child.id()) {
+                    return Ok(Self { child, display });
+                }
+                if t0.elapsed() > Duration::from_secs(10) {
+                    let _ = child.kill();
+                    let _ = child.wait();
+                    return Err(anyhow!("Xvfb {display}: no socket {socket} after 10 s"));
+                }
+                std::thread::sleep(Duration::from_millis(50));
+            }
         }
-        Ok(Self { child, display })
+        Err(anyhow!("Xvfb: no free display from :{first} on"))
     }
 }
 
