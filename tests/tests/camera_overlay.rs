@@ -1,12 +1,13 @@
 //! The tower draws an object's box where the vehicle's camera shows it: the
 //! simulated front camera (`tandem-sim`'s renderer) pictures a walker, and
 //! the tower's projection (`tandem_tower::media::camera_overlay`) of the same
-//! walker, from the calibration the vehicle sends, encloses every pixel of it
-//! and is not much larger.
+//! walker, from the calibration the vehicle sends
+//! (`tandem_vehicle_media::video_feed::calibration`), encloses every pixel of
+//! it and is not much larger.
 use std::path::Path;
 use tandem_common::geometry::{Pose2, Vec2};
 use tandem_common::lanelet2::LaneletMap;
-use tandem_common::msg::{CameraCalibration, ObjectClass, Pose2D, TrackedObject, TrackedObjects, VehicleState};
+use tandem_common::msg::{ObjectClass, Pose2D, TrackedObject, TrackedObjects, VehicleState};
 use tandem_sim::sensors::camera::{CameraParams, CameraRenderer, GroundRaster, GroundRasterParams};
 use tandem_tower::media::camera_overlay::{project, Pinhole};
 use tandem_types::{Footprint, Object, ObjectClass as Class};
@@ -23,20 +24,6 @@ fn front() -> CameraParams {
         hfov_deg: 75.0,
         width_px: 640,
         height_px: 360,
-    }
-}
-
-fn calibration(p: &CameraParams) -> CameraCalibration {
-    CameraCalibration {
-        name: p.name.clone(),
-        x_m: p.x_m,
-        y_m: p.y_m,
-        z_m: p.z_m,
-        yaw_deg: p.yaw_deg,
-        pitch_deg: p.pitch_deg,
-        hfov_deg: p.hfov_deg,
-        width_px: p.width_px,
-        height_px: p.height_px,
     }
 }
 
@@ -59,7 +46,8 @@ fn the_box_drawn_at_the_tower_encloses_the_walker_the_camera_shows() {
         }),
         ..Default::default()
     };
-    let pinhole = Pinhole::new(&calibration(&cam)).unwrap();
+    // The calibration the vehicle sends with its offer.
+    let pinhole = Pinhole::new(&tandem_vehicle_media::video_feed::calibration(&cam)).unwrap();
     // Walkers at several places in the view: ahead, to the left, to the
     // right, near and far.
     for (ahead_m, left_m) in [(10.0, 0.0), (8.0, 3.0), (14.0, -4.0), (25.0, 1.0), (6.0, -1.5)] {

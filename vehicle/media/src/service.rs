@@ -42,17 +42,7 @@ fn calibrations(cfg: &MediaConfig, wanted: &[String]) -> Vec<CameraCalibration> 
         .iter()
         .filter(|c| wanted.is_empty() || wanted.contains(&c.name))
         .filter_map(super::video_feed::camera_params)
-        .map(|p| CameraCalibration {
-            name: p.name,
-            x_m: p.x_m,
-            y_m: p.y_m,
-            z_m: p.z_m,
-            yaw_deg: p.yaw_deg,
-            pitch_deg: p.pitch_deg,
-            hfov_deg: p.hfov_deg,
-            width_px: p.width_px,
-            height_px: p.height_px,
-        })
+        .map(|p| super::video_feed::calibration(&p))
         .collect()
 }
 

@@ -189,6 +189,22 @@ pub fn camera_params(cam: &CameraConfig) -> Option<CameraParams> {
     }
 }
 
+/// What the vehicle tells a tower of a synthetic camera `p` (with its
+/// media offer): its pinhole model and mount.
+pub fn calibration(p: &CameraParams) -> tandem_common::msg::CameraCalibration {
+    tandem_common::msg::CameraCalibration {
+        name: p.name.clone(),
+        x_m: p.x_m,
+        y_m: p.y_m,
+        z_m: p.z_m,
+        yaw_deg: p.yaw_deg,
+        pitch_deg: p.pitch_deg,
+        hfov_deg: p.hfov_deg,
+        width_px: p.width_px,
+        height_px: p.height_px,
+    }
+}
+
 /// Why a feed did not start.
 #[derive(Debug, thiserror::Error)]
 pub enum FeedError {
