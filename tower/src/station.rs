@@ -547,11 +547,7 @@ fn open_bev_window(
     };
     info!(hz = cfg.window_hz, "bird's-eye view window open");
     let (seen, vid) = (seen.clone(), vid.to_owned());
-    let view: bev_window::ViewSource = Arc::new(move || {
-        let g = lock(&seen);
-        let objects = g.objects.clone()?;
-        Some((g.states.get(&vid).map(|r| r.state.clone()), objects, g.points.clone()))
-    });
+    let view: bev_window::ViewSource = Arc::new(move || bev_view(&seen, &vid));
     Some(tokio::spawn(bev_window::run(window, cfg.window_hz, view)))
 }
 
@@ -567,15 +563,7 @@ fn world_source(seen: &Arc<Mutex<Seen>>, vid: &str) -> crate::media::camera_over
 /// Writes the bird's-eye view of `vid`'s latest objects to `out`; whether
 /// one was written (nothing received yet, or the write failed: logged).
 fn write_bev(out: &std::path::Path, vid: &str, seen: &Mutex<Seen>) -> bool {
-    let (objects, state, points) = {
-        let g = lock(seen);
-        (
-            g.objects.clone(),
-            g.states.get(vid).map(|r| r.state.clone()),
-            g.points.clone(),
-        )
-    };
-    let Some(objects) = objects else {
+    let Some((state, objects, points)) = bev_view(seen, vid) else {
         return false;
     };
     match crate::bev::write_png(out, state.as_ref(), &objects, points.as_ref()) {
@@ -585,6 +573,15 @@ fn write_bev(out: &std::path::Path, vid: &str, seen: &Mutex<Seen>) -> bool {
             false
         }
     }
+}
+
+/// What the bird's-eye view of `vid` draws: its latest state, objects and
+/// points (`None` before the first objects message). The PNG and the live
+/// window both take it from here.
+fn bev_view(seen: &Mutex<Seen>, vid: &str) -> Option<(Option<VehicleState>, TrackedObjects, Option<ObstaclePoints>)> {
+    let g = lock(seen);
+    let objects = g.objects.clone()?;
+    Some((g.states.get(vid).map(|r| r.state.clone()), objects, g.points.clone()))
 }
 
 /// Rewrites the bird's-eye view every second.
