@@ -4,8 +4,9 @@
 //!   over repeated `kill -9` of the tower.
 //! - `media`: glass-to-glass video latency on loopback for 1 and 3 cameras,
 //!   with the vehicle's and the tower's CPU use.
-//! - `perception`: the single-scan LiDAR stages on a real scan, each stage's
-//!   share, and our Euclidean clustering side by side with PCL's.
+//! - `perception`: the whole LiDAR pipeline (deskew to predict) on a real
+//!   scan, each stage's share, and our Euclidean clustering side by side
+//!   with PCL's.
 //! - `overlay`: the tower's drawing per frame: objects projected into a
 //!   camera picture, and the bird's-eye view.
 use anyhow::{anyhow, Context};
@@ -47,7 +48,8 @@ enum Cmd {
         #[arg(long, default_value_t = 30.0)]
         seconds: f64,
     },
-    /// The LiDAR stages (ground, clusters, shapes) on a real scan, each
+    /// The whole LiDAR pipeline (deskew → ground → clusters → shapes →
+    /// merge → track → predict) on a real scan fed again every 0.1 s, each
     /// stage's p50 / p99, and the plain 3-D Euclidean clustering of its
     /// obstacle returns, ours and PCL's (`pcl_cluster_extraction`), timed in
     /// the same run. Pin it to one core (`taskset -c 1`) for the one-core
@@ -443,36 +445,101 @@ fn percentiles(mut v: Vec<f64>) -> String {
     format!("{:.2} / {:.2} / {:.2}", at(0.5), at(0.99), at(1.0))
 }
 
+/// The stages of [`perception`]'s whole pipeline, in order.
+const PIPELINE: [&str; 7] = [
+    "deskew (10 m/s, 0.2 rad/s)",
+    "ground (scan ground filter)",
+    "clusters (voxel grid, 2-D)",
+    "shapes",
+    "merge (no detections)",
+    "track",
+    "predict (4 s at 0.2 s)",
+];
+
+/// The scan's returns stamped as a spinning LiDAR's driver stamps them: an
+/// organised cloud's column c fires at c / width of a 0.1 s revolution, an
+/// unorganised one's returns by azimuth.
+fn stamp_firing_times(cloud: &mut tandem_pointcloud::PointCloud) {
+    let width = cloud.width.max(1);
+    let organised = cloud.height > 1;
+    for (i, q) in cloud.points.iter_mut().enumerate() {
+        let turn = if organised {
+            (i % width) as f32 / width as f32
+        } else {
+            q.y.atan2(q.x).rem_euclid(std::f32::consts::TAU) / std::f32::consts::TAU
+        };
+        q.time_s = 0.1 * turn;
+    }
+}
+
 fn perception(scan: &std::path::Path, sensor_height_m: f32, repeat: usize, pcl_repeat: usize) -> anyhow::Result<()> {
     use std::time::Instant;
-    use tandem_perception::{cluster, ground, shape};
+    use tandem_perception::{cluster, deskew, ground, merge, shape, Measurement, Tracker};
     let mut params = tandem_tests::pcl::perception_params()?;
     params.ground.sensor_height_m = sensor_height_m;
-    let cloud = tandem_pointcloud::read(scan, None).with_context(|| scan.display().to_string())?;
+    let mut cloud = tandem_pointcloud::read(scan, None).with_context(|| scan.display().to_string())?;
+    stamp_firing_times(&mut cloud);
+    let twist = deskew::Twist {
+        speed_mps: 10.0,
+        yaw_rate_radps: 0.2,
+    };
     let ms = |t: Instant| t.elapsed().as_secs_f64() * 1e3;
-    let (mut t_ground, mut t_cluster, mut t_shape, mut t_all) = (vec![], vec![], vec![], vec![]);
+    let mut times: Vec<Vec<f64>> = vec![Vec::new(); PIPELINE.len()];
+    let mut whole = Vec::new();
+    let mut tracker = Tracker::new(params.tracking);
     let bar = ProgressBar::new((repeat + pcl_repeat) as u64);
-    let mut counts = (0, 0);
-    for _ in 0..repeat.max(1) {
+    let mut counts = (0, 0, 0);
+    for k in 0..repeat.max(1) {
+        // The same scan every 0.1 s, from a car standing still: its objects
+        // become confirmed tracks after the birth hits, as in the loop.
+        let t_s = 0.1 * k as f64;
+        let mut lap = Vec::with_capacity(PIPELINE.len());
         let t0 = Instant::now();
-        let labels = ground::classify(&cloud, &params.ground);
-        t_ground.push(ms(t0));
-        let t1 = Instant::now();
-        let clusters = cluster::cluster(&cloud, &labels, &params.cluster);
-        t_cluster.push(ms(t1));
-        let t2 = Instant::now();
+        let mut t = t0;
+        let mut record = |lap: &mut Vec<f64>| {
+            lap.push(ms(t));
+            t = Instant::now();
+        };
+        let deskewed = deskew::deskew_cloud(&cloud, 0.1, twist, deskew::Mount::default());
+        record(&mut lap);
+        let labels = ground::classify(&deskewed, &params.ground);
+        record(&mut lap);
+        let clusters = cluster::cluster(&deskewed, &labels, &params.cluster);
+        record(&mut lap);
         let shapes: Vec<_> = clusters
             .iter()
-            .map(|c| shape::estimate(&cloud, c, &params.shape))
+            .map(|c| shape::estimate(&deskewed, c, &params.shape))
             .collect();
-        t_shape.push(ms(t2));
-        t_all.push(ms(t0));
+        record(&mut lap);
+        let measured: Vec<Measurement> = shapes
+            .iter()
+            .map(|o| Measurement {
+                class: tandem_types::ObjectClass::Unknown,
+                position: o.rect.center,
+                size: [o.rect.length, o.rect.width, o.z_range[1] - o.z_range[0]],
+                yaw: o.rect.yaw,
+            })
+            .collect();
+        let merged: Vec<Measurement> = merge(&[], &measured, &params.merge)
+            .into_iter()
+            .map(|o| o.measurement)
+            .collect();
+        record(&mut lap);
+        tracker.update(t_s, &merged);
+        record(&mut lap);
+        let predicted: usize = tracker.confirmed().map(|track| track.predict(0.2, 20).len()).sum();
+        record(&mut lap);
+        whole.push(ms(t0));
+        for (v, x) in times.iter_mut().zip(lap) {
+            v.push(x);
+        }
         counts = (
             labels
                 .iter()
                 .filter(|l| **l == tandem_perception::PointClass::Obstacle)
                 .count(),
             shapes.len(),
+            predicted / 20,
         );
         bar.inc(1);
     }
@@ -491,34 +558,31 @@ fn perception(scan: &std::path::Path, sensor_height_m: f32, repeat: usize, pcl_r
     }
     bar.finish_and_clear();
     let _ = std::fs::remove_dir_all(&dir);
-    let total: f64 = t_all.iter().sum();
+    let total: f64 = whole.iter().sum();
     let share = |v: &[f64]| 100.0 * v.iter().sum::<f64>() / total;
     println!(
-        "{}: {} points, {} obstacle returns, {} objects; {} repetitions",
+        "{}: {} points, {} obstacle returns, {} objects, {} confirmed tracks predicted; {} repetitions",
         scan.display(),
         cloud.len(),
         counts.0,
         counts.1,
-        t_all.len()
+        counts.2,
+        whole.len()
     );
     println!("| stage | p50 / p99 / max ms | share |");
     println!("|---|---|---|");
+    for (name, v) in PIPELINE.iter().zip(&times) {
+        println!("| {name} | {} | {:.0} % |", percentiles(v.clone()), share(v));
+    }
+    let first_three: Vec<f64> = (0..whole.len())
+        .map(|i| times[1][i] + times[2][i] + times[3][i])
+        .collect();
     println!(
-        "| ground (scan ground filter) | {} | {:.0} % |",
-        percentiles(t_ground.clone()),
-        share(&t_ground)
+        "| ground + clusters + shapes | {} | {:.0} % |",
+        percentiles(first_three.clone()),
+        share(&first_three)
     );
-    println!(
-        "| clusters (voxel grid, 2-D) | {} | {:.0} % |",
-        percentiles(t_cluster.clone()),
-        share(&t_cluster)
-    );
-    println!(
-        "| shapes | {} | {:.0} % |",
-        percentiles(t_shape.clone()),
-        share(&t_shape)
-    );
-    println!("| all three | {} | 100 % |", percentiles(t_all));
+    println!("| whole pipeline | {} | 100 % |", percentiles(whole));
     let med = |v: &[f64]| tandem_common::stats::quantile(&tandem_common::stats::sorted(v.to_vec()), 0.5);
     println!();
     println!(

@@ -36,7 +36,15 @@ pub struct ClusterParams {
 /// of neighbours closer than `tolerance` (inclusive), clusters with
 /// `min..=max` points, each sorted, ordered by their first index. The same
 /// definition as PCL's `EuclideanClusterExtraction`.
-pub fn euclidean_clusters(points: &[[f32; 3]], tolerance: f32, min: usize, max: usize) -> Vec<Vec<usize>> {
+pub fn euclidean_clusters<const D: usize>(
+    points: &[[f32; D]],
+    tolerance: f32,
+    min: usize,
+    max: usize,
+) -> Vec<Vec<usize>>
+where
+    [f32; D]: rstar::Point<Scalar = f32>,
+{
     let tree = RTree::bulk_load(
         points
             .iter()
@@ -95,18 +103,27 @@ pub fn cluster(cloud: &PointCloud, labels: &[PointClass], p: &ClusterParams) -> 
         .collect();
     keyed.sort_unstable();
     let members: Vec<&[(Voxel, usize)]> = keyed.chunk_by(|a, b| a.0 == b.0).collect();
-    let centroids: Vec<[f32; 3]> = members
-        .iter()
-        .map(|voxel| {
-            let n = voxel.len() as f32;
-            let s = voxel.iter().fold([0.0_f32; 3], |a, &(_, i)| {
-                let q = cloud.points[i];
-                [a[0] + q.x, a[1] + q.y, a[2] + q.z]
-            });
-            [s[0] / n, s[1] / n, if p.use_height { s[2] / n } else { 0.0 }]
-        })
-        .collect();
-    euclidean_clusters(&centroids, p.tolerance_m, 1, usize::MAX)
+    let centroid = |voxel: &&[(Voxel, usize)]| {
+        let n = voxel.len() as f32;
+        let s = voxel.iter().fold([0.0_f32; 3], |a, &(_, i)| {
+            let q = cloud.points[i];
+            [a[0] + q.x, a[1] + q.y, a[2] + q.z]
+        });
+        [s[0] / n, s[1] / n, s[2] / n]
+    };
+    // In the ground plane the tree is 2-D: fewer coordinates per test.
+    let voxel_clusters = if p.use_height {
+        euclidean_clusters(
+            &members.iter().map(centroid).collect::<Vec<_>>(),
+            p.tolerance_m,
+            1,
+            usize::MAX,
+        )
+    } else {
+        let flat: Vec<[f32; 2]> = members.iter().map(centroid).map(|c| [c[0], c[1]]).collect();
+        euclidean_clusters(&flat, p.tolerance_m, 1, usize::MAX)
+    };
+    voxel_clusters
         .into_iter()
         .map(|vs| {
             let mut pts: Vec<usize> = vs.iter().flat_map(|&v| members[v].iter().map(|&(_, i)| i)).collect();

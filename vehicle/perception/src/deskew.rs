@@ -75,26 +75,52 @@ fn advance(t: Twist, dt: f64) -> (f64, f64, f64) {
     (r * th.sin(), r * (1.0 - th.cos()), th)
 }
 
+/// The move of a return fired `dt` s before the scan's end into the sensor
+/// frame at the end: sensor → vehicle then → vehicle at the end → sensor.
+#[derive(Debug, Clone, Copy)]
+struct ToEnd {
+    dx: f64,
+    dy: f64,
+    cos: f64,
+    sin: f64,
+    mount: Mount,
+}
+
+impl ToEnd {
+    fn new(twist: Option<Twist>, dt: f64, mount: Mount) -> Self {
+        // The end's vehicle frame seen from the firing one, inverted in `apply`.
+        let (dx, dy, dth) = twist.map(|t| advance(t, dt)).unwrap_or((0.0, 0.0, 0.0));
+        ToEnd {
+            dx,
+            dy,
+            cos: dth.cos(),
+            sin: dth.sin(),
+            mount,
+        }
+    }
+
+    fn apply(&self, x: f64, y: f64) -> (f32, f32) {
+        let (vx, vy) = (x + self.mount.x_m - self.dx, y + self.mount.y_m - self.dy);
+        let (ex, ey) = (self.cos * vx + self.sin * vy, -self.sin * vx + self.cos * vy);
+        ((ex - self.mount.x_m) as f32, (ey - self.mount.y_m) as f32)
+    }
+}
+
 /// The scan's returns in the sensor frame at its last column's firing time.
 /// `twist: None` takes every return as seen from there (no compensation).
 pub fn deskew(scan: &LidarScan, twist: Option<Twist>, mount: Mount) -> PointCloud {
     let last = scan.columns.saturating_sub(1);
     let mut points = vec![Point::default(); scan.beams * scan.columns];
     for c in 0..scan.columns {
-        let dt = (last - c) as f64 * scan.column_period_s;
-        // The end's vehicle frame seen from column c's, inverted below.
-        let (dx, dy, dth) = twist.map(|t| advance(t, dt)).unwrap_or((0.0, 0.0, 0.0));
-        let (cos, sin) = (dth.cos(), dth.sin());
+        let to_end = ToEnd::new(twist, (last - c) as f64 * scan.column_period_s, mount);
         for b in 0..scan.beams {
             let Some([x, y, z]) = scan.point(b, c) else {
                 continue;
             };
-            // Sensor → vehicle at column c → vehicle at the end → sensor.
-            let (vx, vy) = (x + mount.x_m - dx, y + mount.y_m - dy);
-            let (ex, ey) = (cos * vx + sin * vy, -sin * vx + cos * vy);
+            let (x, y) = to_end.apply(x, y);
             points[b * scan.columns + c] = Point {
-                x: (ex - mount.x_m) as f32,
-                y: (ey - mount.y_m) as f32,
+                x,
+                y,
                 z: z as f32,
                 intensity: 0.0,
                 ring: b as u16,
@@ -107,6 +133,41 @@ pub fn deskew(scan: &LidarScan, twist: Option<Twist>, mount: Mount) -> PointClou
         width: scan.columns,
         height: scan.beams,
     }
+}
+
+/// [`deskew`] for a cloud as a LiDAR driver gives it: each return carries
+/// its firing time (`time_s`, from the scan's start), and every return is
+/// moved into the sensor frame at `end_time_s` (on the same clock). The
+/// organisation, rings, intensities and times stay; non-returns stay where
+/// they are. The move is computed once per time: returns of one firing (a
+/// column of an organised cloud, a run of an unorganised one) share it.
+pub fn deskew_cloud(cloud: &PointCloud, end_time_s: f64, twist: Twist, mount: Mount) -> PointCloud {
+    // The last move of each column (row-major: a column's returns are a
+    // row apart); an unorganised cloud keeps one.
+    let width = if cloud.height > 1 { cloud.width.max(1) } else { 1 };
+    let mut memo: Vec<Option<(f32, ToEnd)>> = vec![None; width];
+    let points = cloud
+        .points
+        .iter()
+        .enumerate()
+        .map(|(i, q)| {
+            if !q.is_return() {
+                return *q;
+            }
+            let slot = &mut memo[i % width];
+            let m = match *slot {
+                Some((t, m)) if t == q.time_s => m,
+                _ => {
+                    let m = ToEnd::new(Some(twist), end_time_s - q.time_s as f64, mount);
+                    *slot = Some((q.time_s, m));
+                    m
+                }
+            };
+            let (x, y) = m.apply(q.x as f64, q.y as f64);
+            Point { x, y, ..*q }
+        })
+        .collect();
+    PointCloud { points, ..*cloud }
 }
 
 /// Time of the scan's last column, seconds (the deskewed cloud's time).
@@ -142,6 +203,50 @@ mod tests {
         let t2 = e.update(None, &[imu(0.1)]);
         assert_eq!((t2.speed_mps, t2.yaw_rate_radps), (5.0, 0.1));
         assert_eq!(e.twist(), t2);
+    }
+
+    /// A range image deskewed in one go, and the same returns uncompensated
+    /// (each in its own firing frame, with its time, as a driver gives
+    /// them) then deskewed as a cloud, agree to f32 rounding; at 10 m/s in
+    /// a turn the uncompensated returns lie up to about a metre off.
+    #[test]
+    fn a_drivers_cloud_deskews_as_the_range_image_does() {
+        let (beams, columns) = (4, 64);
+        let scan = LidarScan {
+            t_start_s: 0.0,
+            column_period_s: 0.1 / columns as f64,
+            beams,
+            columns,
+            elevations_rad: vec![-0.2, -0.1, 0.0, 0.1],
+            ranges_m: (0..beams * columns)
+                .map(|i| if i % 7 == 3 { 0.0 } else { 5.0 + (i % 13) as f32 })
+                .collect(),
+            labels: vec![0; beams * columns],
+            column_poses: vec![Default::default(); columns],
+            mount_z_m: 1.8,
+        };
+        let (twist, mount) = (
+            Twist {
+                speed_mps: 10.0,
+                yaw_rate_radps: 0.3,
+            },
+            Mount { x_m: 1.2, y_m: 0.1 },
+        );
+        let reference = deskew(&scan, Some(twist), mount);
+        let raw = deskew(&scan, None, mount);
+        let cloud = deskew_cloud(&raw, end_time_s(&scan), twist, mount);
+        assert_eq!((cloud.width, cloud.height), (columns, beams));
+        let (mut worst, mut smear) = (0.0f32, 0.0f32);
+        for ((a, b), r) in cloud.points.iter().zip(&reference.points).zip(&raw.points) {
+            assert_eq!(
+                (a.is_return(), a.ring, a.time_s, a.z),
+                (b.is_return(), b.ring, b.time_s, b.z)
+            );
+            worst = worst.max((a.x - b.x).hypot(a.y - b.y));
+            smear = smear.max((r.x - b.x).hypot(r.y - b.y));
+        }
+        assert!(worst < 1e-5, "deskewed clouds differ by {worst} m");
+        assert!(smear > 0.5, "the uncompensated returns are only {smear} m off");
     }
 
     #[test]

@@ -113,14 +113,21 @@ pub struct Shaped {
 /// Best L-shape rectangle of `xy` points (at least one), by the closeness
 /// criterion.
 pub fn l_shape(xy: &[[f64; 2]], p: &ShapeParams) -> Rect {
+    l_shape_with_hull(xy, &convex_hull(xy), p)
+}
+
+/// [`l_shape`] given the points' convex hull: the rectangle's sides at any
+/// heading touch hull vertices, so the search finds each heading's bounds
+/// from the hull and passes over every point once, for the score.
+fn l_shape_with_hull(xy: &[[f64; 2]], hull: &[[f64; 2]], p: &ShapeParams) -> Rect {
     let steps = (90.0 / p.l_shape_step_deg.max(0.01)).round().max(1.0) as usize;
+    // A degenerate hull (one point, a line) may leave extremes out.
+    let hull = if hull.len() >= 3 { hull } else { xy };
+    let search = Search::new(xy, hull);
     let mut best = (f64::NEG_INFINITY, 0.0);
-    // One buffer for every heading's projections: the search is the hot
-    // loop of the shape stage.
-    let mut along = vec![[0.0; 2]; xy.len()];
     for k in 0..steps {
         let theta = (k as f64 * p.l_shape_step_deg).to_radians();
-        let score = closeness(xy, theta, p.closeness_min_m, &mut along);
+        let score = search.closeness(theta, p.closeness_min_m);
         if score > best.0 {
             best = (score, theta);
         }
@@ -128,26 +135,98 @@ pub fn l_shape(xy: &[[f64; 2]], p: &ShapeParams) -> Rect {
     rectangle(xy, best.1)
 }
 
-/// Zhang et al.'s closeness score of heading `theta`; `along` is scratch
-/// space of `xy.len()`.
-fn closeness(xy: &[[f64; 2]], theta: f64, d0: f64, along: &mut [[f64; 2]]) -> f64 {
-    let (c, s) = (theta.cos(), theta.sin());
-    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
-    for (q, a) in xy.iter().zip(along.iter_mut()) {
-        *a = [q[0] * c + q[1] * s, -q[0] * s + q[1] * c];
-        for i in 0..2 {
-            lo[i] = lo[i].min(a[i]);
-            hi[i] = hi[i].max(a[i]);
+/// Lanes of the search's inner loop: whole chunks of this many points let
+/// the compiler turn it into SIMD instructions.
+const LANES: usize = 8;
+
+/// The L-shape search's working set: the points and the hull's vertices
+/// relative to the points' mean, as `f32` columns, the points' padded to
+/// whole [`LANES`] chunks. The search scores every heading over every point
+/// (the hot loop of the shape stage); `f32` columns let it run as SIMD.
+/// Relative to the mean, `f32` resolves a cluster of a few metres to about
+/// a micrometre, four orders below Zhang et al.'s d0 (1 cm); only headings
+/// whose scores tie to `f32` rounding can order differently than in `f64`.
+/// The chosen rectangle is computed in `f64`.
+struct Search {
+    x: Vec<f32>,
+    y: Vec<f32>,
+    /// 1 for a point, 0 for the padding (copies of the first point).
+    weight: Vec<f32>,
+    hull_x: Vec<f32>,
+    hull_y: Vec<f32>,
+}
+
+impl Search {
+    fn new(xy: &[[f64; 2]], hull: &[[f64; 2]]) -> Self {
+        let n = xy.len();
+        let mean = xy
+            .iter()
+            .fold([0.0, 0.0], |a, q| [a[0] + q[0] / n as f64, a[1] + q[1] / n as f64]);
+        let padded = n.div_ceil(LANES) * LANES;
+        let column = |pts: &[[f64; 2]], k: usize, len: usize| {
+            let mut v: Vec<f32> = pts.iter().map(|q| (q[k] - mean[k]) as f32).collect();
+            v.resize(len, v[0]);
+            v
+        };
+        let mut weight = vec![1.0; n];
+        weight.resize(padded, 0.0);
+        Search {
+            x: column(xy, 0, padded),
+            y: column(xy, 1, padded),
+            weight,
+            hull_x: column(hull, 0, hull.len()),
+            hull_y: column(hull, 1, hull.len()),
         }
     }
-    along
-        .iter()
-        .map(|a| {
-            let d1 = (hi[0] - a[0]).min(a[0] - lo[0]);
-            let d2 = (hi[1] - a[1]).min(a[1] - lo[1]);
-            1.0 / d1.min(d2).max(d0)
-        })
-        .sum()
+
+    /// Zhang et al.'s closeness score of heading `theta`.
+    fn closeness(&self, theta: f64, d0: f64) -> f64 {
+        let (c, s) = (theta.cos() as f32, theta.sin() as f32);
+        // The same arithmetic as the points' below, so the bounds are theirs.
+        let (mut lo1, mut hi1, mut lo2, mut hi2) = (f32::INFINITY, f32::NEG_INFINITY, f32::INFINITY, f32::NEG_INFINITY);
+        for (&x, &y) in self.hull_x.iter().zip(&self.hull_y) {
+            let (u, v) = (x * c + y * s, y * c - x * s);
+            (lo1, hi1, lo2, hi2) = (min(lo1, u), max(hi1, u), min(lo2, v), max(hi2, v));
+        }
+        let d0 = d0 as f32;
+        let mut sum = [0.0f32; LANES];
+        for ((x, y), w) in lanes(&self.x).zip(lanes(&self.y)).zip(lanes(&self.weight)) {
+            for l in 0..LANES {
+                let (u, v) = (x[l] * c + y[l] * s, y[l] * c - x[l] * s);
+                // A point may round a hair outside the hull's bounds: d ≥ d0
+                // holds either way.
+                let d1 = min(hi1 - u, u - lo1);
+                let d2 = min(hi2 - v, v - lo2);
+                sum[l] += w[l] / max(min(d1, d2), d0);
+            }
+        }
+        sum.iter().map(|&v| v as f64).sum()
+    }
+}
+
+/// A padded column as whole chunks of [`LANES`].
+fn lanes(v: &[f32]) -> impl Iterator<Item = &[f32; LANES]> {
+    v.chunks_exact(LANES).map(|c| c.try_into().expect("a whole chunk"))
+}
+
+/// `a.min(b)` for numbers that are not NaN, in the form SIMD `min` takes.
+#[inline(always)]
+fn min(a: f32, b: f32) -> f32 {
+    if a < b {
+        a
+    } else {
+        b
+    }
+}
+
+/// `a.max(b)` for numbers that are not NaN, in the form SIMD `max` takes.
+#[inline(always)]
+fn max(a: f32, b: f32) -> f32 {
+    if a > b {
+        a
+    } else {
+        b
+    }
 }
 
 fn bounds(v: &[f64]) -> (f64, f64) {
@@ -247,7 +326,8 @@ pub fn estimate(cloud: &PointCloud, indices: &[usize], p: &ShapeParams) -> Shape
         .collect();
     let (zlo, zhi) = bounds(&indices.iter().map(|&i| cloud.points[i].z as f64).collect::<Vec<_>>());
     let height = zhi - zlo;
-    let fitted = l_shape(&xy, p);
+    let hull = convex_hull(&xy);
+    let fitted = l_shape_with_hull(&xy, &hull, p);
     let within = |v: f64, r: [f64; 2]| (r[0]..=r[1]).contains(&v);
     let pedestrian = fitted.length <= p.pedestrian_max_extent_m && within(height, p.pedestrian_height_m);
     let vehicle = !pedestrian
@@ -267,7 +347,7 @@ pub fn estimate(cloud: &PointCloud, indices: &[usize], p: &ShapeParams) -> Shape
     } else if vehicle {
         (SizeClass::Vehicle, correct_vehicle(fitted, p), None, Vec::new())
     } else {
-        (SizeClass::Unknown, fitted, None, convex_hull(&xy))
+        (SizeClass::Unknown, fitted, None, hull)
     };
     Shaped {
         class,
@@ -300,8 +380,12 @@ pub fn seen_cylinder(xy: &[[f64; 2]]) -> ([f64; 2], f64) {
     ([c[0] + shift * u[0], c[1] + shift * u[1]], r)
 }
 
-/// Convex hull, counter-clockwise (parry's).
+/// Convex hull, counter-clockwise (parry's); fewer than three points are
+/// their own hull (parry asserts at least two).
 pub fn convex_hull(xy: &[[f64; 2]]) -> Vec<[f64; 2]> {
+    if xy.len() < 3 {
+        return xy.to_vec();
+    }
     let pts: Vec<P2<f64>> = xy.iter().map(|q| P2::new(q[0], q[1])).collect();
     parry2d_f64::transformation::convex_hull(&pts)
         .into_iter()
@@ -385,6 +469,87 @@ mod tests {
             out.push([near[0] + f * (b[0] - near[0]), near[1] + f * (b[1] - near[1])]);
         }
         out
+    }
+
+    /// The closeness criterion as written, in `f64`, over every point.
+    fn closeness_f64(xy: &[[f64; 2]], theta: f64, d0: f64) -> f64 {
+        let (c, s) = (theta.cos(), theta.sin());
+        let along: Vec<[f64; 2]> = xy.iter().map(|q| [q[0] * c + q[1] * s, -q[0] * s + q[1] * c]).collect();
+        let (lo, hi) = (0..2)
+            .map(|k| bounds(&along.iter().map(|a| a[k]).collect::<Vec<_>>()))
+            .fold((vec![], vec![]), |(mut lo, mut hi), (l, h)| {
+                lo.push(l);
+                hi.push(h);
+                (lo, hi)
+            });
+        along
+            .iter()
+            .map(|a| {
+                let d1 = (hi[0] - a[0]).min(a[0] - lo[0]);
+                let d2 = (hi[1] - a[1]).min(a[1] - lo[1]);
+                1.0 / d1.min(d2).max(d0)
+            })
+            .sum()
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(300))]
+        /// The `f32` SIMD search, bounds from the hull, picks a heading whose
+        /// `f64` closeness over every point is the best to within 10⁻⁴ of
+        /// it: a tie at most, never a worse rectangle. Clusters of 1 to 300
+        /// points (so padding and one-point hulls occur), noisy L-shapes and
+        /// plain scatter, anywhere within 60 m.
+        #[test]
+        fn the_simd_search_scores_as_the_f64_criterion(
+            centre in proptest::array::uniform2(-60.0f64..60.0),
+            yaw in 0.0f64..std::f64::consts::PI,
+            size in proptest::array::uniform2(0.2f64..5.0),
+            noise in proptest::collection::vec(proptest::array::uniform2(-0.05f64..0.05), 1..300),
+            scatter in proptest::bool::ANY,
+        ) {
+            let p = crate::configured().shape;
+            let base = l_of(centre, yaw, size[0], size[1]);
+            let xy: Vec<[f64; 2]> = noise
+                .iter()
+                .enumerate()
+                .map(|(i, e)| {
+                    let q = base[i % base.len()];
+                    let k = if scatter { 20.0 * size[0] } else { 1.0 };
+                    [q[0] + k * e[0], q[1] + k * e[1]]
+                })
+                .collect();
+            let chosen = l_shape(&xy, &p).yaw;
+            let steps = (90.0 / p.l_shape_step_deg).round() as usize;
+            let scores: Vec<(f64, f64)> = (0..steps)
+                .map(|k| {
+                    let theta = (k as f64 * p.l_shape_step_deg).to_radians();
+                    (theta, closeness_f64(&xy, theta, p.closeness_min_m))
+                })
+                .collect();
+            let best = scores.iter().map(|s| s.1).fold(f64::NEG_INFINITY, f64::max);
+            // The chosen heading is one of the searched ones, or that plus 90°.
+            let found = scores
+                .iter()
+                .find(|(theta, _)| {
+                    let d = wrap_half(chosen - theta);
+                    d.abs() < 1e-9 || (d.abs() - std::f64::consts::FRAC_PI_2).abs() < 1e-9
+                })
+                .map(|s| s.1);
+            let score = found.expect("the chosen heading is a searched one");
+            proptest::prop_assert!(score >= best * (1.0 - 1e-4), "chose {score}, best {best}");
+        }
+    }
+
+    /// One or two points are their own hull (parry asserts two or more) and
+    /// still give a rectangle around them.
+    #[test]
+    fn one_and_two_points_fit_without_a_panic() {
+        let p = crate::configured().shape;
+        let one = l_shape(&[[3.0, 4.0]], &p);
+        assert_eq!((one.center, one.length, one.width), ([3.0, 4.0], 0.0, 0.0));
+        let two = l_shape(&[[0.0, 0.0], [2.0, 0.0]], &p);
+        assert!((two.length - 2.0).abs() < 1e-9 && two.width.abs() < 1e-9, "{two:?}");
+        assert_eq!(convex_hull(&[[1.0, 1.0]]), vec![[1.0, 1.0]]);
     }
 
     #[test]
