@@ -222,10 +222,15 @@ pub fn write_results(
         t if t.is_empty() => String::new(),
         t => format!(
             "\nTracking of the pedestrians (CLEAR-MOT against the simulator's ground truth, evaluation only; \
-             frames at {} Hz, true pedestrians within {} m of the ego, tracks classed pedestrian, matched within {} m):\n\n{t}",
+             frames at {} Hz, true pedestrians within {} m of the ego, tracks classed pedestrian, matched within {} m). \
+             Set-off: a pedestrian who stood (below {} m/s) walks at {} m/s or more; its lag is the time until its track's \
+             velocity along the walker's reaches half the walker's speed, in {} s bins:\n\n{t}",
             run::MOT_RATE_HZ,
             run::MOT_RANGE_M,
-            run::MOT_THRESHOLD_M
+            run::MOT_THRESHOLD_M,
+            tandem_perception::mot::STILL_MPS,
+            tandem_perception::mot::MOVING_MPS,
+            tandem_perception::mot::LAG_BIN_S,
         ),
     };
     write("summary.md", &format!("{header}{table}{tracking}{collisions}"))?;

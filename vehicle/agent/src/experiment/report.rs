@@ -275,7 +275,7 @@ pub fn tracking_markdown(runs: &[RunResult]) -> String {
         return String::new();
     }
     let mut s = String::from(
-        "| pedestrians | planner | references | MOTA | MOTP [m] | misses | false positives | ID switches | position RMSE [m] | velocity RMSE [m/s] |\n|---|---|---|---|---|---|---|---|---|---|\n",
+        "| pedestrians | planner | references | MOTA | MOTP [m] | misses | false positives | ID switches | position RMSE [m] | velocity RMSE [m/s] | set-offs | velocity lag at set-off p50 / p90 [s] | not caught up in 3 s |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for (planner, peds) in keys {
         let parts: Vec<MotSummary> = runs
@@ -290,10 +290,25 @@ pub fn tracking_markdown(runs: &[RunResult]) -> String {
         } else {
             format!("{:.3}", t.mota)
         };
+        let lag = |q: f64| match t.set_off_lag_quantile_s(q) {
+            Some(v) => format!("≤ {v:.1}"),
+            None if t.set_offs == 0 => "–".to_owned(),
+            None => "≥ 3".to_owned(),
+        };
         let _ = writeln!(
             s,
-            "| {peds} | {planner} | {} | {mota} | {:.3} | {} | {} | {} | {:.3} | {:.3} |",
-            t.references, t.motp_m, t.misses, t.false_positives, t.id_switches, t.position_rmse_m, t.velocity_rmse_mps
+            "| {peds} | {planner} | {} | {mota} | {:.3} | {} | {} | {} | {:.3} | {:.3} | {} | {} / {} | {} |",
+            t.references,
+            t.motp_m,
+            t.misses,
+            t.false_positives,
+            t.id_switches,
+            t.position_rmse_m,
+            t.velocity_rmse_mps,
+            t.set_offs,
+            lag(0.5),
+            lag(0.9),
+            t.set_off_lag[tandem_perception::mot::LAG_BINS - 1]
         );
     }
     s

@@ -443,7 +443,7 @@ pub fn run_one(cfg: &VehicleConfig, opts: &RunOptions) -> Result<RunResult, Expe
             .filter(|_| ((sim.t_s() / dt).round() as u64).is_multiple_of(mot_every))
         {
             let (truth, tracks) = pedestrians_near(&sim, &feed.objects(&sim, &seen_from), now.pose.p);
-            m.frame(&truth, &tracks);
+            m.frame(sim.t_s(), &truth, &tracks);
         }
         distance += now.pose.p.dist(before);
         progress = path.project(now.pose.p, Some((progress, 10.0))).s;
