@@ -518,6 +518,7 @@ fn perception(scan: &std::path::Path, sensor_height_m: f32, repeat: usize, pcl_r
                 position: o.rect.center,
                 size: [o.rect.length, o.rect.width, o.z_range[1] - o.z_range[0]],
                 yaw: o.rect.yaw,
+                sigma_m: params.tracking.cluster_sigma_m,
             })
             .collect();
         let merged: Vec<Measurement> = merge(&[], &measured, &params.merge)

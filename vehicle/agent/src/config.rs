@@ -583,6 +583,9 @@ impl VehicleConfig {
         let m = &self.perception.merge;
         ck.section("perception.merge").all_positive(&fields!(m;
             max_distance_car_m, max_distance_bicycle_m, max_distance_pedestrian_m, max_distance_other_m, max_time_offset_s));
+        let t = &self.perception.tracking;
+        ck.section("perception.tracking")
+            .all_positive(&fields!(t; detector_sigma_m, cluster_sigma_m));
     }
 
     fn check_planning(&self, ck: &mut Check) {

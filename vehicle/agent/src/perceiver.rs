@@ -162,12 +162,18 @@ impl Perceiver {
         match self.from {
             Percept::Detector => {
                 if let Some(d) = detections {
-                    self.tracker.update(d.t_s, &measurements(d, ego.pose));
+                    self.tracker.update(
+                        d.t_s,
+                        &measurements(d, ego.pose, self.params.perception.tracking.detector_sigma_m),
+                    );
                 }
             }
             Percept::Lidar => {
                 if let Some(d) = detections {
-                    self.detections = Some((d.t_s, measurements(d, ego.pose)));
+                    self.detections = Some((
+                        d.t_s,
+                        measurements(d, ego.pose, self.params.perception.tracking.detector_sigma_m),
+                    ));
                 }
                 for scan in scans {
                     let started = Instant::now();
@@ -222,8 +228,9 @@ pub(crate) fn to_world(ego: Pose2, centre: [f64; 3]) -> Vec2 {
     Vec2::new(ego.p.x + c * x - s * y, ego.p.y + s * x + c * y)
 }
 
-/// The boxes of a detector frame as tracker measurements, world frame.
-fn measurements(frame: &DetectionFrame, ego: Pose2) -> Vec<Measurement> {
+/// The boxes of a detector frame as tracker measurements, world frame,
+/// each with the detector's position noise `sigma_m`.
+fn measurements(frame: &DetectionFrame, ego: Pose2, sigma_m: f64) -> Vec<Measurement> {
     frame
         .detections
         .iter()
@@ -234,6 +241,7 @@ fn measurements(frame: &DetectionFrame, ego: Pose2) -> Vec<Measurement> {
                 position: [p.x, p.y],
                 size: d.size_m,
                 yaw: ego.yaw + d.yaw_rad,
+                sigma_m,
             }
         })
         .collect()
@@ -293,6 +301,7 @@ fn lidar_measurements(
                 position: [c.x, c.y],
                 size: [o.rect.length, o.rect.width, o.z_range[1] - o.z_range[0]],
                 yaw: ego.pose.yaw + o.rect.yaw,
+                sigma_m: params.tracking.cluster_sigma_m,
             }
         })
         .collect();

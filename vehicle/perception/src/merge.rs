@@ -148,11 +148,12 @@ pub fn merge(detections: &[Measurement], clusters: &[Measurement], p: &MergePara
 }
 
 /// A detection with the cluster it matched: the detection, except that a
-/// pedestrian sits where its cluster is.
+/// pedestrian sits where its cluster is (with the cluster's position noise).
 fn matched_measurement(d: &Measurement, cluster: Option<&Measurement>) -> Measurement {
     match cluster {
         Some(c) if d.class == ObjectClass::Pedestrian => Measurement {
             position: c.position,
+            sigma_m: c.sigma_m,
             ..*d
         },
         _ => *d,
@@ -379,6 +380,7 @@ mod tests {
             position: [x, y],
             size: [4.5, 1.8, 1.5],
             yaw: 0.3,
+            sigma_m: 0.15,
         }
     }
 
@@ -532,6 +534,7 @@ mod tests {
             position: [5.0, 1.0],
             size: [1.8, 0.6, 1.7],
             yaw: 1.2,
+            sigma_m: 0.15,
         };
         // The cluster of the cyclist: only its near wheel seen, sized as a
         // pedestrian by the shape stage.
@@ -540,12 +543,14 @@ mod tests {
             position: [5.0, 0.3],
             size: [0.6, 0.6, 1.7],
             yaw: 0.0,
+            sigma_m: 0.15,
         };
         let lone = Measurement {
             class: ObjectClass::Car,
             position: [20.0, -4.0],
             size: [4.4, 1.9, 1.4],
             yaw: -0.4,
+            sigma_m: 0.15,
         };
         let out = merge(&[detection], &[seen, lone], &p);
         assert_eq!(out.len(), 2, "{out:?}");
@@ -575,18 +580,20 @@ mod tests {
         assert_eq!(out[0].measurement, detection);
         assert_eq!(out[0].source, Source::Detection(0));
         // A matched pedestrian keeps its class, size and yaw, at its
-        // cluster's centre.
+        // cluster's centre and with the cluster's position noise.
         let walker = Measurement {
             class: ObjectClass::Pedestrian,
             position: [8.0, 2.0],
             size: [0.6, 0.6, 1.75],
             yaw: 0.3,
+            sigma_m: 0.15,
         };
         let cluster = Measurement {
             class: ObjectClass::Unknown,
             position: [8.2, 1.9],
             size: [0.5, 0.4, 1.6],
             yaw: 0.0,
+            sigma_m: 0.08,
         };
         let out = merge(&[walker], &[cluster], &p);
         assert_eq!(out.len(), 1);
@@ -594,6 +601,7 @@ mod tests {
             out[0].measurement,
             Measurement {
                 position: [8.2, 1.9],
+                sigma_m: 0.08,
                 ..walker
             }
         );

@@ -23,7 +23,7 @@
 //!   period; Autoware's `dt_max`), so the covariance grows per second the
 //!   same for the tracker and for [`Track::predict`]. v is signed, so a
 //!   heading off by π is a negative speed, not a wrong track.
-//! - **Measurements**: positions (x, y) with σ `measurement_sigma_m` per
+//! - **Measurements**: positions (x, y) with the σ each carries (`detector_sigma_m`, `cluster_sigma_m`) per
 //!   axis, for every model. The measured yaw only initialises the heading of
 //!   a standing object (below); it is not fused, because a cluster's
 //!   L-shape yaw is ambiguous by 90° and also updates car tracks (as an
@@ -89,9 +89,14 @@ pub struct TrackerParams {
     pub gate_pedestrian_m: f64,
     /// Association gate of any other track, metres (6.0, Autoware).
     pub gate_unknown_m: f64,
-    /// Position measurement noise per axis, metres, 1σ (0.15: the simulated
-    /// detector's).
-    pub measurement_sigma_m: f64,
+    /// Position noise per axis of a detector's box, metres, 1σ (0.15: the
+    /// simulated detector's).
+    pub detector_sigma_m: f64,
+    /// Position noise per axis of a LiDAR cluster's centre (and of a
+    /// pedestrian detection placed on its cluster), metres, 1σ (0.08: the
+    /// MOTP of LiDAR pedestrian tracks on the tuning seeds, 0.075–0.079 m;
+    /// chosen over 0.15 on tuning seeds 1–100, `BENCHMARKS.md`).
+    pub cluster_sigma_m: f64,
     /// Velocity σ per axis of a new track, m/s (1.5: walking pace unknown).
     pub initial_velocity_sigma_mps: f64,
     /// σ of the heading of a standing object taken from its measured yaw,
@@ -164,6 +169,9 @@ pub struct Measurement {
     pub size: [f64; 3],
     /// Heading, radians.
     pub yaw: f64,
+    /// Position noise per axis of what measured it, metres, 1σ
+    /// (`detector_sigma_m` or `cluster_sigma_m`).
+    pub sigma_m: f64,
 }
 
 /// The motion model a track runs.
@@ -273,7 +281,7 @@ impl Track {
         self.filter = self
             .filter
             .with_model(model(kind, self.class, m.size[0], p), &prior(m, p));
-        self.filter.correct(Vector2::from(m.position), measurement_cov(p));
+        self.filter.correct(Vector2::from(m.position), measurement_cov(m));
         self.size = m.size;
         self.yaw = m.yaw;
     }
@@ -348,8 +356,8 @@ fn prior(m: &Measurement, p: &TrackerParams) -> Prior {
     }
 }
 
-fn measurement_cov(p: &TrackerParams) -> Matrix2<f64> {
-    Matrix2::identity() * p.measurement_sigma_m.powi(2)
+fn measurement_cov(m: &Measurement) -> Matrix2<f64> {
+    Matrix2::identity() * m.sigma_m.powi(2)
 }
 
 /// The tracker.
@@ -462,7 +470,7 @@ impl Tracker {
 /// moves, see [`kind_now`]).
 fn new_track(id: u32, m: &Measurement, t_s: f64, p: &TrackerParams) -> Track {
     let mean = Vector4::new(m.position[0], m.position[1], 0.0, 0.0);
-    let (pos, vel) = (p.measurement_sigma_m.powi(2), p.initial_velocity_sigma_mps.powi(2));
+    let (pos, vel) = (m.sigma_m.powi(2), p.initial_velocity_sigma_mps.powi(2));
     let cov = Matrix4::from_diagonal(&Vector4::new(pos, pos, vel, vel));
     Track {
         id,
@@ -504,6 +512,7 @@ mod tests {
             position: [x, y],
             size: [0.5, 0.5, 1.7],
             yaw: 0.0,
+            sigma_m: params().detector_sigma_m,
         }
     }
 
@@ -513,6 +522,7 @@ mod tests {
             position: [x[0], x[1]],
             size: [length, 0.5 * length, 1.5],
             yaw,
+            sigma_m: params().detector_sigma_m,
         }
     }
 
@@ -621,7 +631,7 @@ mod tests {
     }
 
     /// Per run, the NEES of `runs` targets of `class` drawn from
-    /// `truth_model` from `x0`, measured with measurement_sigma_m at 10 Hz,
+    /// `truth_model` from `x0`, measured with detector_sigma_m at 10 Hz,
     /// averaged over the 200 steps after a 100-step settling.
     fn monte_carlo<M: Motion<N>, const N: usize>(
         truth_model: &M,
@@ -631,7 +641,7 @@ mod tests {
         runs: u64,
     ) -> Vec<Nees> {
         let p = params();
-        let noise = Normal::new(0.0, p.measurement_sigma_m).unwrap();
+        let noise = Normal::new(0.0, p.detector_sigma_m).unwrap();
         let run = |seed: u64| {
             let mut rng = ChaCha8Rng::seed_from_u64(seed);
             let mut tr = Tracker::new(p);
@@ -770,7 +780,7 @@ mod tests {
         let (r, v) = (4.0, 1.3);
         let w = v / r;
         let truth = |t: f64| [r * (w * t).cos(), r * (w * t).sin()];
-        let noise = Normal::new(0.0, p.measurement_sigma_m).unwrap();
+        let noise = Normal::new(0.0, p.detector_sigma_m).unwrap();
         let (mut se, mut se_pred, mut n, mut n_pred) = (0.0, 0.0, 0, 0);
         for run in 0..10 {
             let mut rng = ChaCha8Rng::seed_from_u64(run);
@@ -994,7 +1004,7 @@ mod tests {
         // error of about v·δyaw²/2 = 0.01 m/s for this frame's 0.16 m/s
         // correction (δyaw ≈ 0.14 rad).
         let p = params();
-        let noise = Normal::new(0.0, p.measurement_sigma_m).unwrap();
+        let noise = Normal::new(0.0, p.detector_sigma_m).unwrap();
         let mut rng = ChaCha8Rng::seed_from_u64(7);
         let (mut tr, mut twin) = (Tracker::new(p), Tracker::new(p));
         for k in 0..=30 {
@@ -1046,9 +1056,9 @@ mod tests {
 
     #[test]
     fn a_walker_seen_with_noise_gets_its_velocity() {
-        // Constant velocity (1.2, -0.4) m/s at 10 Hz, σ = measurement_sigma_m.
+        // Constant velocity (1.2, -0.4) m/s at 10 Hz, σ = detector_sigma_m.
         let p = params();
-        let noise = Normal::new(0.0, p.measurement_sigma_m).unwrap();
+        let noise = Normal::new(0.0, p.detector_sigma_m).unwrap();
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         let mut tr = Tracker::new(p);
         for k in 0..100 {
