@@ -93,9 +93,10 @@ pub struct TrackerParams {
     /// simulated detector's).
     pub detector_sigma_m: f64,
     /// Position noise per axis of a LiDAR cluster's centre (and of a
-    /// pedestrian detection placed on its cluster), metres, 1σ (0.08: the
-    /// MOTP of LiDAR pedestrian tracks on the tuning seeds, 0.075–0.079 m;
-    /// chosen over 0.15 on tuning seeds 1–100, `BENCHMARKS.md`).
+    /// pedestrian detection placed on its cluster), metres, 1σ (0.15, as the
+    /// detector's: 0.08, the MOTP of LiDAR walker tracks on tuning seeds,
+    /// was tried and judged worse on the crossing's tuning seeds;
+    /// `BENCHMARKS.md`).
     pub cluster_sigma_m: f64,
     /// Velocity σ per axis of a new track, m/s (1.5: walking pace unknown).
     pub initial_velocity_sigma_mps: f64,
