@@ -111,13 +111,40 @@ pub enum CameraSource {
     V4l2 {
         /// Device node, e.g. `/dev/video0`.
         device: PathBuf,
+        /// Its mount and field of view, if calibrated: sent to the towers,
+        /// which draw the objects into its picture.
+        #[serde(default)]
+        mount: Option<CameraMount>,
     },
     /// Any GStreamer source description producing raw video, e.g.
     /// `videotestsrc is-live=true pattern=ball`.
     Gst {
         /// gst-launch syntax, without the caps and sink (Tandem adds them).
         pipeline: String,
+        /// See `V4l2::mount`.
+        #[serde(default)]
+        mount: Option<CameraMount>,
     },
+}
+
+/// A capture device's calibration as the towers' overlay takes it: an
+/// undistorted pinhole (distortion is not modelled) at a mount in the
+/// rear-axle frame (x forward, y left, z up), as a synthetic camera's.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraMount {
+    /// Forward of the rear axle, m.
+    pub x_m: f64,
+    /// To the left, m.
+    pub y_m: f64,
+    /// Above the ground, m.
+    pub z_m: f64,
+    /// Heading relative to the vehicle, degrees (left positive).
+    pub yaw_deg: f64,
+    /// Down tilt, degrees.
+    pub pitch_deg: f64,
+    /// Horizontal field of view, degrees.
+    pub hfov_deg: f64,
 }
 
 /// The cabin microphone.
@@ -253,6 +280,22 @@ impl MediaConfig {
             }
             if !(1..=120).contains(&c.fps) {
                 return f(&format!("cameras[{i}].fps"), format!("{} is not in 1..=120", c.fps));
+            }
+            if let CameraSource::V4l2 { mount: Some(m), .. } | CameraSource::Gst { mount: Some(m), .. } = &c.source {
+                if !(m.hfov_deg > 0.0 && m.hfov_deg < 180.0) {
+                    return f(
+                        &format!("cameras[{i}].source.mount.hfov_deg"),
+                        format!("{} is not in (0, 180)", m.hfov_deg),
+                    );
+                }
+                if !(-90.0..=90.0).contains(&m.pitch_deg)
+                    || ![m.x_m, m.y_m, m.z_m, m.yaw_deg].iter().all(|v| v.is_finite())
+                {
+                    return f(
+                        &format!("cameras[{i}].source.mount"),
+                        "pitch_deg must be in [-90, 90] and the rest finite".into(),
+                    );
+                }
             }
         }
         if ![10, 20, 40, 60].contains(&self.audio.frame_ms) {

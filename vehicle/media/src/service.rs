@@ -35,13 +35,13 @@ const SETUP_TIMEOUT: Duration = Duration::from_secs(10);
 const CONTROL_PERIOD: Duration = Duration::from_millis(200);
 
 /// The pinhole model and mount of each camera in `wanted` (all when empty)
-/// whose calibration is known: the synthetic cameras (a capture device's
-/// calibration is not configured yet).
+/// whose calibration is known: the synthetic cameras, and capture devices
+/// with a configured `mount`.
 fn calibrations(cfg: &MediaConfig, wanted: &[String]) -> Vec<CameraCalibration> {
     cfg.cameras
         .iter()
         .filter(|c| wanted.is_empty() || wanted.contains(&c.name))
-        .filter_map(super::video_feed::camera_params)
+        .filter_map(super::video_feed::pinhole_params)
         .map(|p| super::video_feed::calibration(&p))
         .collect()
 }

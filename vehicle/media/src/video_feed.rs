@@ -153,8 +153,8 @@ fn encoder_description(cfg: &MediaConfig, cam: &CameraConfig, bitrate_bps: u64) 
 fn capture_description(cam: &CameraConfig) -> Option<String> {
     let src = match &cam.source {
         CameraSource::Synthetic { .. } => return None,
-        CameraSource::V4l2 { device } => format!("v4l2src device={}", device.display()),
-        CameraSource::Gst { pipeline } => pipeline.clone(),
+        CameraSource::V4l2 { device, .. } => format!("v4l2src device={}", device.display()),
+        CameraSource::Gst { pipeline, .. } => pipeline.clone(),
     };
     Some(format!(
         "{src} ! videoconvert ! videoscale ! video/x-raw,format=RGB,width={w},height={h} \
@@ -189,8 +189,28 @@ pub fn camera_params(cam: &CameraConfig) -> Option<CameraParams> {
     }
 }
 
-/// What the vehicle tells a tower of a synthetic camera `p` (with its
-/// media offer): its pinhole model and mount.
+/// The pinhole model and mount of any camera whose calibration is known: a
+/// synthetic camera's own, a capture device's configured `mount`.
+pub fn pinhole_params(cam: &CameraConfig) -> Option<CameraParams> {
+    let m = match &cam.source {
+        CameraSource::Synthetic { .. } => return camera_params(cam),
+        CameraSource::V4l2 { mount, .. } | CameraSource::Gst { mount, .. } => (*mount)?,
+    };
+    Some(CameraParams {
+        name: cam.name.clone(),
+        x_m: m.x_m,
+        y_m: m.y_m,
+        z_m: m.z_m,
+        yaw_deg: m.yaw_deg,
+        pitch_deg: m.pitch_deg,
+        hfov_deg: m.hfov_deg,
+        width_px: cam.width_px,
+        height_px: cam.height_px,
+    })
+}
+
+/// What the vehicle tells a tower of a camera `p` (with its media offer):
+/// its pinhole model and mount.
 pub fn calibration(p: &CameraParams) -> tandem_common::msg::CameraCalibration {
     tandem_common::msg::CameraCalibration {
         name: p.name.clone(),
@@ -489,5 +509,38 @@ impl FeedThread {
                 .build();
             src.send_event(ev);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn camera(source: &str) -> CameraConfig {
+        toml::from_str(&format!(
+            "name = \"cam\"\nwidth_px = 640\nheight_px = 360\nfps = 30\nsource = {source}\n"
+        ))
+        .expect("camera entry")
+    }
+
+    /// A capture device with a configured mount offers the calibration a
+    /// synthetic camera with the same mount offers; without one it offers
+    /// none.
+    #[test]
+    fn a_mounted_capture_device_is_calibrated_as_a_synthetic_camera() {
+        let mount = "x_m = 1.9, y_m = 0.1, z_m = 1.45, yaw_deg = 5.0, pitch_deg = 8.0, hfov_deg = 75.0";
+        let synthetic = camera(&format!("{{ kind = \"synthetic\", {mount} }}"));
+        let v4l2 = camera(&format!(
+            "{{ kind = \"v4l2\", device = \"/dev/video0\", mount = {{ {mount} }} }}"
+        ));
+        let gst = camera(&format!(
+            "{{ kind = \"gst\", pipeline = \"videotestsrc is-live=true\", mount = {{ {mount} }} }}"
+        ));
+        let want = calibration(&pinhole_params(&synthetic).unwrap());
+        assert_eq!(calibration(&pinhole_params(&v4l2).unwrap()), want);
+        assert_eq!(calibration(&pinhole_params(&gst).unwrap()), want);
+        // Only the synthetic one is rendered from the world.
+        assert!(camera_params(&v4l2).is_none());
+        assert!(pinhole_params(&camera("{ kind = \"v4l2\", device = \"/dev/video0\" }")).is_none());
     }
 }
