@@ -91,22 +91,8 @@ pub struct CameraConfig {
 #[derive(Debug, Clone, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum CameraSource {
-    /// Rendered from the simulated world; mount in the rear-axle frame
-    /// (x forward, y left, z up).
-    Synthetic {
-        /// Mount position forward of the rear axle, m.
-        x_m: f64,
-        /// Mount position to the left, m.
-        y_m: f64,
-        /// Mount height above ground, m.
-        z_m: f64,
-        /// Heading relative to the vehicle, degrees (left positive).
-        yaw_deg: f64,
-        /// Down tilt, degrees.
-        pitch_deg: f64,
-        /// Horizontal field of view, degrees.
-        hfov_deg: f64,
-    },
+    /// Rendered from the simulated world through this pinhole at this mount.
+    Synthetic(CameraMount),
     /// A V4L2 capture device.
     V4l2 {
         /// Device node, e.g. `/dev/video0`.
@@ -127,9 +113,10 @@ pub enum CameraSource {
     },
 }
 
-/// A capture device's calibration as the towers' overlay takes it: an
-/// undistorted pinhole (distortion is not modelled) at a mount in the
-/// rear-axle frame (x forward, y left, z up), as a synthetic camera's.
+/// A camera's mount and field of view: an undistorted pinhole (distortion is
+/// not modelled) at a mount in the rear-axle frame (x forward, y left, z
+/// up). A synthetic camera renders through it; a capture device's is its
+/// calibration, which the towers' overlay takes.
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CameraMount {

@@ -8,7 +8,7 @@
 //! broadcast channel: a session that falls behind loses frames, never the
 //! feed. Bitrate, the quality-ladder level and keyframe requests arrive
 //! through [`FeedControl`].
-use super::config::{CameraConfig, CameraSource, MediaConfig};
+use super::config::{CameraConfig, CameraMount, CameraSource, MediaConfig};
 use super::congestion::LEVELS;
 use super::scene::SceneFeed;
 use bytes::Bytes;
@@ -152,7 +152,7 @@ fn encoder_description(cfg: &MediaConfig, cam: &CameraConfig, bitrate_bps: u64) 
 
 fn capture_description(cam: &CameraConfig) -> Option<String> {
     let src = match &cam.source {
-        CameraSource::Synthetic { .. } => return None,
+        CameraSource::Synthetic(_) => return None,
         CameraSource::V4l2 { device, .. } => format!("v4l2src device={}", device.display()),
         CameraSource::Gst { pipeline, .. } => pipeline.clone(),
     };
@@ -166,25 +166,8 @@ fn capture_description(cam: &CameraConfig) -> Option<String> {
 
 /// The synthetic camera's parameters from its config entry.
 pub fn camera_params(cam: &CameraConfig) -> Option<CameraParams> {
-    match cam.source {
-        CameraSource::Synthetic {
-            x_m,
-            y_m,
-            z_m,
-            yaw_deg,
-            pitch_deg,
-            hfov_deg,
-        } => Some(CameraParams {
-            name: cam.name.clone(),
-            x_m,
-            y_m,
-            z_m,
-            yaw_deg,
-            pitch_deg,
-            hfov_deg,
-            width_px: cam.width_px,
-            height_px: cam.height_px,
-        }),
+    match &cam.source {
+        CameraSource::Synthetic(m) => Some(pinhole_at(cam, m)),
         _ => None,
     }
 }
@@ -192,11 +175,17 @@ pub fn camera_params(cam: &CameraConfig) -> Option<CameraParams> {
 /// The pinhole model and mount of any camera whose calibration is known: a
 /// synthetic camera's own, a capture device's configured `mount`.
 pub fn pinhole_params(cam: &CameraConfig) -> Option<CameraParams> {
-    let m = match &cam.source {
-        CameraSource::Synthetic { .. } => return camera_params(cam),
-        CameraSource::V4l2 { mount, .. } | CameraSource::Gst { mount, .. } => (*mount)?,
-    };
-    Some(CameraParams {
+    match &cam.source {
+        CameraSource::Synthetic(m) => Some(pinhole_at(cam, m)),
+        CameraSource::V4l2 { mount, .. } | CameraSource::Gst { mount, .. } => {
+            mount.as_ref().map(|m| pinhole_at(cam, m))
+        }
+    }
+}
+
+/// Camera `cam` through the pinhole at mount `m`.
+fn pinhole_at(cam: &CameraConfig, m: &CameraMount) -> CameraParams {
+    CameraParams {
         name: cam.name.clone(),
         x_m: m.x_m,
         y_m: m.y_m,
@@ -206,7 +195,7 @@ pub fn pinhole_params(cam: &CameraConfig) -> Option<CameraParams> {
         hfov_deg: m.hfov_deg,
         width_px: cam.width_px,
         height_px: cam.height_px,
-    })
+    }
 }
 
 /// What the vehicle tells a tower of a camera `p` (with its media offer):
