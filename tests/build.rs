@@ -8,8 +8,10 @@ fn main() {
     println!("cargo::rustc-check-cfg=cfg(shared_traces)");
     println!("cargo::rustc-check-cfg=cfg(shared_lidar)");
     println!("cargo::rustc-check-cfg=cfg(pcl)");
+    println!("cargo::rustc-check-cfg=cfg(pcl_ndt)");
     println!("cargo:rerun-if-env-changed=PATH");
     println!("cargo:rerun-if-env-changed=TANDEM_PCL_CLUSTER_EXTRACTION");
+    println!("cargo:rerun-if-env-changed=TANDEM_PCL_NDT3D");
     println!("cargo:rerun-if-env-changed=TANDEM_SHARED_DATA");
     let shared = std::env::var_os("TANDEM_SHARED_DATA")
         .map(std::path::PathBuf::from)
@@ -30,6 +32,15 @@ fn main() {
         println!("cargo:rustc-cfg=pcl");
     } else {
         println!("cargo:warning=the PCL clustering comparison will be skipped: pcl_cluster_extraction (pcl-tools) is not installed");
+    }
+    // PCL's NDT tool (pcl-tools), the reference of the NDT test.
+    let pcl_ndt = std::env::var_os("TANDEM_PCL_NDT3D").is_some()
+        || std::env::var_os("PATH")
+            .is_some_and(|path| std::env::split_paths(&path).any(|d| d.join("pcl_ndt3d").is_file()));
+    if pcl_ndt {
+        println!("cargo:rustc-cfg=pcl_ndt");
+    } else {
+        println!("cargo:warning=the PCL NDT comparison will be skipped: pcl_ndt3d (pcl-tools) is not installed");
     }
     let root = std::process::Command::new("id")
         .arg("-u")

@@ -3,6 +3,7 @@
 //! and talks to them through a Zenoh session of its own.
 pub mod netem;
 pub mod pcl;
+pub mod pcl_ndt;
 pub mod plot;
 pub mod x11;
 
