@@ -7,6 +7,8 @@
 //! - `perception`: the whole LiDAR pipeline (deskew to predict) on a real
 //!   scan, each stage's share, and our Euclidean clustering side by side
 //!   with PCL's.
+//! - `ndt`: NDT scan matching on a real scan, ours (1 and 2 threads) and
+//!   PCL's side by side, and the convergence basin.
 //! - `overlay`: the tower's drawing per frame: objects projected into a
 //!   camera picture, and the bird's-eye view.
 use anyhow::{anyhow, Context};
@@ -68,6 +70,23 @@ enum Cmd {
         /// once).
         #[arg(long, default_value_t = 5)]
         pcl_repeat: usize,
+    },
+    /// NDT scan matching on a real scan (its own map; the scans are random
+    /// halves of its returns with 2 cm noise, moved by known transforms
+    /// within ±0.5 m / ±3°): our match time with Autoware's parameters on 1
+    /// and 2 threads; ours against PCL's `pcl_ndt3d` with both terminating
+    /// tightly (map build + match; PCL's process time less its map-only
+    /// run); and the convergence basin from 0.5 / 1 / 2 m and 2 / 5 / 10°.
+    Ndt {
+        /// The scan (PCD, KITTI .bin or nuScenes .pcd.bin).
+        #[arg(long)]
+        scan: std::path::PathBuf,
+        /// Registration cases timed.
+        #[arg(long, default_value_t = 20)]
+        cases: usize,
+        /// Random initial errors per basin row.
+        #[arg(long, default_value_t = 100)]
+        basin_draws: usize,
     },
     /// The tower's drawing: the objects projected and drawn into a 640 × 360
     /// camera picture (every frame of every camera window), and the 900 ×
@@ -445,6 +464,167 @@ fn percentiles(mut v: Vec<f64>) -> String {
     format!("{:.2} / {:.2} / {:.2}", at(0.5), at(0.99), at(1.0))
 }
 
+fn ndt(scan: &std::path::Path, n_cases: usize, basin_draws: usize) -> anyhow::Result<()> {
+    use nalgebra::{Isometry3, Vector3};
+    use rand::{Rng, SeedableRng};
+    use std::time::Instant;
+    use tandem_localization::{NdtMap, NdtMatcher};
+    use tandem_tests::pcl_ndt;
+    let params = pcl_ndt::localization_params()?;
+    let cloud = tandem_pointcloud::read(scan, None).with_context(|| scan.display().to_string())?;
+    let name = scan
+        .file_name()
+        .map_or("scan".into(), |n| n.to_string_lossy().into_owned());
+    let cases = pcl_ndt::cases_from_scan(&name, &cloud, n_cases.max(1), 7, params.scan_leaf_m);
+    let map_points = pcl_ndt::as_f64(&cases[0].map);
+    let ms = |t: Instant| t.elapsed().as_secs_f64() * 1e3;
+    let bar = ProgressBar::new((n_cases * 4 + 6 * basin_draws) as u64);
+    bar.set_style(ProgressStyle::with_template("{msg} {bar:40} {pos}/{len}")?);
+    let t = Instant::now();
+    let map = NdtMap::build(&map_points, params.map)?;
+    let build_ms = ms(t);
+    println!(
+        "{}: {} returns → {} voxels of {} m, built in {build_ms:.1} ms, {:.1} MB; scans of {}–{} points after the {} m leaf",
+        scan.display(),
+        map_points.len(),
+        map.voxels().len(),
+        params.map.resolution_m,
+        map.memory_bytes() as f64 / 1e6,
+        cases.iter().map(|c| c.scan.len()).min().unwrap_or(0),
+        cases.iter().map(|c| c.scan.len()).max().unwrap_or(0),
+        params.scan_leaf_m
+    );
+    // 1. Autoware's parameters, 1 and 2 threads.
+    println!();
+    println!("| match (Autoware's parameters) | threads | p50 / p99 / max ms | iterations p50 | error to truth p50 / max m |");
+    println!("|---|---|---|---|---|");
+    for threads in [1, 2] {
+        bar.set_message(format!("ndt, {threads} thread(s)"));
+        let mut p = params.ndt;
+        p.threads = threads;
+        let m = NdtMatcher::new(map.clone(), p)?;
+        let (mut times, mut its, mut errs) = (vec![], vec![], vec![]);
+        for c in &cases {
+            let scan = pcl_ndt::as_f64(&c.scan);
+            let t = Instant::now();
+            let r = m.align(&scan, &Isometry3::identity())?;
+            times.push(ms(t));
+            its.push(r.iterations as f64);
+            errs.push(pcl_ndt::pose_error(&r.pose, &c.truth).0);
+            bar.inc(1);
+        }
+        let med = |v: &[f64]| tandem_common::stats::quantile(&tandem_common::stats::sorted(v.to_vec()), 0.5);
+        let max = errs.iter().copied().fold(0.0, f64::max);
+        println!(
+            "| ours | {threads} | {} | {:.0} | {:.3} / {:.3} |",
+            percentiles(times),
+            med(&its),
+            med(&errs),
+            max
+        );
+    }
+    // 2. Side by side with PCL, tight termination on both.
+    let mut tight = params.ndt;
+    tight.max_iterations = 100;
+    tight.transformation_epsilon_m = 1e-3;
+    tight.threads = 1;
+    let pcl_params = pcl_ndt::PclNdtParams {
+        resolution_m: params.map.resolution_m,
+        step_size: tight.step_size_m,
+        epsilon: 1e-6,
+        iterations: tight.max_iterations,
+    };
+    let dir = std::env::temp_dir().join(format!("tandem-bench-ndt-{}", std::process::id()));
+    let (mut ours, mut theirs, mut worst) = (vec![], vec![], (0.0f64, 0.0f64));
+    let (mut agree, mut apart) = (0, vec![]);
+    for c in &cases {
+        bar.set_message("ours and PCL's");
+        let scan = pcl_ndt::as_f64(&c.scan);
+        let t = Instant::now();
+        let m = NdtMatcher::new(NdtMap::build(&map_points, params.map)?, tight)?;
+        let r = m.align(&scan, &Isometry3::identity())?;
+        ours.push(ms(t));
+        let base = pcl_ndt::ndt(&c.map, None, &pcl_params, &dir)?;
+        let pcl = pcl_ndt::ndt(&c.map, Some(&c.scan), &pcl_params, &dir)?;
+        theirs.push(pcl.wall_ms - base.wall_ms);
+        let (dt, da) = pcl_ndt::pose_error(&r.pose, &pcl.pose);
+        worst = (worst.0.max(dt), worst.1.max(da.to_degrees()));
+        if dt <= 0.02 && da.to_degrees() <= 0.1 {
+            agree += 1;
+        } else {
+            let to_truth = |pose| {
+                let (t, a) = pcl_ndt::pose_error(pose, &c.truth);
+                format!("{t:.3} m {:.2}°", a.to_degrees())
+            };
+            apart.push(format!(
+                "{}: ours {} from the truth, PCL {}",
+                c.name,
+                to_truth(&r.pose),
+                to_truth(&pcl.pose)
+            ));
+        }
+        bar.inc(2);
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    let med = |v: &[f64]| tandem_common::stats::quantile(&tandem_common::stats::sorted(v.to_vec()), 0.5);
+    println!();
+    println!(
+        "map build + match, tight termination, 1 thread, {} cases: ours p50 {:.1} ms, PCL p50 {:.1} ms \
+         (pcl_ndt3d's wall time with the scan less without it: scan load, target voxels, match); PCL / ours = {:.1}; \
+         {agree} of {} within 2 cm and 0.1° of each other; worst disagreement {:.4} m, {:.4}°",
+        cases.len(),
+        med(&ours),
+        med(&theirs),
+        med(&theirs) / med(&ours),
+        cases.len(),
+        worst.0,
+        worst.1
+    );
+    for a in apart {
+        println!("  apart: {a}");
+    }
+    // 3. The convergence basin, Autoware's parameters, 2 threads.
+    let mut p = params.ndt;
+    p.threads = 2;
+    let m = NdtMatcher::new(map, p)?;
+    let scan = pcl_ndt::as_f64(&pcl_ndt::cases_from_scan(&name, &cloud, 1, 99, params.scan_leaf_m)[0].scan);
+    let truth = pcl_ndt::cases_from_scan(&name, &cloud, 1, 99, params.scan_leaf_m)[0].truth;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    println!();
+    println!("| initial error | draws | within 0.1 m and 0.5° | reported converged | of those, wrong |");
+    println!("|---|---|---|---|---|");
+    for (label, metres, degrees) in [
+        ("0.5 m", 0.5, 0.0),
+        ("1 m", 1.0, 0.0),
+        ("2 m", 2.0, 0.0),
+        ("2° yaw", 0.0, 2.0),
+        ("5° yaw", 0.0, 5.0),
+        ("10° yaw", 0.0, 10.0),
+    ] {
+        bar.set_message(format!("basin {label}"));
+        let (mut good, mut usable, mut wrong) = (0, 0, 0);
+        for _ in 0..basin_draws {
+            let heading: f64 = rng.gen_range(0.0..std::f64::consts::TAU);
+            let sign: f64 = if rng.gen_bool(0.5) { 1.0 } else { -1.0 };
+            let offset = Isometry3::new(
+                Vector3::new(metres * heading.cos(), metres * heading.sin(), 0.0),
+                Vector3::z() * (sign * degrees).to_radians(),
+            );
+            let guess = truth * offset;
+            let r = m.align(&scan, &guess)?;
+            let (et, ea) = pcl_ndt::pose_error(&r.pose, &truth);
+            let ok = et <= 0.1 && ea.to_degrees() <= 0.5;
+            good += ok as usize;
+            usable += r.is_usable() as usize;
+            wrong += (r.is_usable() && !ok) as usize;
+            bar.inc(1);
+        }
+        println!("| {label} | {basin_draws} | {good} | {usable} | {wrong} |");
+    }
+    bar.finish_and_clear();
+    Ok(())
+}
+
 /// The stages of [`perception`]'s whole pipeline, in order.
 const PIPELINE: [&str; 7] = [
     "deskew (10 m/s, 0.2 rad/s)",
@@ -615,6 +795,11 @@ fn main() -> anyhow::Result<()> {
             repeat,
             pcl_repeat,
         } => perception(&scan, sensor_height_m, repeat, pcl_repeat),
+        Cmd::Ndt {
+            scan,
+            cases,
+            basin_draws,
+        } => ndt(&scan, cases, basin_draws),
         Cmd::Overlay { objects, frames } => overlay(&objects, frames),
         Cmd::Stalls { seconds } => {
             spin_stalls(seconds);

@@ -15,7 +15,7 @@
 use crate::line_search::LineSearch;
 use crate::map::NdtMap;
 use crate::pose::{self, PoseParams, RotationDerivatives};
-use nalgebra::{Isometry3, Matrix3x6, Matrix6, Vector3, Vector6};
+use nalgebra::{Isometry3, Matrix3, Matrix6, Vector3, Vector6};
 use rayon::prelude::*;
 use serde::Deserialize;
 
@@ -339,17 +339,20 @@ impl NdtMatcher {
         total
     }
 
-    /// Adds one scan point's terms (Magnusson 2009, eqs. 6.10–6.13).
+    /// Adds one scan point's terms (Magnusson 2009, eqs. 6.10–6.13). The
+    /// point Jacobian is `[I | A]` with `A` the three angular columns, so
+    /// the Hessian is built from 3×3 blocks.
     #[inline]
     fn accumulate(&self, rot: &RotationDerivatives, t: &Vector3<f64>, x: &Vector3<f64>, acc: &mut Derivatives) {
         let moved = rot.r * x + t;
         let mut best: Option<f64> = None;
         // Built only for points that meet a voxel.
-        let mut jacobian: Option<(Matrix3x6<f64>, [[Vector3<f64>; 3]; 3])> = None;
+        let mut angular: Option<(Matrix3<f64>, PointHessian)> = None;
         let (d1, d2) = (self.d1, self.d2);
         self.map.for_each_near(&moved, |v| {
             let xd = moved - v.mean;
-            let cx: Vector3<f64> = v.inverse_covariance * xd;
+            let c = &v.inverse_covariance;
+            let cx: Vector3<f64> = c * xd;
             let e = (-0.5 * d2 * xd.dot(&cx)).exp();
             if !e.is_finite() {
                 return;
@@ -357,21 +360,32 @@ impl NdtMatcher {
             let s = -d1 * e;
             acc.score += s;
             best = Some(best.map_or(s, |b: f64| b.max(s)));
-            let (j, h) = jacobian.get_or_insert_with(|| {
+            let (a, h) = angular.get_or_insert_with(|| {
                 let cols = rot.point_jacobian(x);
-                (Matrix3x6::from_columns(&cols), rot.point_hessian(x))
+                (Matrix3::from_columns(&cols[3..]), rot.point_hessian(x))
             });
             let w = d1 * d2 * e;
-            let cj: Vector6<f64> = j.transpose() * cx; // x'ᵀ Σ⁻¹ ∂T/∂p_i
-            acc.gradient += w * cj;
-            let ic: Matrix3x6<f64> = v.inverse_covariance * *j;
-            let mut hess: Matrix6<f64> = j.transpose() * ic - d2 * cj * cj.transpose();
-            for a in 0..3 {
-                for b in 0..3 {
-                    hess[(3 + a, 3 + b)] += cx.dot(&h[a][b]);
+            // x'ᵀ Σ⁻¹ ∂T/∂p: the translation part is Σ⁻¹x' itself.
+            let g_ang: Vector3<f64> = a.transpose() * cx;
+            let ca: Matrix3<f64> = c * *a;
+            let tt = c - d2 * cx * cx.transpose();
+            let tr = ca - d2 * cx * g_ang.transpose();
+            let mut rr = a.transpose() * ca - d2 * g_ang * g_ang.transpose();
+            for i in 0..3 {
+                for j in 0..3 {
+                    rr[(i, j)] += cx.dot(&h[i][j]);
                 }
             }
-            acc.hessian += w * hess;
+            acc.gradient.fixed_rows_mut::<3>(0).axpy(w, &cx, 1.0);
+            acc.gradient.fixed_rows_mut::<3>(3).axpy(w, &g_ang, 1.0);
+            let mut block = |r: usize, c: usize, m: Matrix3<f64>| {
+                let mut view = acc.hessian.fixed_view_mut::<3, 3>(r, c);
+                view += m * w;
+            };
+            block(0, 0, tt);
+            block(0, 3, tr);
+            block(3, 0, tr.transpose());
+            block(3, 3, rr);
         });
         if let Some(b) = best {
             acc.nearest_sum += b;
@@ -379,6 +393,9 @@ impl NdtMatcher {
         }
     }
 }
+
+/// `∂²T(x)/∂angle_i∂angle_j` of one point.
+type PointHessian = [[Vector3<f64>; 3]; 3];
 
 /// Newton's step `H Δ = −g` for the score (a maximum: H negative definite
 /// near it), solved by SVD so a singular Hessian gives the least-squares
@@ -392,7 +409,7 @@ fn newton_step(d: &Derivatives) -> Option<Vector6<f64>> {
 
 fn check(p: &NdtParams) -> Result<(), NdtError> {
     let bad = |field, value, expected| Err(NdtError::BadParameter { field, value, expected });
-    if !(p.step_size_m > 0.0) {
+    if !(p.step_size_m.is_finite() && p.step_size_m > 0.0) {
         return bad("step_size_m", p.step_size_m, "> 0");
     }
     if !(p.transformation_epsilon_m > 0.0 && p.transformation_epsilon_m < p.step_size_m * 2.0) {
