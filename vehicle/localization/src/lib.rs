@@ -1,17 +1,20 @@
 //! Localization against a point-cloud map, after the paper's vehicle (de
 //! Groot et al., Sec. "Localization and Mapping", which follows Autoware):
-//! NDT scan matching ([`ndt`]) on a voxelised map ([`map`]).
+//! NDT scan matching ([`ndt`]) on a voxelised map ([`map`]), and the EKF
+//! that fuses its poses with the twist ([`ekf`]).
 //!
 //! Pure, deterministic and I/O-free: it takes points and parameters and
 //! returns poses. It imports nothing from the simulator; the file formats
 //! are in `tandem-pointcloud` and the wiring in the agent. The design note
 //! is `README.md` next to this crate.
 pub mod downsample;
+pub mod ekf;
 pub mod line_search;
 pub mod map;
 pub mod ndt;
 pub mod pose;
 
+pub use ekf::{Ekf, EkfError, EkfParams, EkfState, PoseMeasurement, Rejection, TwistMeasurement};
 pub use map::{MapError, MapParams, NdtMap};
 pub use ndt::{MatchStatus, NdtError, NdtMatch, NdtMatcher, NdtParams, ScoreKind};
 use serde::Deserialize;
@@ -24,6 +27,8 @@ pub struct LocalizationParams {
     pub map: MapParams,
     /// The matcher.
     pub ndt: NdtParams,
+    /// The pose/twist filter.
+    pub ekf: EkfParams,
     /// Voxel leaf of the scan before matching, m.
     pub scan_leaf_m: f64,
 }
