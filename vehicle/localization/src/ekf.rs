@@ -270,7 +270,7 @@ impl Ekf {
         let old_p = self.p.view((0, 0), (keep, keep)).into_owned();
         self.p.view_mut((N, N), (keep, keep)).copy_from(&old_p);
         let p00: Matrix6<f64> = old_p.fixed_view::<N, N>(0, 0).into_owned();
-        let cross = &f * old_p.view((0, 0), (N, keep));
+        let cross = f * old_p.view((0, 0), (N, keep));
         self.p.view_mut((0, N), (N, keep)).copy_from(&cross);
         self.p.view_mut((N, 0), (keep, N)).copy_from(&cross.transpose());
         self.p
