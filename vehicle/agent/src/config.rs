@@ -36,6 +36,8 @@ pub struct VehicleConfig {
     pub experiment: crate::experiment::ExperimentConfig,
     /// LiDAR perception stages.
     pub perception: tandem_perception::PerceptionParams,
+    /// Localization: the NDT map and matcher, the EKF.
+    pub localization: tandem_localization::LocalizationParams,
 }
 
 /// `[vehicle]`: which vehicle the agent drives.
@@ -154,6 +156,7 @@ impl VehicleConfig {
         c.check_planning(&mut ck);
         c.check_experiment(&mut ck);
         c.check_perception(&mut ck);
+        c.check_localization(&mut ck);
         ck.finish()?;
         Ok(c)
     }
@@ -586,6 +589,30 @@ impl VehicleConfig {
         let t = &self.perception.tracking;
         ck.section("perception.tracking")
             .all_positive(&fields!(t; detector_sigma_m, cluster_sigma_m));
+    }
+
+    fn check_localization(&self, ck: &mut Check) {
+        let l = &self.localization;
+        ck.section("localization").positive("scan_leaf_m", l.scan_leaf_m);
+        ck.section("localization.map")
+            .positive("resolution_m", l.map.resolution_m)
+            .within("min_eigenvalue_ratio", l.map.min_eigenvalue_ratio, 1e-6, 1.0)
+            .require("min_points_per_voxel", l.map.min_points_per_voxel >= 3, || {
+                format!("{} is below 3 (a covariance needs them)", l.map.min_points_per_voxel)
+            });
+        let n = &l.ndt;
+        ck.section("localization.ndt")
+            .all_positive(&fields!(n; step_size_m, transformation_epsilon_m))
+            .within("outlier_ratio", n.outlier_ratio, 1e-6, 1.0 - 1e-6)
+            .require("threads", n.threads >= 1, || "must be at least 1".into())
+            .require("max_iterations", n.max_iterations >= 1, || "must be at least 1".into());
+        let e = &l.ekf;
+        ck.section("localization.ekf")
+            .positive("predict_rate_hz", e.predict_rate_hz)
+            .all_positive(&fields!(e; pose_gate_dist, twist_gate_dist))
+            .require("extend_state_step", (1..=500).contains(&e.extend_state_step), || {
+                format!("{} is outside 1..=500", e.extend_state_step)
+            });
     }
 
     fn check_planning(&self, ck: &mut Check) {

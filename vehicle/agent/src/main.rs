@@ -69,6 +69,11 @@ enum Cmd {
         #[arg(long, default_value_t = 1)]
         repeat: usize,
     },
+    /// The point-cloud map of a scenario's static world, for NDT.
+    Map {
+        #[command(subcommand)]
+        cmd: MapCmd,
+    },
     /// The planner experiment of the paper's Table I: every planner drives
     /// the same seeded runs headless; writes runs.csv, summary.md and plots.
     Experiment {
@@ -160,6 +165,39 @@ impl From<ScenarioArgs> for WorldOptions {
             overrides: Vec::new(),
         }
     }
+}
+
+#[derive(Subcommand)]
+enum MapCmd {
+    /// Drive the scenario's route with the LiDAR and write its map: binary
+    /// PCD (pedestrians and cyclists left out, voxel-downsampled) and a
+    /// top-view PNG next to it.
+    Build {
+        #[command(flatten)]
+        common: ConfigArgs,
+        #[command(flatten)]
+        world: ScenarioArgs,
+        /// The PCD to write.
+        #[arg(long)]
+        out: PathBuf,
+        /// Voxel leaf of the map, m.
+        #[arg(long, default_value_t = 0.2)]
+        leaf_m: f64,
+        /// Speed of the mapping drive, m/s.
+        #[arg(long, default_value_t = 5.0)]
+        speed_mps: f64,
+        /// Returns farther from the sensor are not mapped, m.
+        #[arg(long, default_value_t = 60.0)]
+        max_range_m: f64,
+    },
+    /// Print a map's size, bounds, density and NDT voxels (any PCD, KITTI
+    /// .bin or nuScenes .pcd.bin).
+    Check {
+        #[command(flatten)]
+        common: ConfigArgs,
+        /// The map file.
+        file: PathBuf,
+    },
 }
 
 #[derive(Subcommand)]
@@ -339,6 +377,7 @@ fn main() -> anyhow::Result<()> {
             }
             Ok(())
         }
+        Cmd::Map { cmd } => map(cmd),
         Cmd::Perceive {
             common,
             file,
@@ -525,4 +564,65 @@ fn bench_sim(path: &std::path::Path, overrides: &[String]) -> anyhow::Result<()>
         "LiDAR 64x1024 ray cast, one core, urban-crowd at t = 0, 100 revolutions: p50 {p50:.2} ms, p95 {p95:.2} ms, max {max:.2} ms ({returns} returns per scan)"
     );
     Ok(())
+}
+
+fn map(cmd: MapCmd) -> anyhow::Result<()> {
+    use tandem_vehicle::map_build;
+    match cmd {
+        MapCmd::Build {
+            common,
+            world,
+            out,
+            leaf_m,
+            speed_mps,
+            max_range_m,
+        } => {
+            let path = common.config_path("config/vehicle.toml");
+            let cfg = VehicleConfig::load(&path, &common.overrides)?;
+            let w = tandem_vehicle::world::World::load(&cfg.world, cfg.sim, &world.into())?;
+            let opts = map_build::MapBuildOptions {
+                out,
+                leaf_m,
+                speed_mps,
+                max_range_m,
+            };
+            let r = map_build::build(w, &opts)?;
+            println!(
+                "{}: {} scans, {} returns ({} on pedestrians and cyclists left out) -> {} points at {} m: {} ({})",
+                r.scenario,
+                r.scans,
+                r.returns,
+                r.dynamic_returns,
+                r.points,
+                leaf_m,
+                r.file.display(),
+                r.png.display()
+            );
+            Ok(())
+        }
+        MapCmd::Check { common, file } => {
+            let path = common.config_path("config/vehicle.toml");
+            let cfg = VehicleConfig::load(&path, &common.overrides)?;
+            let c = map_build::check(&file, &cfg.localization.map)?;
+            println!(
+                "{}: {} points ({} returns); x {:.1}..{:.1}, y {:.1}..{:.1}, z {:.1}..{:.1} m; \
+                 {:.0} points/m² over {} m²; {} NDT voxels of {} m ({:.1} MB)",
+                c.file.display(),
+                c.points,
+                c.returns,
+                c.min_m[0],
+                c.max_m[0],
+                c.min_m[1],
+                c.max_m[1],
+                c.min_m[2],
+                c.max_m[2],
+                c.density_per_m2,
+                c.occupied_m2,
+                c.ndt_voxels,
+                cfg.localization.map.resolution_m,
+                c.ndt_memory_mb
+            );
+            Ok(())
+        }
+    }
 }

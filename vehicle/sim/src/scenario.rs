@@ -52,7 +52,69 @@ pub struct Scenario {
     pub cyclists: Vec<CyclistGroup>,
     /// Regions of degraded GNSS (near buildings).
     #[serde(default)]
-    pub gnss_degraded_zones: Vec<Region>,
+    pub gnss_degraded_zones: Vec<GnssZone>,
+    /// Static structure along the street that the LiDAR sees and the
+    /// autonomy is not told about: facades, poles, trees (what NDT
+    /// localizes against).
+    #[serde(default)]
+    pub scenery: Vec<SceneryRow>,
+}
+
+/// A region of degraded GNSS along the route: noisier fixes, more of them
+/// lost (`[sim.sensors.gnss] degraded_*`), and optionally an urban canyon's
+/// multipath offset or no fix at all.
+#[derive(Debug, Clone, Copy, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GnssZone {
+    /// Arc-length range, metres.
+    pub s_m: Range,
+    /// Lateral range, metres.
+    pub lateral_m: Range,
+    /// A constant offset of every fix inside, in a direction drawn per
+    /// zone (reflections off facades), metres (default 0).
+    #[serde(default)]
+    pub multipath_bias_m: f64,
+    /// No fix at all inside (default false).
+    #[serde(default)]
+    pub outage: bool,
+}
+
+/// Kind of a piece of scenery.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SceneryKind {
+    /// Building blocks: boxes 8 m deep behind a street face, 1 m alleys
+    /// between them.
+    Facade,
+    /// Street-light or sign poles: thin upright cylinders.
+    Pole,
+    /// Tree trunks and crowns as one upright cylinder.
+    Tree,
+}
+
+/// A row of scenery along one side of the route.
+#[derive(Debug, Clone, Copy, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SceneryRow {
+    /// Kind.
+    pub kind: SceneryKind,
+    /// Stretch along the route, metres.
+    pub s_m: Range,
+    /// Lateral offset of the street face (facades) or of the axis (poles,
+    /// trees), metres; its sign says the side (positive: left).
+    pub lateral_m: f64,
+    /// Distance from one element to the next along the route (a facade's
+    /// block length plus its alley), metres.
+    pub spacing_m: Range,
+    /// Height, metres.
+    pub height_m: Range,
+    /// Facades: how far each block's face stands back from `lateral_m`,
+    /// away from the road, metres (default none).
+    #[serde(default)]
+    pub setback_m: Option<Range>,
+    /// Poles and trees: radius, metres.
+    #[serde(default)]
+    pub radius_m: Option<Range>,
 }
 
 /// Ego start along the route.
@@ -296,6 +358,23 @@ impl Scenario {
         }
         for (i, z) in self.gnss_degraded_zones.iter().enumerate() {
             range(format!("gnss_degraded_zones[{i}].s_m"), z.s_m, 0.0)?;
+            if !(z.multipath_bias_m >= 0.0 && z.multipath_bias_m.is_finite()) {
+                return Err(field(
+                    format!("gnss_degraded_zones[{i}].multipath_bias_m"),
+                    "must be 0 or positive",
+                ));
+            }
+        }
+        for (i, r) in self.scenery.iter().enumerate() {
+            range(format!("scenery[{i}].s_m"), r.s_m, 0.0)?;
+            range(format!("scenery[{i}].spacing_m"), r.spacing_m, 1.5)?;
+            range(format!("scenery[{i}].height_m"), r.height_m, 0.1)?;
+            if let Some(b) = r.setback_m {
+                range(format!("scenery[{i}].setback_m"), b, 0.0)?;
+            }
+            if let Some(b) = r.radius_m {
+                range(format!("scenery[{i}].radius_m"), b, 0.01)?;
+            }
         }
         Ok(())
     }

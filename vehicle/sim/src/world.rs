@@ -10,9 +10,9 @@
 use crate::actors::{pedestrian, ActorClass, Cyclist, CyclistParams, ObjectTruth, Pedestrian, SocialForceParams};
 use crate::collision::{CollisionEvent, CollisionMonitor, Footprint};
 use crate::ego::{Ego, EgoParams, EgoState};
-use crate::scenario::{ObstacleKind, PedestrianBehaviour, Range, Region, Scenario};
+use crate::scenario::{ObstacleKind, PedestrianBehaviour, Range, Region, Scenario, SceneryKind, SceneryRow};
 use crate::sensors::{
-    Gnss, Imu, Lidar, LidarSink, LidarSweep, Odometry, SceneObject, SceneShape, SensorParams, SimulatedObjectDetector,
+    Gnss, GnssDegradedZone, Imu, Lidar, LidarSink, LidarSweep, Odometry, SceneObject, SceneShape, SensorParams, SimulatedObjectDetector,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -117,6 +117,8 @@ pub struct SimWorld {
     t_s: f64,
     ego: Ego,
     obstacles: Vec<ObjectTruth>,
+    /// Static structure only the LiDAR sees (ids from [`SCENERY_ID0`]).
+    scenery: Vec<SceneObject>,
     /// The obstacles as pedestrians feel them (static: built once).
     repellers: Vec<pedestrian::Repeller>,
     pedestrians: Vec<Pedestrian>,
@@ -130,6 +132,56 @@ pub struct SimWorld {
     odometry: Odometry,
     detector: SimulatedObjectDetector,
     monitor: CollisionMonitor,
+}
+
+/// Ids of scenery in the LiDAR's labels start here (never a truth object's).
+pub const SCENERY_ID0: u32 = 500_000;
+
+/// The scenery of `rows` along `path`, drawn from `rng`.
+fn build_scenery(path: &Polyline, rows: &[SceneryRow], rng: &mut ChaCha8Rng) -> Vec<SceneObject> {
+    /// Depth of a building block behind its face, and the alley after it.
+    const DEPTH_M: f64 = 8.0;
+    const ALLEY_M: f64 = 1.0;
+    let len = path.length();
+    let mut out = Vec::new();
+    for r in rows {
+        let side = if r.lateral_m >= 0.0 { 1.0 } else { -1.0 };
+        let mut s = r.s_m[0];
+        while s < r.s_m[1].min(len) {
+            let step = uniform(rng, r.spacing_m);
+            let height_m = uniform(rng, r.height_m);
+            let id = SCENERY_ID0 + out.len() as u32;
+            let shape = match r.kind {
+                SceneryKind::Facade => {
+                    let block = (step - ALLEY_M).min(r.s_m[1].min(len) - s);
+                    let setback = r.setback_m.map_or(0.0, |b| uniform(rng, b));
+                    let mid = (s + 0.5 * block).min(len);
+                    SceneShape::Box {
+                        pose: Pose2 {
+                            p: path.frenet_to_xy(mid, r.lateral_m + side * (setback + 0.5 * DEPTH_M)),
+                            yaw: path.heading_at(mid),
+                        },
+                        half_extents_m: [0.5 * block.max(0.5), 0.5 * DEPTH_M],
+                        height_m,
+                    }
+                }
+                SceneryKind::Pole | SceneryKind::Tree => {
+                    let default = if r.kind == SceneryKind::Pole { [0.12, 0.12] } else { [0.2, 0.4] };
+                    SceneShape::Cylinder {
+                        pose: Pose2 {
+                            p: path.frenet_to_xy(s, r.lateral_m),
+                            yaw: 0.0,
+                        },
+                        radius_m: uniform(rng, r.radius_m.unwrap_or(default)),
+                        height_m,
+                    }
+                }
+            };
+            out.push(SceneObject { id, shape });
+            s += step;
+        }
+    }
+    out
 }
 
 fn region_polygon(path: &Polyline, r: &Region) -> Vec<Vec2> {
@@ -281,10 +333,27 @@ impl SimWorld {
         let zones = scenario
             .gnss_degraded_zones
             .iter()
-            .map(|z| region_polygon(&path, z))
+            .map(|z| GnssDegradedZone {
+                polygon: region_polygon(
+                    &path,
+                    &Region {
+                        s_m: z.s_m,
+                        lateral_m: z.lateral_m,
+                    },
+                ),
+                multipath_bias_m: z.multipath_bias_m,
+                outage: z.outage,
+            })
             .collect();
+        // A stream of its own: scenery leaves every other draw as it was.
+        let scenery = build_scenery(
+            &path,
+            &scenario.scenery,
+            &mut ChaCha8Rng::seed_from_u64(stream_seed(seed, 8)),
+        );
         let s = &params.sensors;
         Ok(Self {
+            scenery,
             name: scenario.name.clone(),
             route,
             boundaries,
@@ -380,6 +449,11 @@ impl SimWorld {
                 half_width_m: 0.5 * e.width_m,
             },
         )
+    }
+
+    /// The static structure only the LiDAR sees (facades, poles, trees).
+    pub fn scenery(&self) -> &[SceneObject] {
+        &self.scenery
     }
 
     /// Ground truth of every object: static obstacles, then pedestrians,
@@ -494,7 +568,13 @@ impl SimWorld {
         );
         self.monitor.update(t, ego_pose, &ego_fp, ego_velocity, &objects);
         let collisions = self.monitor.events()[before..].to_vec();
-        let scene = || objects.iter().map(scene_object).collect::<Vec<SceneObject>>();
+        let scene = || {
+            objects
+                .iter()
+                .map(scene_object)
+                .chain(self.scenery.iter().copied())
+                .collect::<Vec<SceneObject>>()
+        };
         let lidar = match (&mut self.lidar, &self.lidar_sink) {
             (Some(l), _) => l.fire(t0, t, ego0, ego.pose, &scene()),
             (None, Some(sink)) => {

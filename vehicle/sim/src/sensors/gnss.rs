@@ -31,11 +31,25 @@ pub struct GnssParams {
     pub antenna_x_m: f64,
 }
 
+/// A region of degraded reception (an urban canyon).
+#[derive(Debug, Clone, PartialEq)]
+pub struct GnssDegradedZone {
+    /// Its outline in the plane.
+    pub polygon: Vec<Vec2>,
+    /// A constant offset of every fix inside (multipath), metres; its
+    /// direction is drawn per zone.
+    pub multipath_bias_m: f64,
+    /// No fix at all inside.
+    pub outage: bool,
+}
+
 /// The receiver.
 #[derive(Debug, Clone)]
 pub struct Gnss {
     p: GnssParams,
-    zones: Vec<Vec<Vec2>>,
+    zones: Vec<GnssDegradedZone>,
+    /// Each zone's multipath offset.
+    multipath: Vec<Vec2>,
     bias: Vec2,
     rng: ChaCha8Rng,
     next_s: f64,
@@ -43,12 +57,22 @@ pub struct Gnss {
 
 impl Gnss {
     /// A receiver with degraded `zones` (polygons), seeded by `seed`.
-    pub fn new(p: GnssParams, zones: Vec<Vec<Vec2>>, seed: u64, t0_s: f64) -> Self {
+    pub fn new(p: GnssParams, zones: Vec<GnssDegradedZone>, seed: u64, t0_s: f64) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let bias = Vec2::new(StandardNormal.sample(&mut rng), StandardNormal.sample(&mut rng)).scale(p.bias_m);
+        // Its own stream, so zones without multipath keep the draws above.
+        let mut mp = ChaCha8Rng::seed_from_u64(seed ^ 0x6d75_6c74_6970_6174);
+        let multipath = zones
+            .iter()
+            .map(|z| {
+                let a: f64 = mp.gen_range(0.0..std::f64::consts::TAU);
+                Vec2::new(a.cos(), a.sin()).scale(z.multipath_bias_m)
+            })
+            .collect();
         Self {
             p,
             zones,
+            multipath,
             bias,
             rng,
             next_s: t0_s,
@@ -65,7 +89,8 @@ impl Gnss {
         let a = ego
             .p
             .plus(Vec2::new(ego.yaw.cos(), ego.yaw.sin()).scale(self.p.antenna_x_m));
-        let degraded = self.zones.iter().any(|z| point_in_polygon(a, z));
+        let zone = self.zones.iter().position(|z| point_in_polygon(a, &z.polygon));
+        let degraded = zone.is_some();
         // Gauss–Markov bias: exact discretisation of dx = -x/τ dt + σ√(2/τ) dW.
         let phi = (-period / self.p.bias_time_constant_s).exp();
         let q = self.p.bias_m * (1.0 - phi * phi).sqrt();
@@ -88,15 +113,17 @@ impl Gnss {
         } else {
             (1.0, self.p.dropout_probability, FixQuality::Nominal)
         };
-        if u < drop_p {
+        if u < drop_p || zone.is_some_and(|z| self.zones[z].outage) {
             return None;
         }
         let sigma = self.p.noise_m * factor;
-        let m = a.plus(self.bias.scale(factor)).plus(n.scale(sigma));
+        let multipath = zone.map_or(Vec2::default(), |z| self.multipath[z]);
+        let m = a.plus(self.bias.scale(factor)).plus(multipath).plus(n.scale(sigma));
         Some(GnssFix {
             t_s,
             x_m: m.x,
             y_m: m.y,
+            // The receiver does not know about the multipath offset.
             std_m: (sigma * sigma + (self.p.bias_m * factor).powi(2)).sqrt(),
             quality,
         })
@@ -121,16 +148,7 @@ mod tests {
     }
 
     fn errors(zone: bool) -> (f64, usize) {
-        let zones = if zone {
-            vec![vec![
-                Vec2::new(-10.0, -10.0),
-                Vec2::new(10.0, -10.0),
-                Vec2::new(10.0, 10.0),
-                Vec2::new(-10.0, 10.0),
-            ]]
-        } else {
-            vec![]
-        };
+        let zones = if zone { vec![square(0.0, false)] } else { vec![] };
         let mut g = Gnss::new(params(), zones, 4, 0.0);
         let (mut sq, mut n) = (0.0, 0);
         for k in 0..2000 {
@@ -140,6 +158,36 @@ mod tests {
             }
         }
         ((sq / n as f64).sqrt(), n)
+    }
+
+    fn square(multipath_bias_m: f64, outage: bool) -> GnssDegradedZone {
+        GnssDegradedZone {
+            polygon: vec![
+                Vec2::new(-10.0, -10.0),
+                Vec2::new(10.0, -10.0),
+                Vec2::new(10.0, 10.0),
+                Vec2::new(-10.0, 10.0),
+            ],
+            multipath_bias_m,
+            outage,
+        }
+    }
+
+    /// A multipath zone offsets every fix by its bias; an outage zone gives
+    /// none.
+    #[test]
+    fn canyons_offset_or_lose_the_fixes() {
+        let mean_offset = |z: GnssDegradedZone| {
+            let mut g = Gnss::new(params(), vec![z], 4, 0.0);
+            let fixes: Vec<_> = (0..1000).filter_map(|k| g.sample(k as f64 * 0.1, Pose2::default())).collect();
+            let n = fixes.len() as f64;
+            let mean = fixes.iter().fold(Vec2::default(), |a, f| a.plus(Vec2::new(f.x_m - 1.0, f.y_m).scale(1.0 / n)));
+            (fixes.len(), mean.norm())
+        };
+        let (n, offset) = mean_offset(square(4.0, false));
+        assert!(n > 500);
+        assert!((offset - 4.0).abs() < 1.0, "mean offset {offset} m");
+        assert_eq!(mean_offset(square(0.0, true)).0, 0);
     }
 
     #[test]

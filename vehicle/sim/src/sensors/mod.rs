@@ -10,7 +10,7 @@ pub mod lidar;
 pub mod odometry;
 
 pub use detector::{Detection, DetectionFrame, DetectorParams, PerClass, SimulatedObjectDetector};
-pub use gnss::{FixQuality, Gnss, GnssFix, GnssParams};
+pub use gnss::{FixQuality, Gnss, GnssDegradedZone, GnssFix, GnssParams};
 pub use imu::{Imu, ImuParams, ImuSample};
 pub use lidar::{Lidar, LidarParams, LidarScan, LidarSink, LidarSweep, SceneObject, SceneShape};
 pub use odometry::{Odometry, OdometryParams, OdometrySample};
