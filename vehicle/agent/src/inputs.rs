@@ -20,8 +20,9 @@
 //! (experiments: deterministic, simulated time) or on the perception thread
 //! ([`crate::perception_thread`], the real-time agent).
 //!
-//! The ego state comes from the simulator's ground truth (localization,
-//! NDT + EKF, is issue 20). The choice is logged at start and written into
+//! The ego state comes from the simulator's ground truth; `ndt-ekf`
+//! (localization, [`crate::localize`]) is driven by `vehicle simulate` so
+//! far, and refused here. The choice is logged at start and written into
 //! every experiment report, and an oracle says so, so no figure measured on
 //! it passes for the system's.
 use crate::perceiver::{to_world, Perceiver, Percept};
@@ -52,6 +53,10 @@ pub enum ObjectInput {
 pub enum EgoInput {
     /// The simulator's ground truth of the ego vehicle (an oracle).
     SimTruth,
+    /// NDT scan matching against the map, fused with the twist by the EKF
+    /// (`tandem-localization`, wired in [`crate::localize`]); so far driven
+    /// by `vehicle simulate` only.
+    NdtEkf,
 }
 
 /// `[autonomy]`: the autonomy's inputs.
@@ -95,6 +100,7 @@ impl EgoInput {
     pub fn name(self) -> &'static str {
         match self {
             EgoInput::SimTruth => "sim-truth",
+            EgoInput::NdtEkf => "ndt-ekf",
         }
     }
 
@@ -158,6 +164,9 @@ pub enum InputError {
     /// The perception thread could not start.
     #[error("starting the perception thread: {0}")]
     Thread(String),
+    /// An input this path does not run yet.
+    #[error("[autonomy] ego = \"ndt-ekf\" is run by `vehicle simulate` only so far; the planner loop of `vehicle run` and `vehicle experiment` still takes \"sim-truth\"")]
+    NotWired,
 }
 
 /// The autonomy's inputs over a sensor source: what it is fed, with what the
@@ -254,6 +263,9 @@ impl InputFeed {
         if inputs.ego == EgoInput::SimTruth && source.simulated_ego().is_none() {
             return Err(missing("ego"));
         }
+        if inputs.ego == EgoInput::NdtEkf {
+            return Err(InputError::NotWired);
+        }
         Ok(())
     }
 
@@ -329,6 +341,8 @@ impl InputFeed {
     pub fn ego(&self, source: &dyn SensorSource, measured: &EgoState) -> EgoState {
         match self.inputs.ego {
             EgoInput::SimTruth => source.simulated_ego().unwrap_or(*measured),
+            // Refused by `check`.
+            EgoInput::NdtEkf => *measured,
         }
     }
 }

@@ -35,6 +35,7 @@ pub use tandem_dbw as dbw;
 pub mod experiment;
 pub mod headless;
 pub mod inputs;
+pub mod localize;
 pub mod map_build;
 pub use tandem_vehicle_media as media;
 pub mod modes;

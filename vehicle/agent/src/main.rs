@@ -47,6 +47,10 @@ enum Cmd {
         /// urban-crowd without and with LiDAR, and the LiDAR scan time.
         #[arg(long)]
         bench: bool,
+        /// The localization map with `--set autonomy.ego=ndt-ekf` (a PCD of
+        /// `vehicle map build`; default: a mapping drive of the scenario first).
+        #[arg(long)]
+        map: Option<PathBuf>,
     },
     /// The single-scan perception stages (ground, clusters, boxes) on one
     /// point cloud file: writes OUT/objects.json and OUT/bev.png and prints
@@ -362,6 +366,7 @@ fn main() -> anyhow::Result<()> {
             world,
             duration_s,
             bench,
+            map,
         } => {
             let path = common.config_path("config/vehicle.toml");
             let cfg = VehicleConfig::load(&path, &common.overrides)?;
@@ -369,7 +374,7 @@ fn main() -> anyhow::Result<()> {
                 return bench_sim(&path, &common.overrides);
             }
             let opts: WorldOptions = world.into();
-            let report = simulate::run(&cfg, &opts, duration_s.unwrap_or(f64::INFINITY))?;
+            let report = simulate::run(&cfg, &opts, duration_s.unwrap_or(f64::INFINITY), map.as_deref())?;
             let json = serde_json::to_string_pretty(&report)?;
             println!("{json}");
             if let Some(p) = &common.summary_json {
@@ -536,7 +541,7 @@ fn bench_sim(path: &std::path::Path, overrides: &[String]) -> anyhow::Result<()>
         };
         // Five runs of the whole scenario; the median counts (shared VMs are noisy).
         let mut runs: Vec<simulate::SimReport> = (0..5)
-            .map(|_| simulate::run(&cfg, &opts, f64::INFINITY))
+            .map(|_| simulate::run(&cfg, &opts, f64::INFINITY, None))
             .collect::<Result<_, _>>()?;
         runs.sort_by(|a, b| a.real_time_factor.total_cmp(&b.real_time_factor));
         let r = &runs[2];

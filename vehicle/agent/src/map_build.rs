@@ -51,10 +51,22 @@ pub struct MapBuildReport {
     pub png: PathBuf,
 }
 
-/// Drives the route of `world` and writes its map.
-pub fn build(mut world: World, opts: &MapBuildOptions) -> anyhow::Result<MapBuildReport> {
-    if !(opts.leaf_m > 0.0 && opts.speed_mps > 0.0 && opts.max_range_m > 0.0) {
-        bail!("--leaf-m, --speed-mps and --max-range-m must be positive");
+/// The returns of a mapping drive, in the map frame.
+#[derive(Debug, Clone)]
+pub struct MappingDrive {
+    /// The kept returns.
+    pub points: Vec<Vector3<f64>>,
+    /// Scans accumulated.
+    pub scans: usize,
+    /// Returns on pedestrians and cyclists, left out.
+    pub dynamic_returns: usize,
+}
+
+/// Drives the route of `world` at `speed_mps` and keeps every static return
+/// within `max_range_m` of the sensor.
+pub fn mapping_drive(world: &mut World, speed_mps: f64, max_range_m: f64) -> anyhow::Result<MappingDrive> {
+    if !(speed_mps > 0.0 && max_range_m > 0.0) {
+        bail!("the mapping speed and range must be positive");
     }
     if !world.sim.params().sensors.lidar.enabled {
         bail!("the map is built from LiDAR scans: sim.sensors.lidar.enabled is false");
@@ -63,9 +75,12 @@ pub fn build(mut world: World, opts: &MapBuildOptions) -> anyhow::Result<MapBuil
     let (s0, s1) = (world.scenario.ego.s_m, world.sim.goal_s_m());
     let dt = 0.1;
     let mut s = s0;
-    let mut points = Vec::new();
-    let (mut scans, mut dynamic_returns) = (0, 0);
-    let bar = indicatif::ProgressBar::new(((s1 - s0) / (opts.speed_mps * dt)).ceil().max(1.0) as u64);
+    let mut out = MappingDrive {
+        points: Vec::new(),
+        scans: 0,
+        dynamic_returns: 0,
+    };
+    let bar = indicatif::ProgressBar::new(((s1 - s0) / (speed_mps * dt)).ceil().max(1.0) as u64);
     while s <= s1 {
         let dynamic: HashSet<u32> = world
             .sim
@@ -79,31 +94,44 @@ pub fn build(mut world: World, opts: &MapBuildOptions) -> anyhow::Result<MapBuil
                 p: path.frenet_to_xy(s, 0.0),
                 yaw: path.heading_at(s),
             },
-            speed_mps: opts.speed_mps,
+            speed_mps,
             ..EgoState::default()
         };
         let obs = world.sim.step_measured(dt, ego);
         for scan in &obs.sensors.lidar {
-            scans += 1;
+            out.scans += 1;
             for b in 0..scan.beams {
                 for c in 0..scan.columns {
                     let Some(local) = scan.point(b, c) else { continue };
-                    if local[0].hypot(local[1]) > opts.max_range_m {
+                    if local[0].hypot(local[1]) > max_range_m {
                         continue;
                     }
                     if dynamic.contains(&scan.labels[b * scan.columns + c]) {
-                        dynamic_returns += 1;
+                        out.dynamic_returns += 1;
                         continue;
                     }
                     let w = scan.world_point(b, c).expect("a return has a world point");
-                    points.push(Vector3::new(w[0], w[1], w[2]));
+                    out.points.push(Vector3::new(w[0], w[1], w[2]));
                 }
             }
         }
-        s += opts.speed_mps * dt;
+        s += speed_mps * dt;
         bar.inc(1);
     }
     bar.finish_and_clear();
+    Ok(out)
+}
+
+/// Drives the route of `world` and writes its map.
+pub fn build(mut world: World, opts: &MapBuildOptions) -> anyhow::Result<MapBuildReport> {
+    if !(opts.leaf_m.is_finite() && opts.leaf_m > 0.0) {
+        bail!("--leaf-m must be positive");
+    }
+    let MappingDrive {
+        points,
+        scans,
+        dynamic_returns,
+    } = mapping_drive(&mut world, opts.speed_mps, opts.max_range_m)?;
     let returns = points.len();
     let map = tandem_localization::downsample::voxel_downsample(&points, opts.leaf_m);
     let cloud = PointCloud::unorganised(
@@ -200,7 +228,10 @@ fn plot(cloud: &PointCloud, name: &str, out: &Path) -> Result<(), Box<dyn std::e
     let root = BitMapBackend::new(out, (1400, 1400)).into_drawing_area();
     root.fill(&WHITE)?;
     let mut chart = ChartBuilder::on(&root)
-        .caption(format!("{name}: point-cloud map, top view (darker = higher)"), ("sans-serif", 18))
+        .caption(
+            format!("{name}: point-cloud map, top view (darker = higher)"),
+            ("sans-serif", 18),
+        )
         .margin(10)
         .x_label_area_size(35)
         .y_label_area_size(45)

@@ -36,10 +36,101 @@ pub struct SimReport {
     pub lidar_scans: usize,
     /// LiDAR returns per scan, mean.
     pub lidar_returns_per_scan: f64,
+    /// The ego state the controllers drove on.
+    pub ego: String,
+    /// Localization against the truth (with `ego = "ndt-ekf"`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub localization: Option<crate::localize::LocalizationReport>,
 }
 
-/// Runs the scenario of `opts` headless for at most `max_time_s`.
-pub fn run(cfg: &VehicleConfig, opts: &WorldOptions, max_time_s: f64) -> Result<SimReport, WorldError> {
+/// Runs the scenario of `opts` headless for at most `max_time_s`, the path
+/// tracker driving on `[autonomy] ego`: the truth, or NDT + EKF on `map`
+/// (a PCD; `None`: a mapping drive of the scenario first).
+pub fn run(
+    cfg: &VehicleConfig,
+    opts: &WorldOptions,
+    max_time_s: f64,
+    map: Option<&std::path::Path>,
+) -> anyhow::Result<SimReport> {
+    use crate::inputs::EgoInput;
+    match cfg.autonomy.ego {
+        EgoInput::SimTruth => Ok(run_on_truth(cfg, opts, max_time_s)?),
+        EgoInput::NdtEkf => run_localized(cfg, opts, max_time_s, map),
+    }
+}
+
+/// The path tracker on the NDT + EKF estimate; standing still until the
+/// first estimate.
+fn run_localized(
+    cfg: &VehicleConfig,
+    opts: &WorldOptions,
+    max_time_s: f64,
+    map: Option<&std::path::Path>,
+) -> anyhow::Result<SimReport> {
+    use crate::control::PathTracker;
+    use crate::localize::LocalizationFeed;
+    use tandem_localization::LocalizerState;
+    tracing::info!("ego: ndt-ekf (NDT on the map, EKF with the twist); building the map");
+    let map = crate::localize::load_map(cfg, opts, map)?;
+    let mut feed = LocalizationFeed::new(cfg, map)?;
+    let w = World::load(&cfg.world, cfg.sim, opts)?;
+    let mut params = cfg.core.autonomy;
+    params.speed_mps = w.scenario.reference_speed_mps;
+    let mut sim = w.sim;
+    let objects = sim.objects().len();
+    let (mut scans, mut returns) = (0usize, 0usize);
+    let dt = 1.0 / cfg.agent.physics_hz;
+    let path = sim.path_to_goal();
+    let mut tracker = PathTracker::new(params);
+    let mut goal_reached = false;
+    let t0 = Instant::now();
+    while sim.t_s() < max_time_s - 0.5 * dt && !sim.timed_out() {
+        let measured = *sim.ego();
+        let command = match feed
+            .ego(&measured)
+            .filter(|_| feed.state() != LocalizerState::Uninitialised)
+        {
+            Some(e) => {
+                let out = tracker.step(dt, &path, e.pose, e.speed_mps);
+                if out.at_goal && measured.speed_mps < 0.05 {
+                    goal_reached = true;
+                    break;
+                }
+                out.command
+            }
+            None => tandem_types::ActuatorCommand {
+                steering_rad: 0.0,
+                accel_mps2: -cfg.core.autonomy.stop_decel_mps2,
+            },
+        };
+        let obs = sim.step(dt, command);
+        scans += obs.sensors.lidar.len();
+        returns += obs.sensors.lidar.iter().map(|s| s.returns()).sum::<usize>();
+        feed.observe(&obs.sensors);
+        feed.record(sim.t_s(), sim.ego());
+    }
+    let wall = t0.elapsed().as_secs_f64();
+    let l = &cfg.sim.sensors.lidar;
+    Ok(SimReport {
+        scenario: w.scenario.name,
+        seed: w.seed,
+        objects,
+        lidar: format!("{}x{}", l.beams, l.columns),
+        sim_time_s: sim.t_s(),
+        wall_time_s: wall,
+        real_time_factor: sim.t_s() / wall.max(1e-9),
+        goal_reached,
+        collisions: sim.monitor().events().to_vec(),
+        min_distance_m: sim.monitor().min_distance_by_class(),
+        lidar_scans: scans,
+        lidar_returns_per_scan: returns as f64 / scans.max(1) as f64,
+        ego: "ndt-ekf".into(),
+        localization: Some(feed.report()),
+    })
+}
+
+/// The path tracker on the simulator's true ego state.
+fn run_on_truth(cfg: &VehicleConfig, opts: &WorldOptions, max_time_s: f64) -> Result<SimReport, WorldError> {
     let w = World::load(&cfg.world, cfg.sim, opts)?;
     let mut tracker = cfg.core.autonomy;
     tracker.speed_mps = w.scenario.reference_speed_mps;
@@ -72,6 +163,8 @@ pub fn run(cfg: &VehicleConfig, opts: &WorldOptions, max_time_s: f64) -> Result<
         min_distance_m,
         lidar_scans: scans,
         lidar_returns_per_scan: returns as f64 / scans.max(1) as f64,
+        ego: "sim-truth (ORACLE: simulator ground truth)".into(),
+        localization: None,
     })
 }
 

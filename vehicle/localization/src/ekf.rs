@@ -321,6 +321,26 @@ impl Ekf {
         )
     }
 
+    /// Updates with a position alone (a GNSS fix moved to the rear axle);
+    /// on a rejection the estimate is unchanged.
+    pub fn update_position(
+        &mut self,
+        stamp_s: f64,
+        xy: Vector2<f64>,
+        covariance: Matrix2<f64>,
+    ) -> Result<(), Rejection> {
+        valid(xy.as_slice(), &covariance)?;
+        let k = self.slot(stamp_s)?;
+        let rows = [N * k + X, N * k + Y];
+        let innovation = Vector2::new(xy[0] - self.x[rows[0]], xy[1] - self.x[rows[1]]);
+        self.update(
+            &rows,
+            innovation.as_slice(),
+            covariance.as_slice(),
+            self.params.pose_gate_dist,
+        )
+    }
+
     /// Updates with a twist; on a rejection the estimate is unchanged.
     pub fn update_twist(&mut self, m: &TwistMeasurement) -> Result<(), Rejection> {
         valid(m.twist.as_slice(), &m.covariance)?;

@@ -10,11 +10,13 @@
 pub mod downsample;
 pub mod ekf;
 pub mod line_search;
+pub mod localizer;
 pub mod map;
 pub mod ndt;
 pub mod pose;
 
 pub use ekf::{Ekf, EkfError, EkfParams, EkfState, PoseMeasurement, Rejection, TwistMeasurement};
+pub use localizer::{Fix, Localizer, LocalizerError, LocalizerParams, LocalizerState, LocalizerStats, ScanOutcome};
 pub use map::{MapError, MapParams, NdtMap};
 pub use ndt::{MatchStatus, NdtError, NdtMatch, NdtMatcher, NdtParams, ScoreKind};
 use serde::Deserialize;
@@ -29,6 +31,8 @@ pub struct LocalizationParams {
     pub ndt: NdtParams,
     /// The pose/twist filter.
     pub ekf: EkfParams,
+    /// Start-up, loss and the noise handed to the EKF.
+    pub localizer: LocalizerParams,
     /// Voxel leaf of the scan before matching, m.
     pub scan_leaf_m: f64,
 }

@@ -442,7 +442,7 @@ pub fn points_of(cloud: &tandem_pointcloud::PointCloud) -> Vec<Vector3<f64>> {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::downsample::voxel_downsample;
     use rand::{Rng, SeedableRng};

@@ -12,7 +12,8 @@ use crate::collision::{CollisionEvent, CollisionMonitor, Footprint};
 use crate::ego::{Ego, EgoParams, EgoState};
 use crate::scenario::{ObstacleKind, PedestrianBehaviour, Range, Region, Scenario, SceneryKind, SceneryRow};
 use crate::sensors::{
-    Gnss, GnssDegradedZone, Imu, Lidar, LidarSink, LidarSweep, Odometry, SceneObject, SceneShape, SensorParams, SimulatedObjectDetector,
+    Gnss, GnssDegradedZone, Imu, Lidar, LidarSink, LidarSweep, Odometry, SceneObject, SceneShape, SensorParams,
+    SimulatedObjectDetector,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -166,7 +167,11 @@ fn build_scenery(path: &Polyline, rows: &[SceneryRow], rng: &mut ChaCha8Rng) -> 
                     }
                 }
                 SceneryKind::Pole | SceneryKind::Tree => {
-                    let default = if r.kind == SceneryKind::Pole { [0.12, 0.12] } else { [0.2, 0.4] };
+                    let default = if r.kind == SceneryKind::Pole {
+                        [0.12, 0.12]
+                    } else {
+                        [0.2, 0.4]
+                    };
                     SceneShape::Cylinder {
                         pose: Pose2 {
                             p: path.frenet_to_xy(s, r.lateral_m),

@@ -179,9 +179,13 @@ mod tests {
     fn canyons_offset_or_lose_the_fixes() {
         let mean_offset = |z: GnssDegradedZone| {
             let mut g = Gnss::new(params(), vec![z], 4, 0.0);
-            let fixes: Vec<_> = (0..1000).filter_map(|k| g.sample(k as f64 * 0.1, Pose2::default())).collect();
+            let fixes: Vec<_> = (0..1000)
+                .filter_map(|k| g.sample(k as f64 * 0.1, Pose2::default()))
+                .collect();
             let n = fixes.len() as f64;
-            let mean = fixes.iter().fold(Vec2::default(), |a, f| a.plus(Vec2::new(f.x_m - 1.0, f.y_m).scale(1.0 / n)));
+            let mean = fixes.iter().fold(Vec2::default(), |a, f| {
+                a.plus(Vec2::new(f.x_m - 1.0, f.y_m).scale(1.0 / n))
+            });
             (fixes.len(), mean.norm())
         };
         let (n, offset) = mean_offset(square(4.0, false));
