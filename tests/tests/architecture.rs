@@ -18,7 +18,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
 use std::process::Command;
 
-const ALGORITHMS: [&str; 8] = [
+const ALGORITHMS: [&str; 9] = [
     "tandem-types",
     "tandem-sim",
     "tandem-planning",
@@ -26,6 +26,7 @@ const ALGORITHMS: [&str; 8] = [
     "tandem-dbw",
     "tandem-pointcloud",
     "tandem-perception",
+    "tandem-localization",
     "tandem-detector-onnx",
 ];
 /// Algorithm crates the agent does not wire in yet.
@@ -85,7 +86,13 @@ fn algorithm_crates_link_no_io_no_simulator_and_no_wiring() {
             assert!(!deps.contains("tandem-sim"), "{krate} links the simulator (rule 2)");
         }
         if krate == "tandem-sim" {
-            for bad in ["tandem-planning", "tandem-control", "tandem-dbw", "tandem-perception"] {
+            for bad in [
+                "tandem-planning",
+                "tandem-control",
+                "tandem-dbw",
+                "tandem-perception",
+                "tandem-localization",
+            ] {
                 assert!(!deps.contains(bad), "the simulator links {bad} (rule 2)");
             }
         }

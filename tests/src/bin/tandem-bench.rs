@@ -583,6 +583,65 @@ fn ndt(scan: &std::path::Path, n_cases: usize, basin_draws: usize) -> anyhow::Re
     for a in apart {
         println!("  apart: {a}");
     }
+    // 2b. The EKF's steps (the augmented state of `extend_state_step` past states).
+    {
+        use nalgebra::{Matrix2, Matrix3, Matrix6, Vector2, Vector6};
+        use tandem_localization::{Ekf, EkfState, PoseMeasurement, TwistMeasurement};
+        let state = EkfState {
+            x_m: 0.0,
+            y_m: 0.0,
+            yaw_rad: 0.2,
+            yaw_bias_rad: 0.0,
+            vx_mps: 5.0,
+            wz_radps: 0.05,
+        };
+        let mut ekf = Ekf::new(
+            params.ekf,
+            0.0,
+            state,
+            Matrix6::from_diagonal(&Vector6::new(0.1, 0.1, 0.01, 1e-4, 1.0, 0.1)),
+        )?;
+        let n = 2000;
+        let (mut predict, mut twist, mut pose) = (vec![], vec![], vec![]);
+        for k in 0..n {
+            let t = Instant::now();
+            ekf.predict();
+            predict.push(ms(t) * 1e3);
+            let now = ekf.time_s();
+            let t = Instant::now();
+            let _ = ekf.update_twist(&TwistMeasurement {
+                stamp_s: now,
+                twist: Vector2::new(5.0, 0.05),
+                covariance: Matrix2::from_diagonal(&Vector2::new(0.0025, 1e-4)),
+            });
+            twist.push(ms(t) * 1e3);
+            if k % 5 == 0 {
+                let s = ekf.state();
+                let t = Instant::now();
+                let _ = ekf.update_pose(&PoseMeasurement {
+                    stamp_s: now - 0.06,
+                    pose: nalgebra::Vector3::new(s.x_m, s.y_m, s.yaw_rad),
+                    covariance: Matrix3::from_diagonal(&nalgebra::Vector3::new(0.0025, 0.0025, 2.5e-5)),
+                });
+                pose.push(ms(t) * 1e3);
+            }
+        }
+        let med = |v: &[f64]| tandem_common::stats::quantile(&tandem_common::stats::sorted(v.to_vec()), 0.5);
+        let p99 = |v: &[f64]| tandem_common::stats::quantile(&tandem_common::stats::sorted(v.to_vec()), 0.99);
+        println!();
+        println!(
+            "EKF ({} past states, a {}-dim state): predict p50 {:.0} µs / p99 {:.0} µs, twist update {:.0} / {:.0} µs, \
+             pose update (60 ms late) {:.0} / {:.0} µs",
+            params.ekf.extend_state_step,
+            6 * (params.ekf.extend_state_step + 1),
+            med(&predict),
+            p99(&predict),
+            med(&twist),
+            p99(&twist),
+            med(&pose),
+            p99(&pose)
+        );
+    }
     // 3. The convergence basin, Autoware's parameters, 2 threads.
     let mut p = params.ndt;
     p.threads = 2;

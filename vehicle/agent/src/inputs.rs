@@ -450,6 +450,20 @@ mod tests {
         FeedParams::of(&cfg)
     }
 
+    /// `ndt-ekf` is not an oracle, and the planner loop's feed refuses it
+    /// (only `vehicle simulate` drives on it so far) instead of quietly
+    /// handing the planner the truth.
+    #[test]
+    fn ndt_ekf_is_not_an_oracle_and_the_planner_feed_refuses_it() {
+        let i: AutonomyInputs = serde_json::from_str(r#"{"objects": "detector", "ego": "ndt-ekf"}"#).unwrap();
+        assert!(!i.is_oracle());
+        assert_eq!(i.tag(), "objects=detector;ego=ndt-ekf");
+        assert!(matches!(
+            InputFeed::new(i, params(), &DetectorOnly),
+            Err(InputError::NotWired)
+        ));
+    }
+
     #[test]
     fn the_tracked_detector_gives_a_walker_its_velocity_and_one_id() {
         use tandem_types::{Detection, ObjectClass};

@@ -1,31 +1,23 @@
 //! Voxel-grid downsampling of a scan before matching: one point, the
 //! centroid, per occupied cube of `leaf_m`.
 use nalgebra::Vector3;
+use rustc_hash::FxHashMap;
 
 /// The centroids of the occupied `leaf_m` cubes, in cell order
 /// (deterministic). Non-finite points are skipped.
 pub fn voxel_downsample(points: &[Vector3<f64>], leaf_m: f64) -> Vec<Vector3<f64>> {
-    let mut keyed: Vec<([i64; 3], usize)> = points
-        .iter()
-        .enumerate()
-        .filter(|(_, p)| p.iter().all(|v| v.is_finite()))
-        .map(|(i, p)| ([0, 1, 2].map(|k| (p[k] / leaf_m).floor() as i64), i))
-        .collect();
-    keyed.sort_unstable();
-    let mut out = Vec::new();
-    let mut i = 0;
-    while i < keyed.len() {
-        let key = keyed[i].0;
-        let mut sum = Vector3::zeros();
-        let mut n = 0.0;
-        while i < keyed.len() && keyed[i].0 == key {
-            sum += points[keyed[i].1];
-            n += 1.0;
-            i += 1;
-        }
-        out.push(sum / n);
+    // Sums per cell in a hash map, then only the occupied cells sorted: a
+    // dense scan has ten times more points than cells.
+    let mut cells: FxHashMap<[i64; 3], (Vector3<f64>, u32)> = FxHashMap::default();
+    for p in points.iter().filter(|p| p.iter().all(|v| v.is_finite())) {
+        let key = [0, 1, 2].map(|k| (p[k] / leaf_m).floor() as i64);
+        let e = cells.entry(key).or_insert((Vector3::zeros(), 0));
+        e.0 += p;
+        e.1 += 1;
     }
-    out
+    let mut occupied: Vec<_> = cells.into_iter().collect();
+    occupied.sort_unstable_by_key(|(k, _)| *k);
+    occupied.into_iter().map(|(_, (sum, n))| sum / n as f64).collect()
 }
 
 #[cfg(test)]
