@@ -15,27 +15,33 @@ use tandem_pointcloud::{Point, PointCloud};
 
 /// The tool, from `$TANDEM_PCL_CLUSTER_EXTRACTION` or the `PATH`.
 pub fn tool() -> Option<PathBuf> {
-    if let Some(p) = std::env::var_os("TANDEM_PCL_CLUSTER_EXTRACTION") {
-        return Some(PathBuf::from(p));
-    }
-    std::env::var_os("PATH").and_then(|path| {
-        std::env::split_paths(&path)
-            .map(|d| d.join("pcl_cluster_extraction"))
-            .find(|p| p.is_file())
-    })
+    tool_from("TANDEM_PCL_CLUSTER_EXTRACTION", "pcl_cluster_extraction")
 }
 
-/// `[perception]` of `config/vehicle.toml`, the configured parameters.
-pub fn perception_params() -> anyhow::Result<tandem_perception::PerceptionParams> {
+/// A PCL tool: the path in `$env`, else `name` on the `PATH`.
+pub fn tool_from(env: &str, name: &str) -> Option<PathBuf> {
+    if let Some(p) = std::env::var_os(env) {
+        return Some(PathBuf::from(p));
+    }
+    std::env::var_os("PATH").and_then(|path| std::env::split_paths(&path).map(|d| d.join(name)).find(|p| p.is_file()))
+}
+
+/// Section `name` of `config/vehicle.toml`, deserialised.
+pub fn vehicle_config_section<T: serde::de::DeserializeOwned>(name: &str) -> anyhow::Result<T> {
     let path = crate::repo_root().join("config/vehicle.toml");
     let text = std::fs::read_to_string(&path).with_context(|| path.display().to_string())?;
     let mut doc: toml::Table = toml::from_str(&text).with_context(|| path.display().to_string())?;
     let section = doc
-        .remove("perception")
-        .with_context(|| format!("{}: no [perception]", path.display()))?;
+        .remove(name)
+        .with_context(|| format!("{}: no [{name}]", path.display()))?;
     section
         .try_into()
-        .with_context(|| format!("{}: [perception]", path.display()))
+        .with_context(|| format!("{}: [{name}]", path.display()))
+}
+
+/// `[perception]` of `config/vehicle.toml`, the configured parameters.
+pub fn perception_params() -> anyhow::Result<tandem_perception::PerceptionParams> {
+    vehicle_config_section("perception")
 }
 
 /// The obstacle returns of a scan file (ground removed with `params`, the

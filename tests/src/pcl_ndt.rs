@@ -22,27 +22,12 @@ use tandem_pointcloud::{Point, PointCloud};
 
 /// The tool, from `$TANDEM_PCL_NDT3D` or the `PATH`.
 pub fn tool() -> Option<PathBuf> {
-    if let Some(p) = std::env::var_os("TANDEM_PCL_NDT3D") {
-        return Some(PathBuf::from(p));
-    }
-    std::env::var_os("PATH").and_then(|path| {
-        std::env::split_paths(&path)
-            .map(|d| d.join("pcl_ndt3d"))
-            .find(|p| p.is_file())
-    })
+    crate::pcl::tool_from("TANDEM_PCL_NDT3D", "pcl_ndt3d")
 }
 
 /// `[localization]` of `config/vehicle.toml`.
 pub fn localization_params() -> anyhow::Result<tandem_localization::LocalizationParams> {
-    let path = crate::repo_root().join("config/vehicle.toml");
-    let text = std::fs::read_to_string(&path).with_context(|| path.display().to_string())?;
-    let mut doc: toml::Table = toml::from_str(&text).with_context(|| path.display().to_string())?;
-    let section = doc
-        .remove("localization")
-        .with_context(|| format!("{}: no [localization]", path.display()))?;
-    section
-        .try_into()
-        .with_context(|| format!("{}: [localization]", path.display()))
+    crate::pcl::vehicle_config_section("localization")
 }
 
 /// The parameters passed to the tool.
