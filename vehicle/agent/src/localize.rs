@@ -9,7 +9,7 @@
 //! The map is a PCD file (`[localization] map`) or, when that is empty, the
 //! scenario's own map made by a mapping drive at start (`vehicle map
 //! build` writes the same to a file).
-use crate::map_build::mapping_drive;
+use crate::map_build::{mapping_drive, DEFAULT_LEAF_M, DEFAULT_MAX_RANGE_M, DEFAULT_SPEED_MPS};
 use crate::world::{World, WorldOptions};
 use anyhow::Context;
 use nalgebra::{Matrix2, Matrix6, Vector2, Vector3, Vector6};
@@ -34,8 +34,8 @@ pub fn load_map(
         }
         None => {
             let mut w = World::load(&cfg.world, cfg.sim, opts)?;
-            let drive = mapping_drive(&mut w, 5.0, 60.0)?;
-            tandem_localization::downsample::voxel_downsample(&drive.points, 0.2)
+            let drive = mapping_drive(&mut w, DEFAULT_SPEED_MPS, DEFAULT_MAX_RANGE_M)?;
+            tandem_localization::downsample::voxel_downsample(&drive.points, DEFAULT_LEAF_M)
         }
     };
     NdtMap::build(&points, params).context("the localization map")

@@ -185,13 +185,13 @@ enum MapCmd {
         #[arg(long)]
         out: PathBuf,
         /// Voxel leaf of the map, m.
-        #[arg(long, default_value_t = 0.2)]
+        #[arg(long, default_value_t = tandem_vehicle::map_build::DEFAULT_LEAF_M)]
         leaf_m: f64,
         /// Speed of the mapping drive, m/s.
-        #[arg(long, default_value_t = 5.0)]
+        #[arg(long, default_value_t = tandem_vehicle::map_build::DEFAULT_SPEED_MPS)]
         speed_mps: f64,
         /// Returns farther from the sensor are not mapped, m.
-        #[arg(long, default_value_t = 60.0)]
+        #[arg(long, default_value_t = tandem_vehicle::map_build::DEFAULT_MAX_RANGE_M)]
         max_range_m: f64,
     },
     /// Print a map's size, bounds, density and NDT voxels (any PCD, KITTI

@@ -19,6 +19,14 @@ use tandem_pointcloud::{Point, PointCloud};
 use tandem_sim::actors::ActorClass;
 use tandem_types::EgoState;
 
+/// The mapping drive's defaults (`vehicle map build` and the map an
+/// `ndt-ekf` run makes for itself): voxel leaf, m.
+pub const DEFAULT_LEAF_M: f64 = 0.2;
+/// ... speed, m/s.
+pub const DEFAULT_SPEED_MPS: f64 = 5.0;
+/// ... longest mapped range, m.
+pub const DEFAULT_MAX_RANGE_M: f64 = 60.0;
+
 /// Options of `vehicle map build`.
 #[derive(Debug, Clone)]
 pub struct MapBuildOptions {
