@@ -12,7 +12,7 @@
 use crate::map_build::{mapping_drive, DEFAULT_LEAF_M, DEFAULT_MAX_RANGE_M, DEFAULT_SPEED_MPS};
 use crate::world::{World, WorldOptions};
 use anyhow::Context;
-use nalgebra::{Matrix2, Matrix6, Vector2, Vector3, Vector6};
+use nalgebra::{Matrix2, Vector2, Vector3};
 use std::path::Path;
 use tandem_common::geometry::{wrap_angle, Pose2, Vec2};
 use tandem_localization::ekf::{Ekf, EkfState};
@@ -219,8 +219,8 @@ impl LocalizationFeed {
     fn baseline_step(&mut self, frame: &SensorFrame, twist: deskew::Twist) {
         let t = frame.t_s;
         if self.baseline.is_none() {
-            if let (Some(at), Some((s, _))) = (self.initialised_at_s, self.localizer.estimate()) {
-                let cov = Matrix6::from_diagonal(&Vector6::new(0.0225, 0.0225, 6.25e-4, 1e-4, 1.0, 0.1));
+            // From the localizer's estimate and covariance when it starts.
+            if let (Some(at), Some((s, cov))) = (self.initialised_at_s, self.localizer.estimate()) {
                 self.baseline = Ekf::new(self.params.ekf, at, s, cov).ok();
             }
         }

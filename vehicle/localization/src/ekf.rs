@@ -440,7 +440,7 @@ mod tests {
         Matrix6::from_diagonal(&Vector6::new(0.25, 0.25, 0.01, 1e-4, 0.25, 0.01))
     }
 
-    fn pose_at(_: &Ekf, stamp_s: f64, z: Vector3<f64>, sigma: f64) -> PoseMeasurement {
+    fn pose_at(stamp_s: f64, z: Vector3<f64>, sigma: f64) -> PoseMeasurement {
         PoseMeasurement {
             stamp_s,
             pose: z,
@@ -494,7 +494,7 @@ mod tests {
                 };
                 ekf.update_twist(&twist).unwrap();
                 if step % 5 == 0 {
-                    let m = pose_at(&ekf, ekf.time_s(), Vector3::zeros(), pose_sigma);
+                    let m = pose_at(ekf.time_s(), Vector3::zeros(), pose_sigma);
                     let noise = m.covariance.cholesky().unwrap().l() * Vector3::from_fn(|_, _| unit.sample(&mut rng));
                     let z = Vector3::new(truth[X], truth[Y], wrap(truth[YAW])) + noise;
                     ekf.update_pose(&PoseMeasurement { pose: z, ..m }).unwrap();
@@ -533,7 +533,7 @@ mod tests {
         }
         let mut late = on_time.clone();
         let stamp = on_time.time_s();
-        let m = pose_at(&on_time, stamp, Vector3::new(6.3, 2.1, 0.33), 0.1);
+        let m = pose_at(stamp, Vector3::new(6.3, 2.1, 0.33), 0.1);
         on_time.update_pose(&m).unwrap();
         let twist = |t: f64| TwistMeasurement {
             stamp_s: t,
@@ -576,23 +576,23 @@ mod tests {
             ekf.update_twist(&twist).unwrap();
             if step % 5 == 0 {
                 let s = ekf.state();
-                ekf.update_pose(&pose_at(&ekf, t, Vector3::new(s.x_m, s.y_m, s.yaw_rad), 0.1))
+                ekf.update_pose(&pose_at(t, Vector3::new(s.x_m, s.y_m, s.yaw_rad), 0.1))
                     .unwrap();
             }
         }
         let before = (ekf.state(), ekf.covariance());
         let t = ekf.time_s();
         let s = ekf.state();
-        let far = pose_at(&ekf, t, Vector3::new(s.x_m + 30.0, s.y_m, s.yaw_rad), 0.05);
+        let far = pose_at(t, Vector3::new(s.x_m + 30.0, s.y_m, s.yaw_rad), 0.05);
         assert!(matches!(ekf.update_pose(&far), Err(Rejection::Gate { .. })));
-        let nan = pose_at(&ekf, t, Vector3::new(f64::NAN, 0.0, 0.0), 0.1);
+        let nan = pose_at(t, Vector3::new(f64::NAN, 0.0, 0.0), 0.1);
         assert_eq!(ekf.update_pose(&nan), Err(Rejection::Invalid));
-        let mut singular = pose_at(&ekf, t, Vector3::new(s.x_m, s.y_m, s.yaw_rad), 0.1);
+        let mut singular = pose_at(t, Vector3::new(s.x_m, s.y_m, s.yaw_rad), 0.1);
         singular.covariance = Matrix3::zeros();
         assert_eq!(ekf.update_pose(&singular), Err(Rejection::Invalid));
-        let old = pose_at(&ekf, t - 1.5, Vector3::new(s.x_m, s.y_m, s.yaw_rad), 0.1);
+        let old = pose_at(t - 1.5, Vector3::new(s.x_m, s.y_m, s.yaw_rad), 0.1);
         assert!(matches!(ekf.update_pose(&old), Err(Rejection::TooOld { .. })));
-        let future = pose_at(&ekf, t + 0.5, Vector3::new(s.x_m, s.y_m, s.yaw_rad), 0.1);
+        let future = pose_at(t + 0.5, Vector3::new(s.x_m, s.y_m, s.yaw_rad), 0.1);
         assert!(matches!(ekf.update_pose(&future), Err(Rejection::FromTheFuture { .. })));
         let twist = TwistMeasurement {
             stamp_s: t,

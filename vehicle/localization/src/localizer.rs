@@ -314,9 +314,9 @@ impl Localizer {
         let z = self.pose_measurement(t_s, &m);
         let mut cov = Matrix6::zeros();
         cov.fixed_view_mut::<3, 3>(0, 0).copy_from(&z.covariance);
-        cov[(3, 3)] = 1e-4;
-        cov[(4, 4)] = 1.0;
-        cov[(5, 5)] = 0.1;
+        for (k, v) in INITIAL_UNMEASURED_VARIANCE.into_iter().enumerate() {
+            cov[(3 + k, 3 + k)] = v;
+        }
         match Ekf::new(self.params.ekf, t_s, state, cov) {
             Ok(e) => {
                 self.ekf = Some(e);
@@ -328,6 +328,11 @@ impl Localizer {
         }
     }
 }
+
+/// Initial variances of the states a match does not give: yaw bias
+/// (rad²), speed ((m/s)²) and yaw rate ((rad/s)²); the twist updates
+/// settle the last two within a few steps.
+const INITIAL_UNMEASURED_VARIANCE: [f64; 3] = [1e-4, 1.0, 0.1];
 
 /// A pose on the ground plane.
 pub fn level_pose(x: f64, y: f64, yaw: f64) -> Isometry3<f64> {
