@@ -24,24 +24,14 @@ fn main() {
         println!("cargo:rustc-cfg=shared_lidar");
         println!("cargo:rustc-env=TANDEM_SHARED_LIDAR={}", abs.display());
     }
-    // PCL's clustering tool (pcl-tools), the reference of the clustering test.
-    let pcl = std::env::var_os("TANDEM_PCL_CLUSTER_EXTRACTION").is_some()
-        || std::env::var_os("PATH")
-            .is_some_and(|path| std::env::split_paths(&path).any(|d| d.join("pcl_cluster_extraction").is_file()));
-    if pcl {
-        println!("cargo:rustc-cfg=pcl");
-    } else {
-        println!("cargo:warning=the PCL clustering comparison will be skipped: pcl_cluster_extraction (pcl-tools) is not installed");
-    }
-    // PCL's NDT tool (pcl-tools), the reference of the NDT test.
-    let pcl_ndt = std::env::var_os("TANDEM_PCL_NDT3D").is_some()
-        || std::env::var_os("PATH")
-            .is_some_and(|path| std::env::split_paths(&path).any(|d| d.join("pcl_ndt3d").is_file()));
-    if pcl_ndt {
-        println!("cargo:rustc-cfg=pcl_ndt");
-    } else {
-        println!("cargo:warning=the PCL NDT comparison will be skipped: pcl_ndt3d (pcl-tools) is not installed");
-    }
+    // PCL's tools (pcl-tools), the references of the clustering and NDT tests.
+    pcl_tool(
+        "pcl",
+        "TANDEM_PCL_CLUSTER_EXTRACTION",
+        "pcl_cluster_extraction",
+        "clustering",
+    );
+    pcl_tool("pcl_ndt", "TANDEM_PCL_NDT3D", "pcl_ndt3d", "NDT");
     let root = std::process::Command::new("id")
         .arg("-u")
         .output()
@@ -65,5 +55,17 @@ fn main() {
             "cargo:warning=link-emulation tests will be skipped: this machine lacks {}",
             missing.join(", ")
         );
+    }
+}
+
+/// Sets `cfg` when PCL's tool `name` is in `$env` or on the `PATH`, else
+/// warns that the `what` comparison will be skipped.
+fn pcl_tool(cfg: &str, env: &str, name: &str, what: &str) {
+    let found = std::env::var_os(env).is_some()
+        || std::env::var_os("PATH").is_some_and(|path| std::env::split_paths(&path).any(|d| d.join(name).is_file()));
+    if found {
+        println!("cargo:rustc-cfg={cfg}");
+    } else {
+        println!("cargo:warning=the PCL {what} comparison will be skipped: {name} (pcl-tools) is not installed");
     }
 }

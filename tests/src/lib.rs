@@ -15,6 +15,16 @@ use tandem_common::codec;
 use tandem_common::msg::{Status, VehicleState};
 use tandem_common::{keys, session};
 
+/// A file of the shared reference LiDAR data (`../shared/data/lidar`),
+/// when the build found it (`cfg(shared_lidar)`); else just `name`, for
+/// tests that are skipped then.
+pub fn shared_lidar(name: &str) -> PathBuf {
+    #[cfg(shared_lidar)]
+    return Path::new(env!("TANDEM_SHARED_LIDAR")).join(name);
+    #[cfg(not(shared_lidar))]
+    return PathBuf::from(name);
+}
+
 /// Repository root (where `config/` lives).
 pub fn repo_root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))

@@ -12,21 +12,13 @@
 //! step translation with its epsilon: at Autoware's 0.01 it stops after the
 //! first 0.1 step. Timing is in `tandem-bench ndt`, not here.
 #![cfg_attr(not(all(pcl_ndt, shared_lidar)), allow(unused))]
-use std::path::{Path, PathBuf};
 use tandem_localization::{NdtMap, NdtMatcher};
 use tandem_tests::pcl_ndt::{self, PclNdtParams};
-
-fn scan(name: &str) -> PathBuf {
-    #[cfg(shared_lidar)]
-    return Path::new(env!("TANDEM_SHARED_LIDAR")).join(name);
-    #[cfg(not(shared_lidar))]
-    return PathBuf::from(name);
-}
 
 /// Registers every case both ways; returns the worst (m, °) disagreement.
 fn agrees_with_pcl(file: &str, seed: u64) -> (f64, f64) {
     let params = pcl_ndt::localization_params().unwrap();
-    let cloud = tandem_pointcloud::read(&scan(file), None).unwrap();
+    let cloud = tandem_pointcloud::read(&tandem_tests::shared_lidar(file), None).unwrap();
     let cases = pcl_ndt::cases_from_scan(file, &cloud, 12, seed, params.scan_leaf_m);
     let mut ndt = params.ndt;
     ndt.max_iterations = 100;

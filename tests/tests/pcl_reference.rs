@@ -7,22 +7,14 @@
 //! give the same clusters, point for point. Timing is in
 //! `tandem-bench perception`, not here.
 #![cfg_attr(not(all(pcl, shared_lidar)), allow(unused))]
-use std::path::{Path, PathBuf};
 use tandem_perception::cluster::euclidean_clusters;
 use tandem_tests::pcl;
-
-fn scan(name: &str) -> PathBuf {
-    #[cfg(shared_lidar)]
-    return Path::new(env!("TANDEM_SHARED_LIDAR")).join(name);
-    #[cfg(not(shared_lidar))]
-    return PathBuf::from(name);
-}
 
 /// Clusters both ways and asserts they are the same sets of points; returns
 /// the cluster count.
 fn same_clusters_as_pcl(name: &str, sensor_height_m: f32) -> usize {
     let params = pcl::perception_params().unwrap();
-    let points = pcl::obstacle_points(&scan(name), &params, sensor_height_m).unwrap();
+    let points = pcl::obstacle_points(&tandem_tests::shared_lidar(name), &params, sensor_height_m).unwrap();
     assert!(points.len() > 1000, "{name}: only {} obstacle returns", points.len());
     let c = &params.cluster;
     let dir = std::env::temp_dir().join(format!("tandem-pcl-{}-{name}", std::process::id()));
