@@ -267,12 +267,35 @@ pub fn log_dir(test: &str) -> PathBuf {
         .join(format!("{test}-{}", std::process::id()))
 }
 
-/// Starts `vehicle run` on the simulated world, listening on `ep`.
-pub fn spawn_vehicle(ep: &Endpoints, vid: &str, extra: &[&str], logs: &Path) -> anyhow::Result<Proc> {
-    Proc::spawn(vid, &bin_path("vehicle")?, &vehicle_args(ep, vid, extra), logs)
+/// What the vehicle agent logs once it serves: its world, its point-cloud
+/// map (a mapping drive at start by default, about 2 s on `track`) and its
+/// Zenoh session are ready.
+pub const VEHICLE_READY: &str = "vehicle agent running";
+
+/// How long a vehicle may take to get ready.
+const VEHICLE_READY_TIMEOUT: Duration = Duration::from_secs(120);
+
+/// Returns `p` once it logged [`VEHICLE_READY`], exited, or took longer
+/// than [`VEHICLE_READY_TIMEOUT`]: a tower started then meets a vehicle
+/// that serves, as at a real desk (the tests' timelines start together).
+fn when_ready(mut p: Proc) -> Proc {
+    let deadline = Instant::now() + VEHICLE_READY_TIMEOUT;
+    while Instant::now() < deadline && p.try_wait().is_none() {
+        if p.wait_for_log(VEHICLE_READY, Duration::from_millis(50)).is_some() {
+            break;
+        }
+    }
+    p
 }
 
-/// Starts `vehicle run` inside the network namespace `ns`.
+/// Starts `vehicle run` on the simulated world, listening on `ep`, and
+/// returns once it serves (or exited).
+pub fn spawn_vehicle(ep: &Endpoints, vid: &str, extra: &[&str], logs: &Path) -> anyhow::Result<Proc> {
+    Proc::spawn(vid, &bin_path("vehicle")?, &vehicle_args(ep, vid, extra), logs).map(when_ready)
+}
+
+/// Starts `vehicle run` inside the network namespace `ns`, and returns
+/// once it serves (or exited).
 pub fn spawn_vehicle_in(
     ns: &netem::netns::Netns,
     ep: &Endpoints,
@@ -280,7 +303,7 @@ pub fn spawn_vehicle_in(
     extra: &[&str],
     logs: &Path,
 ) -> anyhow::Result<Proc> {
-    spawn_in(ns, vid, "vehicle", vehicle_args(ep, vid, extra), logs)
+    spawn_in(ns, vid, "vehicle", vehicle_args(ep, vid, extra), logs).map(when_ready)
 }
 
 /// Starts `tower run` inside the network namespace `ns`.

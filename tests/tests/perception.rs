@@ -53,7 +53,7 @@ async fn the_agent_publishes_lidar_tracks_with_predictions_and_labels_the_oracle
     let times: Vec<f64> = got.iter().map(|m| m.t_s).collect();
     assert!(times.windows(2).all(|w| w[1] > w[0]), "in order");
     for m in &got {
-        assert_eq!(m.inputs, "objects=lidar;ego=sim-truth(oracle)");
+        assert_eq!(m.inputs, "objects=lidar;ego=ndt-ekf");
         assert!(!m.oracle, "LiDAR tracks are not the oracle");
     }
     let objects: Vec<_> = got.iter().flat_map(|m| m.objects.iter()).collect();

@@ -153,14 +153,24 @@ async fn killed_tower_means_safe_stop_then_a_restarted_tower_drives_again() {
         .wait_status("veh-k", Duration::from_secs(2), |s| speed(s) == 0.0)
         .await
         .expect("speed zero");
-    let p0 = s.state.clone().unwrap().pose.unwrap();
+    // Where the car truly is (the simulated world's), and where it thinks it is.
+    let truth = |s: &tandem_common::msg::Status| {
+        let st = s.state.clone().unwrap();
+        (st.localization.unwrap().sim_truth_pose.unwrap(), st.pose.unwrap())
+    };
+    let (t0, e0) = truth(&s);
     tokio::time::sleep(Duration::from_secs(1)).await;
     let s = client.status("veh-k").await.unwrap();
     let st = s.state.clone().unwrap();
     assert_eq!(st.mode, Mode::SafeStop as i32, "holds SafeStop");
     assert_eq!(st.speed_mps, 0.0);
-    let p1 = st.pose.unwrap();
-    assert!((p1.x_m - p0.x_m).hypot(p1.y_m - p0.y_m) < 1e-6, "stationary");
+    let (t1, e1) = truth(&s);
+    assert!((t1.x_m - t0.x_m).hypot(t1.y_m - t0.y_m) < 1e-6, "stationary");
+    // NDT keeps matching the standing car: the estimate moves by its noise only.
+    assert!(
+        (e1.x_m - e0.x_m).hypot(e1.y_m - e0.y_m) < 0.05,
+        "the estimate stands too"
+    );
 
     let _tower2 = spawn_tower(&ep, "rct-k", &["--input", "virtual-operator"], &logs.join("restart")).unwrap();
     client

@@ -3,8 +3,11 @@
 //! (`tandem/v/<vid>/points`, dark blue dots on top, when the vehicle perceives
 //! with LiDAR), the objects of `tandem/v/<vid>/objects` (boxes or discs coloured
 //! by class, track ids) and the planner's predictions (mean paths and 2σ
-//! ellipses), in the world frame around the ego; the inputs tag in the
-//! title, and ORACLE in red when the objects are the simulator's truth.
+//! ellipses), in the world frame around the ego; with a localizer, the
+//! estimate's 2σ position ellipse (light blue) and, on a simulated world,
+//! the true footprint (red outline, evaluation only); the inputs tag and the
+//! localizer's state in the title, and ORACLE in red when the objects or
+//! the ego are the simulator's truth.
 //!
 //! Drawn with plotters, around the ego (or around the origin without a
 //! state), into a PNG (`tower run --bev-png FILE`, headless or not) and into
@@ -71,6 +74,21 @@ fn object_outline(o: &TrackedObject) -> Vec<(f64, f64)> {
     }
 }
 
+/// The colour of the ego estimate's 2σ ellipse.
+const ESTIMATE_COLOUR: RGBColor = RGBColor(0, 150, 200);
+
+/// A localizer state as the title shows it.
+fn localizer_state(state: i32) -> &'static str {
+    use tandem_common::msg::LocalizerState as S;
+    match S::try_from(state).unwrap_or(S::Unspecified) {
+        S::Uninitialised => "uninitialised",
+        S::Tracking => "tracking",
+        S::Lost => "LOST",
+        S::Oracle => "off (sim-truth)",
+        S::Unspecified => "unknown",
+    }
+}
+
 /// The colour of the obstacle returns: a dark blue no class, text or grid
 /// line uses (those are class colours or greys).
 pub const POINT_COLOUR: RGBColor = RGBColor(20, 20, 120);
@@ -120,18 +138,21 @@ fn draw_view<DB: DrawingBackend>(
     let (cx, cy) = (e.x_m, e.y_m);
     let err = |e: &dyn std::fmt::Display| e.to_string();
     root.fill(&WHITE).map_err(|e| err(&e))?;
+    let localization = ego.and_then(|s| s.localization.as_ref());
+    let ego_oracle = localization.is_some_and(|l| l.oracle);
     let title = format!(
-        "{} objects at t = {:.1} s; {}{}",
+        "{} objects at t = {:.1} s; {}{}{}",
         objects.objects.len(),
         objects.t_s,
         objects.inputs,
-        if objects.oracle {
+        localization.map_or_else(String::new, |l| format!(", localizer {}", localizer_state(l.state))),
+        if objects.oracle || ego_oracle {
             " — ORACLE (simulator ground truth)"
         } else {
             ""
         }
     );
-    let colour = if objects.oracle { RED } else { BLACK };
+    let colour = if objects.oracle || ego_oracle { RED } else { BLACK };
     let mut chart = ChartBuilder::on(root)
         .caption(title, ("sans-serif", 16).into_font().color(&colour))
         .margin(10)
@@ -149,6 +170,24 @@ fn draw_view<DB: DrawingBackend>(
     chart
         .draw_series(std::iter::once(Polygon::new(ego_box, RGBColor(60, 60, 60).filled())))
         .map_err(|e| err(&e))?;
+    if let Some(l) = localization.filter(|l| !l.oracle) {
+        // The estimate's 2σ position ellipse, and, on a simulated world, where
+        // the car truly is (evaluation only).
+        chart
+            .draw_series(std::iter::once(PathElement::new(
+                ellipse(cx, cy, l.cov_xx, l.cov_xy, l.cov_yy),
+                ESTIMATE_COLOUR.stroke_width(2),
+            )))
+            .map_err(|e| err(&e))?;
+        if let Some(t) = l.sim_truth_pose {
+            chart
+                .draw_series(std::iter::once(PathElement::new(
+                    outline(t.x_m, t.y_m, t.yaw_rad, EGO_LENGTH_M, EGO_WIDTH_M),
+                    RED.stroke_width(1),
+                )))
+                .map_err(|e| err(&e))?;
+        }
+    }
     for o in &objects.objects {
         let c = class_colour(o.class);
         let p = o.pose.unwrap_or_default();

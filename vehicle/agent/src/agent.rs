@@ -51,6 +51,9 @@ pub struct AgentOptions {
     pub seed: Option<u64>,
     /// Scenario choice and simulation seed.
     pub world: WorldOptions,
+    /// The localization map (a PCD) for `ego = "ndt-ekf"`; `None`: a
+    /// mapping drive of the scenario at start.
+    pub map: Option<std::path::PathBuf>,
 }
 
 /// What the run did, printed at exit.
@@ -150,7 +153,14 @@ pub async fn run(opts: AgentOptions) -> anyhow::Result<RunSummary> {
         false => None,
     };
     let (scenario_name, sim_seed) = (world.scenario.name.clone(), world.seed);
-    let (vehicle_core, external_bus) = build_core(cfg, world, opts.seed.unwrap_or_else(rand::random))?;
+    // The same world, seed and scenery as the one driven.
+    let mapped = WorldOptions {
+        seed: Some(world.seed),
+        ..opts.world.clone()
+    };
+    let mut priors = crate::localize::priors(cfg, &mapped, opts.map.as_deref()).context("the point-cloud map")?;
+    priors.localization = priors.localization.map(|l| l.without_baseline());
+    let (vehicle_core, external_bus) = build_core(cfg, world, priors, opts.seed.unwrap_or_else(rand::random))?;
     let core: Shared = Arc::new(Mutex::new(vehicle_core));
     let clock = Instant::now();
 
@@ -219,6 +229,7 @@ fn load_world(cfg: &VehicleConfig, opts: &WorldOptions) -> anyhow::Result<World>
 fn build_core(
     cfg: &VehicleConfig,
     world: World,
+    priors: crate::localize::MapPriors,
     grant_seed: u64,
 ) -> anyhow::Result<(VehicleCore, Option<Box<dyn CanBus>>)> {
     let map_name = world
@@ -236,7 +247,11 @@ fn build_core(
     // Perception (and the simulated LiDAR's ray casting) runs on a thread of
     // its own: tens of ms a scan would miss the 100 Hz loop's deadlines.
     let mut core = VehicleCore::new(&cfg.agent.id, &map_name, params, world.sim, grant_seed)
-        .with_threaded_inputs(cfg.autonomy, crate::inputs::FeedParams::of(cfg))
+        .with_threaded_inputs(
+            cfg.autonomy,
+            crate::inputs::FeedParams::of(cfg).with_static_map(priors.static_map),
+            priors.localization,
+        )
         .context("[autonomy] in the vehicle configuration")?;
     // The planner runs on its own thread (it takes up to tens of ms; the
     // physics and control loop must not wait for it).

@@ -20,15 +20,19 @@
 //! (experiments: deterministic, simulated time) or on the perception thread
 //! ([`crate::perception_thread`], the real-time agent).
 //!
-//! The ego state comes from the simulator's ground truth; `ndt-ekf`
-//! (localization, [`crate::localize`]) is driven by `vehicle simulate` so
-//! far, and refused here. The choice is logged at start and written into
-//! every experiment report, and an oracle says so, so no figure measured on
-//! it passes for the system's.
+//! The ego state comes from the simulator's ground truth (`sim-truth`, an
+//! oracle) or from the localizer (`ndt-ekf`: NDT scan matching against the
+//! map fused with the twist by the EKF, [`crate::localize`]), inline or on
+//! the perception thread before the scan is perceived. Until the localizer
+//! has its first estimate there is no ego state and nothing drives. The
+//! choice is logged at start and written into every experiment report, and
+//! an oracle says so, so no figure measured on it passes for the system's.
+use crate::localize::{Estimate, LocalizationFeed};
 use crate::perceiver::{to_world, Perceiver, Percept};
 pub use crate::perceiver::{FeedParams, TRACK_ID0};
 use crate::perception_thread::PerceptionThread;
 use tandem_common::geometry::{Pose2, Vec2};
+use tandem_localization::LocalizerState;
 use tandem_perception::deskew::TwistEstimator;
 use tandem_types::{DetectionFrame, EgoState, Footprint, Object, SensorFrame, SensorSource};
 
@@ -54,8 +58,7 @@ pub enum EgoInput {
     /// The simulator's ground truth of the ego vehicle (an oracle).
     SimTruth,
     /// NDT scan matching against the map, fused with the twist by the EKF
-    /// (`tandem-localization`, wired in [`crate::localize`]); so far driven
-    /// by `vehicle simulate` only.
+    /// (`tandem-localization`, wired in [`crate::localize`]).
     NdtEkf,
 }
 
@@ -164,9 +167,9 @@ pub enum InputError {
     /// The perception thread could not start.
     #[error("starting the perception thread: {0}")]
     Thread(String),
-    /// An input this path does not run yet.
-    #[error("[autonomy] ego = \"ndt-ekf\" is run by `vehicle simulate` only so far; the planner loop of `vehicle run` and `vehicle experiment` still takes \"sim-truth\"")]
-    NotWired,
+    /// `ndt-ekf` without a localizer (and its map) to run it.
+    #[error("[autonomy] ego = \"ndt-ekf\" needs the localization map; none was loaded")]
+    NoLocalization,
 }
 
 /// The autonomy's inputs over a sensor source: what it is fed, with what the
@@ -175,8 +178,13 @@ pub enum InputError {
 pub struct InputFeed {
     inputs: AutonomyInputs,
     perception: Perception,
+    localization: Localization,
+    /// Perception and localization off the caller's thread, when threaded.
+    thread: Option<PerceptionThread>,
     /// The ego's twist from odometry and IMU, for the deskew.
     twist: TwistEstimator,
+    /// Time of the latest step taken in, s.
+    t_s: f64,
 }
 
 /// How the objects are made.
@@ -189,7 +197,18 @@ enum Perception {
     /// A perceiver in the caller's thread.
     Inline(Box<Perceiver>),
     /// A perceiver on the perception thread.
-    Threaded(PerceptionThread),
+    Threaded,
+}
+
+/// How the ego state is made.
+#[derive(Debug)]
+enum Localization {
+    /// Read from the source's ground truth.
+    Oracle,
+    /// NDT + EKF in the caller's thread.
+    Inline(Box<LocalizationFeed>),
+    /// NDT + EKF on the perception thread.
+    Threaded,
 }
 
 /// Ids of detector objects start here, apart from the simulator's.
@@ -207,35 +226,66 @@ impl ObjectInput {
 }
 
 impl InputFeed {
-    /// The feed of `inputs` over `source`, perceiving in the caller's
-    /// thread; refused when `source` cannot give one of them. `params`
-    /// configure the `detector` and `lidar` inputs.
-    pub fn new(inputs: AutonomyInputs, params: FeedParams, source: &dyn SensorSource) -> Result<Self, InputError> {
-        Self::check(inputs, source)?;
+    /// The feed of `inputs` over `source`, perceiving and localizing in the
+    /// caller's thread; refused when `source` cannot give one of them, or
+    /// when `ego = "ndt-ekf"` comes without `localization`. `params`
+    /// configure the `detector` and `lidar` inputs; `localization` is
+    /// dropped for `ego = "sim-truth"`.
+    pub fn new(
+        inputs: AutonomyInputs,
+        params: FeedParams,
+        source: &dyn SensorSource,
+        localization: Option<LocalizationFeed>,
+    ) -> Result<Self, InputError> {
+        Self::check(inputs, source, localization.is_some())?;
+        let localization = match (inputs.ego, localization) {
+            (EgoInput::NdtEkf, Some(l)) => Localization::Inline(Box::new(l)),
+            _ => Localization::Oracle,
+        };
+        Ok(Self::inline(inputs, params, localization))
+    }
+
+    /// The feed perceiving in the caller's thread, localizing as said.
+    fn inline(inputs: AutonomyInputs, params: FeedParams, localization: Localization) -> Self {
         let perception = match (inputs.objects, inputs.objects.percept()) {
             (_, Some(from)) => Perception::Inline(Box::new(Perceiver::new(from, params))),
             (ObjectInput::SimDetector, None) => Perception::Untracked(None),
             _ => Perception::Oracle,
         };
-        Ok(Self {
+        Self {
             inputs,
             perception,
+            localization,
+            thread: None,
             twist: TwistEstimator::default(),
-        })
+            t_s: 0.0,
+        }
     }
 
-    /// The feed of `inputs` over the simulated world `sim`, perceiving on a
-    /// thread of its own; the LiDAR input takes the world's LiDAR there.
+    /// The feed of `inputs` over the simulated world `sim`, perceiving and
+    /// localizing on a thread of its own; the thread takes the world's
+    /// LiDAR when it perceives or localizes with it.
     pub fn threaded(
         inputs: AutonomyInputs,
         params: FeedParams,
         sim: &mut tandem_sim::SimWorld,
+        localization: Option<LocalizationFeed>,
     ) -> Result<Self, InputError> {
-        let mut feed = Self::new(inputs, params, &*sim)?;
-        if let Some(from) = inputs.objects.percept() {
-            let thread = PerceptionThread::spawn(Perceiver::new(from, params), from, Some(sim))
+        Self::check(inputs, &*sim, localization.is_some())?;
+        let mut feed = Self::inline(inputs, params.clone(), Localization::Oracle);
+        let perceiver = inputs.objects.percept().map(|from| Perceiver::new(from, params));
+        let localization = localization.filter(|_| inputs.ego == EgoInput::NdtEkf);
+        if perceiver.is_some() || localization.is_some() {
+            feed.perception = match perceiver {
+                Some(_) => Perception::Threaded,
+                None => feed.perception,
+            };
+            if localization.is_some() {
+                feed.localization = Localization::Threaded;
+            }
+            let thread = PerceptionThread::spawn(perceiver, localization, Some(sim))
                 .map_err(|e| InputError::Thread(e.to_string()))?;
-            feed.perception = Perception::Threaded(thread);
+            feed.thread = Some(thread);
         }
         Ok(feed)
     }
@@ -243,16 +293,19 @@ impl InputFeed {
     /// The oracle feed (ground-truth objects and ego).
     pub fn truth(source: &dyn SensorSource) -> Result<Self, InputError> {
         let inputs = AutonomyInputs::default();
-        Self::check(inputs, source)?;
+        Self::check(inputs, source, false)?;
         Ok(Self {
             inputs,
             perception: Perception::Oracle,
+            localization: Localization::Oracle,
+            thread: None,
             twist: TwistEstimator::default(),
+            t_s: 0.0,
         })
     }
 
     /// Refuses inputs `source` cannot give.
-    fn check(inputs: AutonomyInputs, source: &dyn SensorSource) -> Result<(), InputError> {
+    fn check(inputs: AutonomyInputs, source: &dyn SensorSource, localizer: bool) -> Result<(), InputError> {
         let missing = |input| InputError::NoGroundTruth {
             input,
             source_name: source.name(),
@@ -263,8 +316,8 @@ impl InputFeed {
         if inputs.ego == EgoInput::SimTruth && source.simulated_ego().is_none() {
             return Err(missing("ego"));
         }
-        if inputs.ego == EgoInput::NdtEkf {
-            return Err(InputError::NotWired);
+        if inputs.ego == EgoInput::NdtEkf && !localizer {
+            return Err(InputError::NoLocalization);
         }
         Ok(())
     }
@@ -274,19 +327,17 @@ impl InputFeed {
         self.inputs
     }
 
-    /// Whether the objects still come (the perception thread can die).
+    /// Whether the objects and the ego estimate still come (the perception
+    /// thread can die).
     pub fn alive(&self) -> bool {
-        match &self.perception {
-            Perception::Threaded(t) => t.alive(),
-            _ => true,
-        }
+        self.thread.as_ref().is_none_or(|t| t.alive())
     }
 
     /// The perception thread's latest output (`None` when perceiving
     /// inline or not at all).
     pub fn perceived(&self) -> Option<crate::perception_thread::Perceived> {
-        match &self.perception {
-            Perception::Threaded(t) => Some(t.latest()),
+        match (&self.perception, &self.thread) {
+            (Perception::Threaded, Some(t)) => Some(t.latest()),
             _ => None,
         }
     }
@@ -294,20 +345,32 @@ impl InputFeed {
     /// The latest LiDAR scan's thinned obstacle returns (`None` without
     /// LiDAR perception or before its first scan).
     pub fn points(&self) -> Option<std::sync::Arc<crate::perceiver::ScanPoints>> {
-        let p = match &self.perception {
-            Perception::Inline(p) => std::sync::Arc::new(p.points().clone()),
-            Perception::Threaded(t) => t.latest().points,
+        let p = match (&self.perception, &self.thread) {
+            (Perception::Inline(p), _) => std::sync::Arc::new(p.points().clone()),
+            (Perception::Threaded, Some(t)) => t.latest().points,
             _ => return None,
         };
         (!p.points.is_empty() || p.returns > 0).then_some(p)
     }
 
-    /// Takes in what the sensors gave this step; `ego` is the autonomy's
-    /// ego state at the end of the step (detections and scans are relative
-    /// to it); the step's odometry and IMU samples give the twist that
-    /// deskews the scans.
-    pub fn observe(&mut self, frame: &SensorFrame, ego: &EgoState) {
+    /// Takes in what the sensors of `source` gave this step; `measured` is
+    /// the vehicle interface's state at the end of the step. Detections
+    /// and scans are perceived from the ego state of the step's end (the
+    /// truth, or the estimate after this step's localization; before the
+    /// first estimate nothing is perceived); the step's odometry and IMU
+    /// samples give the twist that deskews the scans and feeds the EKF.
+    pub fn observe(&mut self, frame: &SensorFrame, source: &dyn SensorSource, measured: &EgoState) {
+        self.t_s = frame.t_s;
         let twist = self.twist.update(frame.odometry.as_ref(), &frame.imu);
+        let seen_from = match &mut self.localization {
+            Localization::Oracle => Some(source.simulated_ego().unwrap_or(*measured)),
+            Localization::Inline(l) => {
+                l.observe_parts(frame.t_s, twist, frame.gnss.as_ref(), &frame.lidar);
+                l.ego(measured)
+            }
+            // The thread localizes, then perceives from its estimate.
+            Localization::Threaded => None,
+        };
         match &mut self.perception {
             Perception::Oracle => {}
             Perception::Untracked(latest) => {
@@ -315,34 +378,91 @@ impl InputFeed {
                     *latest = Some(d.clone());
                 }
             }
-            Perception::Inline(p) => p.observe(frame.detections.as_ref(), &frame.lidar, ego, twist),
-            // Every step, so that the sweeps the world put into the queue
-            // meet the ego state of their step.
-            Perception::Threaded(t) => t.submit(frame.t_s, frame.detections.as_ref(), &frame.lidar, ego, twist),
+            Perception::Inline(p) => {
+                if let Some(ego) = seen_from {
+                    p.observe(frame.detections.as_ref(), &frame.lidar, &ego, twist);
+                }
+            }
+            Perception::Threaded => {}
         }
+        // Every step, so that the sweeps the world put into the queue meet
+        // the ego state of their step.
+        if let Some(t) = &self.thread {
+            let step = crate::perception_thread::StepInput {
+                t_s: frame.t_s,
+                detections: frame.detections.as_ref(),
+                scans: &frame.lidar,
+                gnss: frame.gnss.as_ref(),
+                ego: seen_from.unwrap_or(*measured),
+                twist,
+            };
+            t.submit(step);
+        }
+    }
+
+    /// Compares the ego estimate with the simulator's `truth` at the end of
+    /// a step (inline localization only; evaluation, never an input).
+    pub fn record_truth(&mut self, truth: &EgoState) {
+        if let Localization::Inline(l) = &mut self.localization {
+            l.record(self.t_s, truth);
+        }
+    }
+
+    /// The localization's accuracy against the truth so far (inline
+    /// localization with [`InputFeed::record_truth`] called each step).
+    pub fn localization_report(&self) -> Option<crate::localize::LocalizationReport> {
+        match &self.localization {
+            Localization::Inline(l) => Some(l.report()),
+            _ => None,
+        }
+    }
+
+    /// The localizer's latest estimate (`None` on the truth, or before the
+    /// first estimate).
+    pub fn estimate(&self) -> Option<Estimate> {
+        match (&self.localization, &self.thread) {
+            (Localization::Inline(l), _) => l.estimate(),
+            (Localization::Threaded, Some(t)) => t.estimate(),
+            _ => None,
+        }
+    }
+
+    /// Time since the localizer last used an NDT match, up to the latest
+    /// step taken in (the perception thread's lag included), s; `None` on
+    /// the truth and before the first estimate.
+    pub fn localization_age_s(&self) -> Option<f64> {
+        self.estimate().map(|e| (self.t_s - e.last_match_t_s).max(0.0))
     }
 
     /// The objects the autonomy sees now; `ego` is the ego state it plans
     /// from (detections are relative to it).
     pub fn objects(&self, source: &dyn SensorSource, ego: &EgoState) -> Vec<Object> {
-        match &self.perception {
-            Perception::Oracle => source.truth_objects().unwrap_or_default(),
-            Perception::Untracked(f) => f
+        match (&self.perception, &self.thread) {
+            (Perception::Oracle, _) => source.truth_objects().unwrap_or_default(),
+            (Perception::Untracked(f), _) => f
                 .as_ref()
                 .map(|f| objects_from_detections(f, ego.pose))
                 .unwrap_or_default(),
-            Perception::Inline(p) => p.objects(),
-            Perception::Threaded(t) => t.objects(),
+            (Perception::Inline(p), _) => p.objects(),
+            (Perception::Threaded, Some(t)) => t.objects(),
+            (Perception::Threaded, None) => Vec::new(),
         }
     }
 
     /// The ego state the autonomy sees now; `measured` is what the vehicle
-    /// interface reports.
-    pub fn ego(&self, source: &dyn SensorSource, measured: &EgoState) -> EgoState {
-        match self.inputs.ego {
-            EgoInput::SimTruth => source.simulated_ego().unwrap_or(*measured),
-            // Refused by `check`.
-            EgoInput::NdtEkf => *measured,
+    /// interface reports. `None` while the localizer has no estimate (at
+    /// start, before its first match): nothing may drive then.
+    pub fn ego(&self, source: &dyn SensorSource, measured: &EgoState) -> Option<EgoState> {
+        match &self.localization {
+            Localization::Oracle => Some(source.simulated_ego().unwrap_or(*measured)),
+            Localization::Inline(l) => l
+                .estimate()
+                .filter(|e| e.state != LocalizerState::Uninitialised)
+                .map(|e| e.ego_at(self.t_s, measured)),
+            Localization::Threaded => self
+                .estimate()
+                .filter(|e| e.state != LocalizerState::Uninitialised)
+                .map(|e| e.ego_at(self.t_s, measured)),
         }
     }
 }
@@ -450,17 +570,16 @@ mod tests {
         FeedParams::of(&cfg)
     }
 
-    /// `ndt-ekf` is not an oracle, and the planner loop's feed refuses it
-    /// (only `vehicle simulate` drives on it so far) instead of quietly
-    /// handing the planner the truth.
+    /// `ndt-ekf` is not an oracle, and a feed without a localizer (no
+    /// map) refuses it instead of quietly handing the planner the truth.
     #[test]
-    fn ndt_ekf_is_not_an_oracle_and_the_planner_feed_refuses_it() {
+    fn ndt_ekf_is_not_an_oracle_and_needs_a_localizer() {
         let i: AutonomyInputs = serde_json::from_str(r#"{"objects": "detector", "ego": "ndt-ekf"}"#).unwrap();
         assert!(!i.is_oracle());
         assert_eq!(i.tag(), "objects=detector;ego=ndt-ekf");
         assert!(matches!(
-            InputFeed::new(i, params(), &DetectorOnly),
-            Err(InputError::NotWired)
+            InputFeed::new(i, params(), &DetectorOnly, None),
+            Err(InputError::NoLocalization)
         ));
     }
 
@@ -472,10 +591,10 @@ mod tests {
             ego: EgoInput::SimTruth,
         };
         assert!(
-            InputFeed::new(AutonomyInputs::default(), params(), &DetectorOnly).is_err(),
+            InputFeed::new(AutonomyInputs::default(), params(), &DetectorOnly, None).is_err(),
             "no truth here"
         );
-        let mut feed = InputFeed::new(inputs, params(), &DetectorOnly).unwrap();
+        let mut feed = InputFeed::new(inputs, params(), &DetectorOnly, None).unwrap();
         let ego = EgoState::default();
         for k in 0..30 {
             let t = k as f64 * 0.1;
@@ -493,7 +612,7 @@ mod tests {
                 }),
                 ..SensorFrame::default()
             };
-            feed.observe(&frame, &ego);
+            feed.observe(&frame, &DetectorOnly, &ego);
         }
         let objects = feed.objects(&DetectorOnly, &ego);
         assert_eq!(objects.len(), 1);

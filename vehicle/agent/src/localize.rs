@@ -18,16 +18,17 @@ use tandem_common::geometry::{wrap_angle, Pose2, Vec2};
 use tandem_localization::ekf::{Ekf, EkfState};
 use tandem_localization::{Fix, LocalizationParams, Localizer, LocalizerState, LocalizerStats, NdtMap};
 use tandem_perception::deskew::{self, Mount, TwistEstimator};
-use tandem_types::{EgoState, SensorFrame};
+use tandem_perception::StaticMap;
+use tandem_types::{EgoState, GnssFix, LidarScan, SensorFrame};
 
-/// The map: `file` if given, else a mapping drive of the world of `opts`.
-pub fn load_map(
+/// The map's points (map frame, m): `file` if given, else a mapping drive
+/// of the world of `opts`.
+pub fn map_points(
     cfg: &crate::config::VehicleConfig,
     opts: &WorldOptions,
     file: Option<&Path>,
-) -> anyhow::Result<NdtMap> {
-    let params = cfg.localization.map;
-    let points = match file {
+) -> anyhow::Result<Vec<Vector3<f64>>> {
+    Ok(match file {
         Some(f) => {
             let cloud = tandem_pointcloud::read(f, None).with_context(|| f.display().to_string())?;
             tandem_localization::ndt::points_of(&cloud)
@@ -37,8 +38,68 @@ pub fn load_map(
             let drive = mapping_drive(&mut w, DEFAULT_SPEED_MPS, DEFAULT_MAX_RANGE_M)?;
             tandem_localization::downsample::voxel_downsample(&drive.points, DEFAULT_LEAF_M)
         }
+    })
+}
+
+/// The NDT map: `file` if given, else a mapping drive of the world of `opts`.
+pub fn load_map(
+    cfg: &crate::config::VehicleConfig,
+    opts: &WorldOptions,
+    file: Option<&Path>,
+) -> anyhow::Result<NdtMap> {
+    NdtMap::build(&map_points(cfg, opts, file)?, cfg.localization.map).context("the localization map")
+}
+
+/// What a run takes from the point-cloud map: the localizer for
+/// `ego = "ndt-ekf"` and the compare-map filter's static map for
+/// `objects = "lidar"`.
+#[derive(Debug, Default)]
+pub struct MapPriors {
+    /// The localizer on the map's NDT voxels.
+    pub localization: Option<LocalizationFeed>,
+    /// The map's occupied cubes.
+    pub static_map: Option<std::sync::Arc<StaticMap>>,
+}
+
+/// The priors `cfg`'s `[autonomy]` needs, from the map of `map_file` or a
+/// mapping drive of the world of `opts` (none needed: no map is made).
+pub fn priors(
+    cfg: &crate::config::VehicleConfig,
+    opts: &WorldOptions,
+    map_file: Option<&Path>,
+) -> anyhow::Result<MapPriors> {
+    let localize = cfg.autonomy.ego == crate::inputs::EgoInput::NdtEkf;
+    let filter = cfg.autonomy.objects == crate::inputs::ObjectInput::Lidar;
+    if !localize && !filter {
+        return Ok(MapPriors::default());
+    }
+    let started = std::time::Instant::now();
+    let points = map_points(cfg, opts, map_file)?;
+    let localization = match localize {
+        true => {
+            let map = NdtMap::build(&points, cfg.localization.map).context("the localization map")?;
+            Some(LocalizationFeed::new(cfg, map)?)
+        }
+        false => None,
     };
-    NdtMap::build(&points, params).context("the localization map")
+    let static_map = filter.then(|| {
+        std::sync::Arc::new(StaticMap::new(
+            points.iter().map(|p| [p.x, p.y, p.z]),
+            cfg.perception.map_filter,
+        ))
+    });
+    tracing::info!(
+        map = %map_file.map_or_else(|| "a mapping drive of the scenario".into(), |f| f.display().to_string()),
+        points = points.len(),
+        localization = localize,
+        compare_map_filter = filter,
+        ms = format!("{:.0}", started.elapsed().as_secs_f64() * 1e3),
+        "point-cloud map ready"
+    );
+    Ok(MapPriors {
+        localization,
+        static_map,
+    })
 }
 
 /// Errors of an estimate against the truth, accumulated.
@@ -119,11 +180,56 @@ pub struct LocalizationReport {
     pub scan_ms: [f64; 3],
 }
 
+/// The localizer's output at one time: what the autonomy drives on and the
+/// vehicle publishes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Estimate {
+    /// Time of the estimate (the latest step taken in), s.
+    pub t_s: f64,
+    /// Where the localizer stands.
+    pub state: LocalizerState,
+    /// The EKF's state.
+    pub ekf: EkfState,
+    /// Its covariance of x, y and yaw: xx, xy, yy (m²), yaw (rad²).
+    pub pose_cov: [f64; 4],
+    /// Nearest-voxel transformation likelihood of the latest match (0
+    /// before one).
+    pub nvtl: f64,
+    /// When the latest NDT match was used (or started the estimate), s.
+    pub last_match_t_s: f64,
+}
+
+impl Estimate {
+    /// The ego state at `t_s`: the estimate moved on at its own speed and
+    /// yaw rate (at most [`MAX_EXTRAPOLATION_S`]), with the rest of
+    /// `measured`.
+    pub fn ego_at(&self, t_s: f64, measured: &EgoState) -> EgoState {
+        let dt = (t_s - self.t_s).clamp(0.0, MAX_EXTRAPOLATION_S);
+        let s = &self.ekf;
+        let yaw_mid = s.yaw_rad + 0.5 * s.wz_radps * dt;
+        let moved = EkfState {
+            x_m: s.x_m + s.vx_mps * dt * yaw_mid.cos(),
+            y_m: s.y_m + s.vx_mps * dt * yaw_mid.sin(),
+            yaw_rad: wrap_angle(s.yaw_rad + s.wz_radps * dt),
+            ..*s
+        };
+        ego_of(&moved, measured)
+    }
+}
+
+/// The longest an estimate is moved on to the present, s: the perception
+/// thread is at most a few steps behind; beyond that the estimate is stale.
+pub const MAX_EXTRAPOLATION_S: f64 = 0.2;
+
 /// The localizer wired to a sensor frame stream.
 #[derive(Debug)]
 pub struct LocalizationFeed {
     localizer: Localizer,
+    /// Whether the GNSS + odometry baseline runs beside it (evaluation).
+    with_baseline: bool,
     baseline: Option<Ekf>,
+    last_nvtl: f64,
+    last_match_t_s: f64,
     params: LocalizationParams,
     twist: TwistEstimator,
     mount: Mount,
@@ -135,6 +241,8 @@ pub struct LocalizationFeed {
     lost_s: f64,
     baseline_lost_s: f64,
     last_t_s: Option<f64>,
+    /// Time of the latest step taken in, s.
+    last_t_s_in: f64,
     initialised_at_s: Option<f64>,
     /// This step's used NDT poses, compared with the truth in `record`.
     step_matches: Vec<Pose2>,
@@ -151,7 +259,10 @@ impl LocalizationFeed {
         let map_voxels = map.voxels().len();
         Ok(Self {
             localizer: Localizer::new(map, cfg.localization, antenna_x_m)?,
+            with_baseline: true,
             baseline: None,
+            last_nvtl: 0.0,
+            last_match_t_s: 0.0,
             params: cfg.localization,
             twist: TwistEstimator::default(),
             mount: Mount {
@@ -166,6 +277,7 @@ impl LocalizationFeed {
             lost_s: 0.0,
             baseline_lost_s: 0.0,
             last_t_s: None,
+            last_t_s_in: 0.0,
             initialised_at_s: None,
             step_matches: Vec::new(),
             match_errors: Errors::default(),
@@ -173,20 +285,34 @@ impl LocalizationFeed {
         })
     }
 
+    /// Without the GNSS + odometry baseline (the agent: it is an
+    /// evaluation aid, and costs an EKF).
+    pub fn without_baseline(mut self) -> Self {
+        self.with_baseline = false;
+        self
+    }
+
     /// Takes in one step's sensors.
     pub fn observe(&mut self, frame: &SensorFrame) {
-        let t = frame.t_s;
         let twist = self.twist.update(frame.odometry.as_ref(), &frame.imu);
+        self.observe_parts(frame.t_s, twist, frame.gnss.as_ref(), &frame.lidar);
+    }
+
+    /// Takes in the step that ended at `t_s`: the twist measured over it
+    /// (odometry and IMU), its GNSS fix and its LiDAR scans.
+    pub fn observe_parts(&mut self, t_s: f64, twist: deskew::Twist, gnss: Option<&GnssFix>, scans: &[LidarScan]) {
+        let t = t_s;
+        self.last_t_s_in = t;
         self.localizer.predict_to(t);
         let _ = self.localizer.on_twist(t, twist.speed_mps, twist.yaw_rate_radps);
-        if let Some(f) = &frame.gnss {
+        if let Some(f) = gnss {
             self.localizer.on_gnss(Fix {
                 t_s: f.t_s,
                 xy: Vector2::new(f.x_m, f.y_m),
                 std_m: f.std_m,
             });
         }
-        for scan in &frame.lidar {
+        for scan in scans {
             let cloud = deskew::deskew(scan, Some(twist), self.mount);
             let points: Vec<Vector3<f64>> = cloud
                 .returns()
@@ -201,7 +327,14 @@ impl LocalizationFeed {
             let started = std::time::Instant::now();
             let outcome = self.localizer.on_scan(deskew::end_time_s(scan), &points);
             self.scan_ms.push(started.elapsed().as_secs_f64() * 1e3);
-            if let tandem_localization::ScanOutcome::Used(m) = outcome {
+            use tandem_localization::ScanOutcome as O;
+            if let O::Used(m) | O::Initialised(m) | O::Rejected(m, _) | O::Unusable(m) = &outcome {
+                self.last_nvtl = m.nvtl;
+            }
+            if let O::Used(_) | O::Initialised(_) = &outcome {
+                self.last_match_t_s = t;
+            }
+            if let O::Used(m) = outcome {
                 self.step_matches.push(Pose2 {
                     p: Vec2::new(m.params[0], m.params[1]),
                     yaw: tandem_localization::localizer::heading(&m.pose),
@@ -211,13 +344,14 @@ impl LocalizationFeed {
         if self.initialised_at_s.is_none() && self.localizer.state() == LocalizerState::Tracking {
             self.initialised_at_s = Some(t);
         }
-        self.baseline_step(frame, twist);
+        if self.with_baseline {
+            self.baseline_step(t, twist, gnss);
+        }
     }
 
     /// The baseline EKF: started where the localizer first started, then
     /// GNSS positions and the twist only.
-    fn baseline_step(&mut self, frame: &SensorFrame, twist: deskew::Twist) {
-        let t = frame.t_s;
+    fn baseline_step(&mut self, t: f64, twist: deskew::Twist, gnss: Option<&GnssFix>) {
         if self.baseline.is_none() {
             // From the localizer's estimate and covariance when it starts.
             if let (Some(at), Some((s, cov))) = (self.initialised_at_s, self.localizer.estimate()) {
@@ -235,7 +369,7 @@ impl LocalizationFeed {
                 l.twist_yaw_rate_sigma_radps.powi(2),
             )),
         });
-        if let Some(f) = &frame.gnss {
+        if let Some(f) = gnss {
             let yaw = b.state().yaw_rad;
             let axle = Vector2::new(
                 f.x_m - self.antenna_x_m * yaw.cos(),
@@ -256,6 +390,19 @@ impl LocalizationFeed {
     pub fn ego(&self, measured: &EgoState) -> Option<EgoState> {
         let (s, _) = self.localizer.estimate()?;
         Some(ego_of(&s, measured))
+    }
+
+    /// The estimate after the latest step; `None` before the first one.
+    pub fn estimate(&self) -> Option<Estimate> {
+        let (s, p) = self.localizer.estimate()?;
+        Some(Estimate {
+            t_s: self.last_t_s_in,
+            state: self.localizer.state(),
+            ekf: s,
+            pose_cov: [p[(0, 0)], p[(0, 1)], p[(1, 1)], p[(2, 2)]],
+            nvtl: self.last_nvtl,
+            last_match_t_s: self.last_match_t_s,
+        })
     }
 
     /// Compares the estimates with the truth at the end of a step.

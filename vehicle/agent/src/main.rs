@@ -32,6 +32,10 @@ enum Cmd {
         seed: Option<u64>,
         #[command(flatten)]
         world: ScenarioArgs,
+        /// The localization map for `[autonomy] ego = "ndt-ekf"` (a PCD of
+        /// `vehicle map build`; default: a mapping drive of the scenario at start).
+        #[arg(long)]
+        map: Option<PathBuf>,
     },
     /// Run a scenario headless in simulated time, as fast as possible, and
     /// print a JSON report (collisions, minimum distances, real-time factor).
@@ -338,6 +342,7 @@ fn main() -> anyhow::Result<()> {
             duration_s,
             seed,
             world,
+            map,
         } => {
             let path = common.config_path("config/vehicle.toml");
             let mut cfg = VehicleConfig::load(&path, &common.overrides_with_id("agent.id"))?;
@@ -353,6 +358,7 @@ fn main() -> anyhow::Result<()> {
                 duration_s,
                 seed,
                 world: world.into(),
+                map,
             }))?;
             let json = serde_json::to_string(&summary)?;
             println!("SUMMARY {json}");

@@ -43,11 +43,14 @@ pub enum Event {
     /// The plan being driven is older than the plan-age limit, or the
     /// planner or the perception thread stopped.
     PlanStale,
+    /// The localizer has been lost (no usable NDT match) for longer than
+    /// the limit: the estimate is dead reckoning.
+    LocalizationLost,
 }
 
 impl Event {
     /// Every event, for exhaustive tests.
-    pub const ALL: [Event; 12] = [
+    pub const ALL: [Event; 13] = [
         Event::Granted,
         Event::ReleasedToAutonomy,
         Event::ReleasedToHold,
@@ -60,6 +63,7 @@ impl Event {
         Event::DriverReleased,
         Event::DriverEngaged,
         Event::PlanStale,
+        Event::LocalizationLost,
     ];
 
     /// Stable name: the mode log's reason and the report's cause.
@@ -77,6 +81,7 @@ impl Event {
             Event::DriverReleased => "driver released",
             Event::DriverEngaged => "driver engaged",
             Event::PlanStale => "plan stale",
+            Event::LocalizationLost => "localization lost",
         }
     }
 }
@@ -110,7 +115,7 @@ pub fn next(mode: Mode, event: Event) -> Option<Mode> {
         (M::SafeStop, E::AutonomyResumed | E::DriverEngaged) => Some(M::Autonomous),
         (M::Remote, E::Deadman | E::GrantExpired) => Some(M::SafeStop),
         (_, E::DbwFault | E::DbwStatusTimeout) if driving => Some(M::SafeStop),
-        (M::Autonomous | M::AssistanceRequested, E::PlanStale) => Some(M::SafeStop),
+        (M::Autonomous | M::AssistanceRequested, E::PlanStale | E::LocalizationLost) => Some(M::SafeStop),
         _ => None,
     }
 }

@@ -16,17 +16,20 @@ use std::time::Instant;
 use tandem_common::geometry::{Pose2, Vec2};
 use tandem_common::stats::LatencyRecorder;
 use tandem_perception::deskew::{deskew, end_time_s, Mount, Twist};
-use tandem_perception::{bev, cluster, ground, merge, shape, Measurement, PerceptionParams, Track, Tracker};
+use tandem_perception::{bev, cluster, ground, merge, shape, Measurement, PerceptionParams, StaticMap, Track, Tracker};
 use tandem_types::{DetectionFrame, EgoState, Footprint, LidarScan, Object, ObjectClass, Uncertainty};
 
-/// What the perceiving inputs need: the stages' parameters and where the
-/// LiDAR sits on the vehicle (its extrinsic calibration).
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// What the perceiving inputs need: the stages' parameters, where the
+/// LiDAR sits on the vehicle (its extrinsic calibration) and, with a map,
+/// the static map the compare-map filter takes out of every scan.
+#[derive(Debug, Clone)]
 pub struct FeedParams {
     /// `[perception]`.
     pub perception: PerceptionParams,
     /// The LiDAR's position in the rear-axle frame.
     pub lidar_mount: Mount,
+    /// The static map (`None`: every obstacle return is clustered).
+    pub static_map: Option<std::sync::Arc<StaticMap>>,
 }
 
 impl FeedParams {
@@ -40,7 +43,14 @@ impl FeedParams {
                 x_m: l.mount_x_m,
                 y_m: l.mount_y_m,
             },
+            static_map: None,
         }
+    }
+
+    /// With the compare-map filter on `map`.
+    pub fn with_static_map(mut self, map: Option<std::sync::Arc<StaticMap>>) -> Self {
+        self.static_map = map;
+        self
     }
 }
 
@@ -146,12 +156,17 @@ impl Perceiver {
     pub fn new(from: Percept, params: FeedParams) -> Self {
         Self {
             from,
-            params,
             tracker: Tracker::new(params.perception.tracking),
+            params,
             detections: None,
             times: StageTimes::default(),
             points: ScanPoints::default(),
         }
+    }
+
+    /// Whether it perceives LiDAR scans.
+    pub fn takes_lidar(&self) -> bool {
+        self.from == Percept::Lidar
     }
 
     /// Takes in the detections and scans of one step; `ego` is the
@@ -270,7 +285,21 @@ fn lidar_measurements(
         sensor_height_m: scan.mount_z_m as f32,
         ..params.ground
     };
-    let labels = ground::classify(&cloud, &ground);
+    let mut labels = ground::classify(&cloud, &ground);
+    if let Some(map) = &p.static_map {
+        // Into the map frame with the ego estimate (level: the map's ground is z = 0).
+        let (c, s) = (ego.pose.yaw.cos(), ego.pose.yaw.sin());
+        let (mx, my, mz) = (p.lidar_mount.x_m, p.lidar_mount.y_m, scan.mount_z_m);
+        let world = cloud.points.iter().map(|q| {
+            let (x, y) = (q.x as f64 + mx, q.y as f64 + my);
+            [
+                ego.pose.p.x + c * x - s * y,
+                ego.pose.p.y + s * x + c * y,
+                q.z as f64 + mz,
+            ]
+        });
+        map.filter(world, &mut labels);
+    }
     let t = times.record(1, t);
     let clusters = cluster::cluster(&cloud, &labels, &params.cluster);
     let t = times.record(2, t);

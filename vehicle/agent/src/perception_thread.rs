@@ -1,9 +1,14 @@
-//! A [`Perceiver`] on a thread of its own, so that the LiDAR's ray casting
-//! (on the simulated world) and the perception stages, tens of
-//! milliseconds a scan, stay out of the 100 Hz physics and control loop and
-//! its lock.
+//! A [`Perceiver`] and the localizer on a thread of their own, so that the
+//! LiDAR's ray casting (on the simulated world), NDT scan matching and the
+//! perception stages, tens of milliseconds a scan, stay out of the 100 Hz
+//! physics and control loop and its lock.
 //!
-//! The core sends each step's detections and ego state; on the simulated
+//! The core sends each step's detections, GNSS fix, twist and measured ego
+//! state. With a localizer the thread first localizes the step (EKF
+//! predict and twist, GNSS, NDT on its scan) and publishes the estimate at
+//! once; the step is then perceived from that estimate (before the first
+//! estimate it is not perceived). Without one it is perceived from the ego
+//! state sent. On the simulated
 //! world the LiDAR is handed over to this thread
 //! ([`tandem_sim::SimWorld::defer_lidar`]) and the world puts one sweep per
 //! step into the same queue, so sweeps and steps arrive in order. The
@@ -14,14 +19,15 @@
 //! the newest scan and drops the older ones, counted; detections always
 //! reach the tracker in order. Not deterministic (real time): experiments
 //! run the perceiver inline instead.
-use crate::perceiver::{Perceiver, Percept};
+use crate::localize::{Estimate, LocalizationFeed};
+use crate::perceiver::Perceiver;
 use std::sync::mpsc::{channel, Receiver, Sender};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use tandem_perception::deskew::Twist;
 use tandem_sim::sensors::{Lidar, LidarSink, LidarSweep};
 use tandem_sim::SimWorld;
-use tandem_types::{DetectionFrame, EgoState, LidarScan, Object};
+use tandem_types::{DetectionFrame, EgoState, GnssFix, LidarScan, Object};
 
 /// What the core sends.
 #[derive(Debug)]
@@ -33,6 +39,7 @@ enum Input {
         t_s: f64,
         detections: Option<DetectionFrame>,
         scans: Vec<LidarScan>,
+        gnss: Option<GnssFix>,
         ego: EgoState,
         twist: Twist,
     },
@@ -58,21 +65,47 @@ pub struct Perceived {
     pub points: std::sync::Arc<crate::perceiver::ScanPoints>,
 }
 
+/// One step as the core sends it.
+#[derive(Debug, Clone, Copy)]
+pub struct StepInput<'a> {
+    /// End of the step, s.
+    pub t_s: f64,
+    /// The detector frame due in it.
+    pub detections: Option<&'a DetectionFrame>,
+    /// The scans completed in it (on the simulated world they come from the
+    /// thread's own LiDAR instead).
+    pub scans: &'a [LidarScan],
+    /// The GNSS fix due in it.
+    pub gnss: Option<&'a GnssFix>,
+    /// The ego state: the one to perceive from without a localizer, the
+    /// measured one (speed, steering) with it.
+    pub ego: EgoState,
+    /// The twist measured over the step.
+    pub twist: Twist,
+}
+
 /// The perception thread.
 #[derive(Debug)]
 pub struct PerceptionThread {
     tx: Sender<Input>,
     latest: Arc<Mutex<Perceived>>,
+    estimate: Arc<Mutex<Option<Estimate>>>,
     handle: Option<JoinHandle<()>>,
 }
 
 impl PerceptionThread {
-    /// Starts `perceiver` on its own thread; when it perceives the LiDAR and
-    /// `sim` has one, the simulated LiDAR is fired there too.
-    pub fn spawn(perceiver: Perceiver, from: Percept, sim: Option<&mut SimWorld>) -> std::io::Result<Self> {
+    /// Starts `perceiver` and `localization` on their own thread; when
+    /// either takes LiDAR scans (LiDAR perception, or any localization) and
+    /// `sim` has a LiDAR, the simulated LiDAR is fired there too.
+    pub fn spawn(
+        perceiver: Option<Perceiver>,
+        localization: Option<LocalizationFeed>,
+        sim: Option<&mut SimWorld>,
+    ) -> std::io::Result<Self> {
         let (tx, rx) = channel();
-        let lidar = match (from, sim) {
-            (Percept::Lidar, Some(sim)) => {
+        let takes_lidar = localization.is_some() || perceiver.as_ref().is_some_and(|p| p.takes_lidar());
+        let lidar = match (takes_lidar, sim) {
+            (true, Some(sim)) => {
                 let sweeps = tx.clone();
                 // A send fails only once the thread has gone; the sweep is
                 // then of no use to anyone.
@@ -83,34 +116,38 @@ impl PerceptionThread {
             _ => None,
         };
         let latest = Arc::new(Mutex::new(Perceived::default()));
-        let out = latest.clone();
+        let estimate = Arc::new(Mutex::new(None));
+        let out = Outputs {
+            perceived: latest.clone(),
+            estimate: estimate.clone(),
+        };
         let handle = std::thread::Builder::new()
             .name("perception".into())
-            .spawn(move || run(perceiver, lidar, rx, out))?;
+            .spawn(move || run(perceiver, localization, lidar, rx, out))?;
         Ok(Self {
             tx,
             latest,
+            estimate,
             handle: Some(handle),
         })
     }
 
-    /// Sends the detections and scans of the step that ended at `t_s`,
-    /// seen from `ego`.
-    pub fn submit(
-        &self,
-        t_s: f64,
-        detections: Option<&DetectionFrame>,
-        scans: &[LidarScan],
-        ego: &EgoState,
-        twist: Twist,
-    ) {
+    /// Sends one step.
+    pub fn submit(&self, step: StepInput<'_>) {
         let _ = self.tx.send(Input::Step {
-            t_s,
-            detections: detections.cloned(),
-            scans: scans.to_vec(),
-            ego: *ego,
-            twist,
+            t_s: step.t_s,
+            detections: step.detections.cloned(),
+            scans: step.scans.to_vec(),
+            gnss: step.gnss.copied(),
+            ego: step.ego,
+            twist: step.twist,
         });
+    }
+
+    /// The localizer's latest estimate (`None` without a localizer or
+    /// before its first estimate).
+    pub fn estimate(&self) -> Option<Estimate> {
+        *self.estimate.lock().unwrap_or_else(|e| e.into_inner())
     }
 
     /// The latest output.
@@ -143,8 +180,15 @@ struct Step {
     t_s: f64,
     detections: Option<DetectionFrame>,
     scans: Vec<LidarScan>,
+    gnss: Option<GnssFix>,
     ego: EgoState,
     twist: Twist,
+}
+
+/// Where the thread publishes.
+struct Outputs {
+    perceived: Arc<Mutex<Perceived>>,
+    estimate: Arc<Mutex<Option<Estimate>>>,
 }
 
 /// One drained batch: the steps in order, each with the scans completed
@@ -165,6 +209,7 @@ fn steps_of(batch: Vec<Input>, lidar: &mut Option<Lidar>, fired: &mut Vec<LidarS
                 t_s,
                 detections,
                 mut scans,
+                gnss,
                 ego,
                 twist,
             } => {
@@ -173,6 +218,7 @@ fn steps_of(batch: Vec<Input>, lidar: &mut Option<Lidar>, fired: &mut Vec<LidarS
                     t_s,
                     detections,
                     scans,
+                    gnss,
                     ego,
                     twist,
                 });
@@ -183,7 +229,13 @@ fn steps_of(batch: Vec<Input>, lidar: &mut Option<Lidar>, fired: &mut Vec<LidarS
     (steps, stop)
 }
 
-fn run(mut perceiver: Perceiver, mut lidar: Option<Lidar>, rx: Receiver<Input>, out: Arc<Mutex<Perceived>>) {
+fn run(
+    mut perceiver: Option<Perceiver>,
+    mut localization: Option<LocalizationFeed>,
+    mut lidar: Option<Lidar>,
+    rx: Receiver<Input>,
+    out: Outputs,
+) {
     let mut dropped = 0;
     let mut seq = 0;
     let mut fired = Vec::new();
@@ -199,26 +251,38 @@ fn run(mut perceiver: Perceiver, mut lidar: Option<Lidar>, rx: Receiver<Input>, 
             let n = step.scans.len();
             dropped += (n - keep) as u64;
             step.scans.drain(..n - keep);
-            perceiver.observe(step.detections.as_ref(), &step.scans, &step.ego, step.twist);
+            let seen_from = match localization.as_mut() {
+                Some(l) => {
+                    l.observe_parts(step.t_s, step.twist, step.gnss.as_ref(), &step.scans);
+                    let estimate = l.estimate();
+                    *out.estimate.lock().unwrap_or_else(|e| e.into_inner()) = estimate;
+                    l.ego(&step.ego)
+                }
+                None => Some(step.ego),
+            };
+            if let (Some(p), Some(ego)) = (perceiver.as_mut(), seen_from) {
+                p.observe(step.detections.as_ref(), &step.scans, &ego, step.twist);
+            }
             t_s = Some(step.t_s);
         }
         seq += 1;
-        let scans = perceiver.scans();
-        let mut o = out.lock().unwrap_or_else(|e| e.into_inner());
-        *o = Perceived {
-            seq,
-            t_s: t_s.unwrap_or(o.t_s),
-            objects: perceiver.objects(),
-            scans,
-            scans_dropped: dropped,
-            stages: perceiver.stage_times().summary(),
-            points: if o.points.t_s == perceiver.points().t_s {
-                o.points.clone()
-            } else {
-                std::sync::Arc::new(perceiver.points().clone())
-            },
-        };
-        drop(o);
+        if let Some(perceiver) = &perceiver {
+            let scans = perceiver.scans();
+            let mut o = out.perceived.lock().unwrap_or_else(|e| e.into_inner());
+            *o = Perceived {
+                seq,
+                t_s: t_s.unwrap_or(o.t_s),
+                objects: perceiver.objects(),
+                scans,
+                scans_dropped: dropped,
+                stages: perceiver.stage_times().summary(),
+                points: if o.points.t_s == perceiver.points().t_s {
+                    o.points.clone()
+                } else {
+                    std::sync::Arc::new(perceiver.points().clone())
+                },
+            };
+        }
         if stop {
             break;
         }

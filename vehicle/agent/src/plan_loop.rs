@@ -108,6 +108,20 @@ pub struct Tick {
     pub accepted_ms: Option<f64>,
 }
 
+impl Tick {
+    /// Standing without a plan: straight wheels, braking at `decel_mps2`.
+    pub fn standing(decel_mps2: f64) -> Self {
+        Self {
+            command: ActuatorCommand {
+                steering_rad: 0.0,
+                accel_mps2: -decel_mps2,
+            },
+            computed: None,
+            accepted_ms: None,
+        }
+    }
+}
+
 /// Planner-driven autonomy with its planner.
 #[derive(Debug)]
 pub struct PlanLoop {

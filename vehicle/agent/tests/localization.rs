@@ -61,7 +61,7 @@ fn ndt_ekf_drives_the_urban_canyon_within_the_targets() {
 /// The truth path still says it is an oracle, and has no localization.
 #[test]
 fn the_truth_run_is_labelled_an_oracle() {
-    let cfg = config(&["sim.sensors.lidar.enabled=false"]);
+    let cfg = config(&["sim.sensors.lidar.enabled=false", "autonomy.ego=sim-truth"]);
     let r = tandem_vehicle::simulate::run(&cfg, &urban_crowd(None), 5.0, None).unwrap();
     assert!(r.ego.contains("ORACLE"), "{}", r.ego);
     assert!(r.localization.is_none());

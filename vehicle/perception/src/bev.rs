@@ -17,14 +17,16 @@ pub struct BevParams {
     pub max_points: usize,
 }
 
-/// The obstacle returns of `cloud` (`labels` from the ground filter), one
+/// The obstacle returns of `cloud` (`labels` from the ground filter, those
+/// on the static map included), one
 /// per occupied cell, nearest first, at most `p.max_points`: (x, y) in the
 /// sensor frame, metres.
 pub fn thin(cloud: &PointCloud, labels: &[PointClass], p: &BevParams) -> Vec<[f32; 2]> {
     let cell = p.cell_m.max(0.01);
     let mut first: BTreeMap<(i32, i32), [f32; 2]> = BTreeMap::new();
     for (pt, l) in cloud.points.iter().zip(labels) {
-        if *l == PointClass::Obstacle {
+        // Structure on the map stays in the view: the operator sees the street.
+        if matches!(l, PointClass::Obstacle | PointClass::Static) {
             let key = ((pt.x / cell).floor() as i32, (pt.y / cell).floor() as i32);
             first.entry(key).or_insert([pt.x, pt.y]);
         }

@@ -51,6 +51,9 @@ pub enum PointClass {
     Ground,
     /// Above the ground: an obstacle or structure.
     Obstacle,
+    /// Above the ground, on the static map (`map_filter`): structure the map
+    /// holds, neither clustered nor tracked.
+    Static,
 }
 
 /// Labels every point of `cloud` (same order and length).

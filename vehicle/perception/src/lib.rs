@@ -9,6 +9,7 @@ pub mod deskew;
 pub mod detector;
 pub mod eval;
 pub mod ground;
+pub mod map_filter;
 pub mod merge;
 pub mod mot;
 pub mod shape;
@@ -18,6 +19,7 @@ pub use bev::BevParams;
 pub use cluster::ClusterParams;
 pub use detector::{DetectorError, ObjectDetector};
 pub use ground::{GroundParams, PointClass};
+pub use map_filter::{MapFilterParams, StaticMap};
 pub use merge::{merge, min_cost_matching, MergeParams, Merged, Source};
 pub use shape::{Rect, ShapeParams, Shaped, SizeClass};
 use tandem_pointcloud::PointCloud;
@@ -39,6 +41,8 @@ pub struct PerceptionParams {
     pub tracking: TrackerParams,
     /// The thinned obstacle returns for the tower's bird's-eye view.
     pub bev: BevParams,
+    /// The compare-map filter (with a map).
+    pub map_filter: MapFilterParams,
 }
 
 /// Why a scan could not be perceived.

@@ -99,7 +99,14 @@ impl<S: SensorSource> VehicleCore<S> {
             },
             Mode::SafeStop => self.actuators = self.safe_stop_command(),
             Mode::Autonomous | Mode::AssistanceRequested if self.autonomy.is_some() => {
-                let ego = self.feed.ego(&self.sensors, &state);
+                let Some(ego) = self.feed.ego(&self.sensors, &state) else {
+                    // Not localized yet: stand, and let no plan age.
+                    self.actuators = self.safe_stop_command();
+                    if let Some(l) = &mut self.autonomy {
+                        l.reset(now_s, state.pose.p);
+                    }
+                    return self.sense(now_s, dt_s);
+                };
                 let (feed, sensors) = (&self.feed, &self.sensors);
                 let l = self.autonomy.as_mut().expect("autonomy");
                 let tick = l.tick(now_s, &ego, || feed.objects(sensors, &ego));
@@ -116,7 +123,11 @@ impl<S: SensorSource> VehicleCore<S> {
                 }
             }
             Mode::Autonomous | Mode::AssistanceRequested => {
-                let out = self.tracker.step(dt_s, &self.path, state.pose, state.speed_mps);
+                let Some(ego) = self.feed.ego(&self.sensors, &state) else {
+                    self.actuators = self.safe_stop_command();
+                    return self.sense(now_s, dt_s);
+                };
+                let out = self.tracker.step(dt_s, &self.path, ego.pose, ego.speed_mps);
                 self.actuators = out.command;
                 if out.at_goal && state.speed_mps <= self.params.standstill_speed_mps && !self.goal_reached {
                     self.goal_reached = true;
@@ -126,6 +137,11 @@ impl<S: SensorSource> VehicleCore<S> {
                 self.actuators = self.safe_stop_command();
             }
         }
+        self.sense(now_s, dt_s)
+    }
+
+    /// The vehicle's cycle on this step's actuator targets, and its sensors.
+    fn sense(&mut self, now_s: f64, dt_s: f64) -> SensorFrame {
         let before = self.ego.pose.p;
         let mode = self.modes.mode();
         let cmd = DbwCommand {
@@ -144,8 +160,7 @@ impl<S: SensorSource> VehicleCore<S> {
             // source without a simulated ego leaves the state where it was.
             VehicleMotion::Actuate(_) => self.sensors.simulated_ego().unwrap_or(self.ego),
         };
-        let seen_from = self.feed.ego(&self.sensors, &self.ego);
-        self.feed.observe(&frame, &seen_from);
+        self.feed.observe(&frame, &self.sensors, &self.ego);
         self.dbw_mode_logic(now_s);
         let after = self.ego;
         self.distance_m += after.pose.p.dist(before);
@@ -171,11 +186,16 @@ impl<S: SensorSource> VehicleCore<S> {
         self.new_plan = true;
     }
 
-    /// Autonomous driving on a plan too old, or with a dead planner, is
-    /// driving open-loop: SafeStop (the assistance issue will ask for help
-    /// here instead).
+    /// Autonomous driving on a plan too old, with a dead planner, or on a
+    /// localizer lost too long, is driving open-loop: SafeStop (the
+    /// assistance issue will ask for help here instead).
     pub(super) fn plan_watchdog(&mut self, now_s: f64) {
         if !self.autonomous() {
+            return;
+        }
+        if let Some(lost_s) = self.localization_lost_s() {
+            let detail = format!("no usable NDT match for {lost_s:.1} s");
+            self.raise(Event::LocalizationLost, Some(&detail), None);
             return;
         }
         let Some((age_s, alive)) = self
@@ -195,6 +215,14 @@ impl<S: SensorSource> VehicleCore<S> {
             let detail = format!("plan {:.0} ms old", age_s * 1e3);
             self.raise(Event::PlanStale, Some(&detail), None);
         }
+    }
+
+    /// How long since the localizer last used an NDT match (lost, or no
+    /// scans), once that is longer than the limit (`None` otherwise, and on
+    /// the truth).
+    fn localization_lost_s(&self) -> Option<f64> {
+        let age_s = self.feed.localization_age_s()?;
+        (age_s * 1e3 > self.params.max_localization_lost_ms as f64).then_some(age_s)
     }
 
     pub(super) fn safe_stop_command(&self) -> ActuatorCommand {

@@ -55,7 +55,7 @@ impl<S: SensorSource> VehicleCore<S> {
     /// The objects the autonomy plans around, with their covariances and
     /// the planner's predictions of them, stamped `stamp_ns`.
     pub fn objects_msg(&self, stamp_ns: u64) -> TrackedObjects {
-        let ego = self.feed.ego(&self.sensors, &self.ego);
+        let ego = self.feed.ego(&self.sensors, &self.ego).unwrap_or(self.ego);
         let driving = self.autonomy.as_ref().map(|l| l.autonomy());
         let predictions = driving.map(|a| a.driving_predictions()).unwrap_or_default();
         let (t0, dt) = driving
@@ -151,8 +151,13 @@ impl<S: SensorSource> VehicleCore<S> {
 
     /// The state message, stamped `stamp_ns`.
     pub fn state_msg(&self, stamp_ns: u64) -> VehicleState {
-        let s = &self.ego;
+        // The pose and yaw rate the autonomy drives on; the speed, steering
+        // and acceleration as the vehicle interface measures them (wheel
+        // speed: a standing car reads 0, an estimate never quite does).
+        let estimated = self.feed.ego(&self.sensors, &self.ego);
+        let s = estimated.as_ref().unwrap_or(&self.ego);
         VehicleState {
+            localization: Some(self.localization_msg()),
             header: Some(header(&self.id, stamp_ns)),
             t_s: self.t_s,
             pose: Some(Pose2D {
@@ -160,7 +165,7 @@ impl<S: SensorSource> VehicleCore<S> {
                 y_m: s.pose.p.y,
                 yaw_rad: s.pose.yaw,
             }),
-            speed_mps: s.speed_mps,
+            speed_mps: self.ego.speed_mps,
             yaw_rate_radps: s.yaw_rate_radps,
             accel_mps2: s.accel_mps2,
             steering_rad: s.steering_rad,
@@ -182,6 +187,38 @@ impl<S: SensorSource> VehicleCore<S> {
             clock_t_s: self.t_s,
             planner_ok: self.planner_ok(),
         }
+    }
+
+    /// Where the published ego state comes from, with its covariance.
+    fn localization_msg(&self) -> Localization {
+        use tandem_common::msg::LocalizerState as W;
+        use tandem_localization::LocalizerState as L;
+        let ego = self.feed.inputs().ego;
+        let truth = self.sensors.simulated_ego().map(|e| Pose2D {
+            x_m: e.pose.p.x,
+            y_m: e.pose.p.y,
+            yaw_rad: e.pose.yaw,
+        });
+        let mut m = Localization {
+            source: ego.name().into(),
+            oracle: ego.is_oracle(),
+            state: W::Oracle as i32,
+            sim_truth_pose: truth,
+            ..Default::default()
+        };
+        if !ego.is_oracle() {
+            m.state = W::Uninitialised as i32;
+            if let Some(e) = self.feed.estimate() {
+                let [xx, xy, yy, yaw] = e.pose_cov;
+                m.state = match e.state {
+                    L::Uninitialised => W::Uninitialised,
+                    L::Tracking => W::Tracking,
+                    L::Lost => W::Lost,
+                } as i32;
+                (m.cov_xx, m.cov_xy, m.cov_yy, m.cov_yaw, m.nvtl) = (xx, xy, yy, yaw, e.nvtl);
+            }
+        }
+        m
     }
 
     /// The planner runs and, while it drives, its plan is young enough

@@ -23,6 +23,7 @@ use crate::dbw::interface::{VehicleInterface, VehicleMotion};
 use crate::dbw::movebox::gear;
 use crate::dbw::sim_link::SimDbwLink;
 use crate::inputs::{AutonomyInputs, FeedParams, InputError, InputFeed};
+use crate::localize::LocalizationFeed;
 use crate::modes::{Event, ModeMachine};
 use crate::plan_loop::PlanLoop;
 use crate::sim::SimWorld;
@@ -35,8 +36,8 @@ use tandem_common::codec::header;
 use tandem_common::geometry::Polyline;
 use tandem_common::msg::{
     grant_request::Action, Counter, DeadmanStage, Diagnostics, DriveCommand, Gaussian2D, Gear, GrantReply,
-    GrantRequest, Mode, ObstaclePoints, PlanSet, PlannedTrajectory, Pose2D, Status, TrackedObject, TrackedObjects,
-    VehicleState,
+    GrantRequest, Localization, Mode, ObstaclePoints, PlanSet, PlannedTrajectory, Pose2D, Status, TrackedObject,
+    TrackedObjects, VehicleState,
 };
 use tandem_common::stats::LatencyRecorder;
 use tandem_types::{EgoState, SensorFrame, SensorSource};
@@ -65,6 +66,9 @@ pub struct CoreParams {
     /// A plan older than this (since it was requested) is not driven on:
     /// SafeStop, `plan stale` (default: 3 replan periods), ms.
     pub max_plan_age_ms: u32,
+    /// Autonomy this long without a usable NDT match (the localizer lost,
+    /// or no scans: dead reckoning): SafeStop, `localization lost`, ms.
+    pub max_localization_lost_ms: u32,
     /// The towers' clock-offset estimation.
     pub clock: ClockParams,
 }
@@ -254,8 +258,13 @@ impl VehicleCore<SimWorld> {
     /// thread of its own (the real-time agent): the perceiving inputs and,
     /// for `lidar`, the simulated LiDAR's ray casting leave the control
     /// loop.
-    pub fn with_threaded_inputs(mut self, inputs: AutonomyInputs, params: FeedParams) -> Result<Self, InputError> {
-        self.feed = InputFeed::threaded(inputs, params, &mut self.sensors)?;
+    pub fn with_threaded_inputs(
+        mut self,
+        inputs: AutonomyInputs,
+        params: FeedParams,
+        localization: Option<LocalizationFeed>,
+    ) -> Result<Self, InputError> {
+        self.feed = InputFeed::threaded(inputs, params, &mut self.sensors, localization)?;
         Ok(self)
     }
 }
@@ -349,8 +358,13 @@ impl<S: SensorSource> VehicleCore<S> {
     /// Feeds the autonomy from `inputs` (default: the simulator's ground
     /// truth), perceiving with `params`; refused when the sensor source
     /// cannot give them.
-    pub fn with_inputs(mut self, inputs: AutonomyInputs, params: FeedParams) -> Result<Self, InputError> {
-        self.feed = InputFeed::new(inputs, params, &self.sensors)?;
+    pub fn with_inputs(
+        mut self,
+        inputs: AutonomyInputs,
+        params: FeedParams,
+        localization: Option<LocalizationFeed>,
+    ) -> Result<Self, InputError> {
+        self.feed = InputFeed::new(inputs, params, &self.sensors, localization)?;
         Ok(self)
     }
 

@@ -688,7 +688,7 @@ fn the_perceived_inputs_plan_around_detections_and_tracks_and_the_truth_input_ar
             ego: EgoInput::SimTruth,
         };
         let mut c = VehicleCore::new("veh", "crossing", cfg.core, world.sim, 7)
-            .with_inputs(inputs, crate::inputs::FeedParams::of(&cfg))
+            .with_inputs(inputs, static_map_params(&cfg, &opts), None)
             .unwrap()
             .with_planner(PlanLoop::new(autonomy, Box::new(executor)), "tmpc");
         let mut t = 0.0;
@@ -775,13 +775,13 @@ fn the_perception_thread_perceives_what_the_inline_perceiver_does() {
         objects: ObjectInput::Lidar,
         ego: EgoInput::SimTruth,
     };
-    let params = crate::inputs::FeedParams::of(&cfg);
+    let params = static_map_params(&cfg, &opts);
     let sim = || World::load(&cfg.world, cfg.sim, &opts).unwrap().sim;
     let mut inline = VehicleCore::new("veh", "crossing", cfg.core, sim(), 7)
-        .with_inputs(inputs, params)
+        .with_inputs(inputs, params.clone(), None)
         .unwrap();
     let mut threaded = VehicleCore::new("veh", "crossing", cfg.core, sim(), 7)
-        .with_threaded_inputs(inputs, params)
+        .with_threaded_inputs(inputs, params, None)
         .unwrap();
     let mut t = 0.0;
     for _ in 0..150 {
@@ -807,4 +807,143 @@ fn the_perception_thread_perceives_what_the_inline_perceiver_does() {
         assert!(d < 0.35, "track {} is {d:.2} m from any object", o.id);
     }
     assert!(threaded.feed.alive());
+}
+
+/// The perceiving inputs' parameters with the compare-map filter on the
+/// map of a mapping drive of the world of `opts` (its facades, poles and
+/// trees are no tracks).
+fn static_map_params(cfg: &VehicleConfig, opts: &crate::world::WorldOptions) -> crate::inputs::FeedParams {
+    use crate::inputs::{EgoInput, ObjectInput};
+    let mut lidar = cfg.clone();
+    lidar.autonomy.objects = ObjectInput::Lidar;
+    lidar.autonomy.ego = EgoInput::SimTruth;
+    let priors = crate::localize::priors(&lidar, opts, None).unwrap();
+    crate::inputs::FeedParams::of(cfg).with_static_map(priors.static_map)
+}
+
+/// `ego = "ndt-ekf"` on the perception thread (the agent's wiring): the
+/// car stands until the first estimate, then drives on it; the state
+/// message carries the estimate (within 0.1 m of the truth), its
+/// covariance and the localizer's state, not the oracle's label.
+#[test]
+fn the_threaded_localizer_publishes_its_estimate_in_the_state() {
+    use crate::inputs::{EgoInput, ObjectInput};
+    use tandem_common::msg::LocalizerState as W;
+    let mut cfg = cfg();
+    cfg.autonomy = AutonomyInputs {
+        objects: ObjectInput::Lidar,
+        ego: EgoInput::NdtEkf,
+    };
+    let opts = crate::world::WorldOptions {
+        scenario: Some("track".into()),
+        ..Default::default()
+    };
+    let priors = crate::localize::priors(&cfg, &opts, None).unwrap();
+    let sim = World::load(&cfg.world, cfg.sim, &opts).unwrap().sim;
+    let mut c = VehicleCore::new("veh", "track", cfg.core, sim, 7)
+        .with_threaded_inputs(
+            cfg.autonomy,
+            crate::inputs::FeedParams::of(&cfg).with_static_map(priors.static_map),
+            priors.localization,
+        )
+        .unwrap();
+    let first = c.state_msg(0).localization.unwrap();
+    assert_eq!(first.source, "ndt-ekf");
+    assert!(!first.oracle);
+    assert_eq!(first.state, W::Uninitialised as i32);
+    let mut t = 0.0;
+    for _ in 0..300 {
+        t += DT;
+        c.step(t, DT);
+        // Real time is not the point here: let the thread keep up.
+        let waited = std::time::Instant::now();
+        let behind = |c: &VehicleCore| {
+            let now = c.sim().t_s();
+            c.feed.estimate().map_or(now > 0.25, |e| e.t_s < now - 1e-9)
+        };
+        while behind(&c) && waited.elapsed().as_secs() < 10 {
+            std::thread::sleep(std::time::Duration::from_micros(200));
+        }
+    }
+    let s = c.state_msg(0);
+    let l = s.localization.unwrap();
+    assert_eq!(l.state, W::Tracking as i32, "{l:?}");
+    assert!(l.cov_xx > 0.0 && l.cov_yy > 0.0 && l.cov_yaw > 0.0, "{l:?}");
+    let truth = l.sim_truth_pose.expect("a simulated world");
+    let pose = s.pose.unwrap();
+    let d = (pose.x_m - truth.x_m).hypot(pose.y_m - truth.y_m);
+    assert!(d < 0.1, "the estimate is {d:.3} m off");
+    assert!(c.sim().ego().speed_mps > 1.0, "it drove on the estimate");
+}
+
+/// A simulated world whose LiDAR goes blind (scans without a return, range 0) from
+/// `blind_from_s` on, as a covered or failed sensor gives.
+#[derive(Debug)]
+struct BlindingLidar {
+    sim: crate::sim::SimWorld,
+    blind_from_s: f64,
+}
+
+impl SensorSource for BlindingLidar {
+    fn sense(&mut self, dt_s: f64, motion: crate::dbw::interface::VehicleMotion) -> SensorFrame {
+        let mut frame = self.sim.sense(dt_s, motion);
+        if frame.t_s >= self.blind_from_s {
+            for scan in &mut frame.lidar {
+                scan.ranges_m.iter_mut().for_each(|r| *r = 0.0);
+            }
+        }
+        frame
+    }
+    fn simulated_ego(&self) -> Option<EgoState> {
+        self.sim.simulated_ego()
+    }
+    fn truth_objects(&self) -> Option<Vec<tandem_types::Object>> {
+        self.sim.truth_objects()
+    }
+    fn name(&self) -> String {
+        "sim with a blinding LiDAR".into()
+    }
+}
+
+/// Localized, driving, then the LiDAR goes blind: the localizer dead-
+/// reckons, and after `max_localization_lost_ms` without a usable match
+/// the car goes to SafeStop for `localization lost`, not before.
+#[test]
+fn a_blind_lidar_stops_the_car_once_localization_is_lost_too_long() {
+    use crate::inputs::{EgoInput, ObjectInput};
+    let mut cfg = cfg();
+    cfg.autonomy = AutonomyInputs {
+        objects: ObjectInput::SimTruth,
+        ego: EgoInput::NdtEkf,
+    };
+    let opts = crate::world::WorldOptions {
+        scenario: Some("track".into()),
+        ..Default::default()
+    };
+    let priors = crate::localize::priors(&cfg, &opts, None).unwrap();
+    let sim = World::load(&cfg.world, cfg.sim, &opts).unwrap().sim;
+    let (path, ego) = (sim.path_to_goal(), *sim.ego());
+    let source = BlindingLidar { sim, blind_from_s: 3.0 };
+    let feed = crate::inputs::InputFeed::truth(&source).unwrap();
+    let mut c = VehicleCore::over("veh", "track", cfg.core, path, ego, source, feed, 7)
+        .with_inputs(cfg.autonomy, crate::inputs::FeedParams::of(&cfg), priors.localization)
+        .unwrap();
+    let mut t = 0.0;
+    let mut stopped_at = None;
+    while t < 6.0 && stopped_at.is_none() {
+        t += DT;
+        c.step(t, DT);
+        if c.mode() == Mode::SafeStop {
+            stopped_at = Some(t);
+        }
+    }
+    let at = stopped_at.expect("a SafeStop");
+    let limit = cfg.core.max_localization_lost_ms as f64 * 1e-3;
+    // The last match came from the last scan before 3.0 s (10 Hz).
+    assert!(
+        at > 3.0 + limit - 0.1 - 1e-9 && at < 3.0 + limit + 0.1,
+        "SafeStop at {at:.2} s"
+    );
+    assert_eq!(c.safe_stops()[0].cause, Event::LocalizationLost);
+    assert!(c.ego().speed_mps > 1.0, "it was driving when it stopped");
 }

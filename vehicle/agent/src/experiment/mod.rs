@@ -233,7 +233,18 @@ pub fn write_results(
             tandem_perception::mot::LAG_BIN_S,
         ),
     };
-    write("summary.md", &format!("{header}{table}{tracking}{collisions}"))?;
+    let localization = match report::localization_markdown(runs) {
+        l if l.is_empty() => String::new(),
+        l => format!(
+            "\nLocalization (NDT + EKF) against the simulator's ground truth, evaluation only; lost: time \
+             without a usable estimate, the start-up included; the GNSS + odometry EKF runs beside it for \
+             comparison; scan: wall time of one scan's localization:\n\n{l}"
+        ),
+    };
+    write(
+        "summary.md",
+        &format!("{header}{table}{tracking}{localization}{collisions}"),
+    )?;
     // Lane edges for the plots.
     let w = World::load(
         &cfg.world,

@@ -108,7 +108,7 @@ fn avoidable(c: &CollisionRecord) -> bool {
 /// Every run as CSV.
 pub fn runs_csv(runs: &[RunResult]) -> String {
     let mut s = String::from(
-        "planner,pedestrians,seed,duration_s,reached,collisions,first_collision_t_s,first_collision_ego_speed_mps,avg_speed_mps,min_pedestrian_distance_m,planner_p50_ms,planner_p99_ms,planner_max_ms,cycles,braking_cycles,committed_cycles,fallback_cycles,max_chosen_slack_m,first_collision_moving,first_collision_output,first_collision_homotopy_class,first_collision_prediction_error_m,compute_delay,autonomy_inputs,mota,motp_m,id_switches,ped_position_rmse_m,ped_velocity_rmse_mps\n",
+        "planner,pedestrians,seed,duration_s,reached,collisions,first_collision_t_s,first_collision_ego_speed_mps,avg_speed_mps,min_pedestrian_distance_m,planner_p50_ms,planner_p99_ms,planner_max_ms,cycles,braking_cycles,committed_cycles,fallback_cycles,max_chosen_slack_m,first_collision_moving,first_collision_output,first_collision_homotopy_class,first_collision_prediction_error_m,compute_delay,autonomy_inputs,mota,motp_m,id_switches,ped_position_rmse_m,ped_velocity_rmse_mps,localization_lateral_rms_m,localization_lateral_max_m,localization_yaw_rms_deg,localization_lost_s\n",
     );
     let untracked = MotSummary {
         mota: f64::NAN,
@@ -122,7 +122,7 @@ pub fn runs_csv(runs: &[RunResult]) -> String {
         let t = r.tracking.unwrap_or(untracked);
         let _ = writeln!(
             s,
-            "{},{},{},{:.3},{},{},{:.2},{:.2},{:.3},{:.3},{:.3},{:.3},{:.3},{},{},{},{},{:.4},{},{},{},{:.2},{},{},{:.3},{:.3},{},{:.3},{:.3}",
+            "{},{},{},{:.3},{},{},{:.2},{:.2},{:.3},{:.3},{:.3},{:.3},{:.3},{},{},{},{},{:.4},{},{},{},{:.2},{},{},{:.3},{:.3},{},{:.3},{:.3},{:.4},{:.4},{:.3},{:.2}",
             r.planner,
             r.pedestrians,
             r.seed,
@@ -151,7 +151,53 @@ pub fn runs_csv(runs: &[RunResult]) -> String {
             t.motp_m,
             t.id_switches,
             t.position_rmse_m,
-            t.velocity_rmse_mps
+            t.velocity_rmse_mps,
+            r.localization_lateral_rms_m,
+            r.localization_lateral_max_m,
+            r.localization_yaw_rms_deg,
+            r.localization_lost_s
+        );
+    }
+    s
+}
+
+/// The ego estimate against the truth per planner and pedestrian count
+/// (runs with `ego = "ndt-ekf"`), as Markdown: the worst run of each
+/// figure, and the GNSS + odometry baseline's (empty without such runs).
+pub fn localization_markdown(runs: &[RunResult]) -> String {
+    let mut keys: Vec<(String, usize)> = Vec::new();
+    for r in runs.iter().filter(|r| r.localization.is_some()) {
+        let k = (r.planner.clone(), r.pedestrians);
+        if !keys.contains(&k) {
+            keys.push(k);
+        }
+    }
+    if keys.is_empty() {
+        return String::new();
+    }
+    let mut s = String::from(
+        "| pedestrians | planner | runs | lateral RMS, worst run [m] | lateral max [m] | longitudinal RMS, worst [m] | yaw RMS, worst [°] | lost, worst [s] | losses | GNSS + odometry lateral max [m] | scan p99, worst [ms] |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
+    );
+    for (planner, peds) in keys {
+        let reports: Vec<&crate::localize::LocalizationReport> = runs
+            .iter()
+            .filter(|r| r.planner == planner && r.pedestrians == peds)
+            .filter_map(|r| r.localization.as_ref())
+            .collect();
+        let worst =
+            |f: &dyn Fn(&crate::localize::LocalizationReport) -> f64| reports.iter().map(|r| f(r)).fold(0.0, f64::max);
+        let _ = writeln!(
+            s,
+            "| {peds} | {planner} | {} | {:.3} | {:.3} | {:.3} | {:.2} | {:.2} | {} | {:.2} | {:.1} |",
+            reports.len(),
+            worst(&|r| r.ndt_ekf.lateral_rms_m),
+            worst(&|r| r.ndt_ekf.lateral_max_m),
+            worst(&|r| r.ndt_ekf.longitudinal_rms_m),
+            worst(&|r| r.ndt_ekf.yaw_rms_deg),
+            worst(&|r| r.ndt_ekf.lost_s),
+            reports.iter().map(|r| r.scans.losses).sum::<usize>(),
+            worst(&|r| r.gnss_odometry.lateral_max_m),
+            worst(&|r| r.scan_ms[1]),
         );
     }
     s

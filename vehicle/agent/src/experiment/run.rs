@@ -36,6 +36,9 @@ pub enum ExperimentError {
         /// What differed.
         what: &'static str,
     },
+    /// The localization map could not be made.
+    #[error("the localization map: {0}")]
+    Localization(String),
     /// `tracker` is not a planner.
     #[error("the experiment compares planners; `tracker` is the path tracker without obstacle handling")]
     NoPlanner,
@@ -235,6 +238,18 @@ pub struct RunResult {
     pub compute_delay: String,
     /// What the autonomy was fed ([`AutonomyInputs::tag`](crate::inputs::AutonomyInputs::tag)).
     pub inputs: String,
+    /// Localization error across the true heading, RMS, m (NaN on the
+    /// `sim-truth` ego).
+    pub localization_lateral_rms_m: f64,
+    /// ... largest, m.
+    pub localization_lateral_max_m: f64,
+    /// Heading error, RMS, degrees.
+    pub localization_yaw_rms_deg: f64,
+    /// Time without a usable estimate, s.
+    pub localization_lost_s: f64,
+    /// The whole localization report (with `ego = "ndt-ekf"`).
+    #[serde(skip)]
+    pub localization: Option<crate::localize::LocalizationReport>,
     /// CLEAR-MOT of the pedestrian tracks against the ground truth (only
     /// for the tracked inputs; evaluation code, reads the truth).
     #[serde(skip)]
@@ -323,16 +338,16 @@ fn log_plan(c: &Computed) {
 /// plan takes over once the compute delay has passed in simulated time (the
 /// previous plan drives meanwhile).
 pub fn run_one(cfg: &VehicleConfig, opts: &RunOptions) -> Result<RunResult, ExperimentError> {
-    let w = World::load(
-        &cfg.world,
-        cfg.sim,
-        &WorldOptions {
-            scenario: Some(opts.scenario.clone()),
-            pedestrians: Some(opts.pedestrians),
-            seed: Some(opts.seed),
-            overrides: vec![],
-        },
-    )?;
+    let world_opts = WorldOptions {
+        scenario: Some(opts.scenario.clone()),
+        pedestrians: Some(opts.pedestrians),
+        seed: Some(opts.seed),
+        overrides: vec![],
+    };
+    let w = World::load(&cfg.world, cfg.sim, &world_opts)?;
+    // The scenery differs per seed: each run maps its own world first.
+    let priors =
+        crate::localize::priors(cfg, &world_opts, None).map_err(|e| ExperimentError::Localization(format!("{e:#}")))?;
     let mut sim = w.sim;
     let dt = 1.0 / cfg.agent.physics_hz;
     let goal_s = sim.goal_s_m();
@@ -345,7 +360,8 @@ pub fn run_one(cfg: &VehicleConfig, opts: &RunOptions) -> Result<RunResult, Expe
     let stop = Some(path.length() - 1.0);
     let autonomy = Autonomy::new(cfg.planning, reference, speed, stop);
     let mut plan_loop = PlanLoop::inline(autonomy, planner, opts.compute_delay);
-    let mut feed = InputFeed::new(cfg.autonomy, crate::inputs::FeedParams::of(cfg), &sim)?;
+    let params = crate::inputs::FeedParams::of(cfg).with_static_map(priors.static_map);
+    let mut feed = InputFeed::new(cfg.autonomy, params, &sim, priors.localization)?;
     let (mut planner_ms, mut qp_ms) = (Vec::new(), Vec::new());
     let (mut braking, mut fallback, mut committed, mut cycles, mut max_slack) = (0, 0, 0, 0, 0.0f64);
     let mut trace = Vec::new();
@@ -362,8 +378,14 @@ pub fn run_one(cfg: &VehicleConfig, opts: &RunOptions) -> Result<RunResult, Expe
     let mot_every = (cfg.agent.physics_hz / MOT_RATE_HZ).round().max(1.0) as u64;
     while !sim.timed_out() {
         let t = sim.t_s();
-        let ego_state = feed.ego(&sim, sim.ego());
-        let tick = plan_loop.tick(t, &ego_state, || feed.objects(&sim, &ego_state));
+        let tick = match feed.ego(&sim, sim.ego()) {
+            Some(ego_state) => plan_loop.tick(t, &ego_state, || feed.objects(&sim, &ego_state)),
+            // Not localized yet: stand.
+            None => {
+                plan_loop.reset(t, sim.ego().pose.p);
+                crate::plan_loop::Tick::standing(cfg.core.autonomy.stop_decel_mps2)
+            }
+        };
         if let Some(c) = &tick.computed {
             let plan = &c.plan;
             planner_ms.push(c.wall_ms);
@@ -380,8 +402,10 @@ pub fn run_one(cfg: &VehicleConfig, opts: &RunOptions) -> Result<RunResult, Expe
         }
         let before = sim.ego().pose.p;
         let obs = sim.step(dt, tick.command);
-        let seen_from = feed.ego(&sim, sim.ego());
-        feed.observe(&obs.sensors, &seen_from);
+        let measured = *sim.ego();
+        feed.observe(&obs.sensors, &sim, &measured);
+        feed.record_truth(&measured);
+        let seen_from = feed.ego(&sim, &measured).unwrap_or(measured);
         let now = *sim.ego();
         let autonomy = plan_loop.autonomy();
         let output = ActiveOutput::of(autonomy.plan(), opts.planner);
@@ -499,6 +523,8 @@ pub fn run_one(cfg: &VehicleConfig, opts: &RunOptions) -> Result<RunResult, Expe
     let mut sorted = planner_ms.clone();
     sorted.sort_by(f64::total_cmp);
     let duration = reached_t.unwrap_or(f64::NAN);
+    let loc_report = feed.localization_report();
+    let loc = loc_report.as_ref();
     Ok(RunResult {
         planner: opts.planner.name().into(),
         pedestrians: opts.pedestrians,
@@ -520,6 +546,11 @@ pub fn run_one(cfg: &VehicleConfig, opts: &RunOptions) -> Result<RunResult, Expe
         max_chosen_slack_m: max_slack,
         compute_delay: opts.compute_delay.describe(),
         inputs: cfg.autonomy.tag(),
+        localization_lateral_rms_m: loc.map_or(f64::NAN, |l| l.ndt_ekf.lateral_rms_m),
+        localization_lateral_max_m: loc.map_or(f64::NAN, |l| l.ndt_ekf.lateral_max_m),
+        localization_yaw_rms_deg: loc.map_or(f64::NAN, |l| l.ndt_ekf.yaw_rms_deg),
+        localization_lost_s: loc.map_or(f64::NAN, |l| l.ndt_ekf.lost_s),
+        localization: loc.cloned(),
         tracking: mot.map(|m| m.summary()),
         contacts,
         planner_ms,
@@ -587,6 +618,11 @@ mod tests {
             max_chosen_slack_m: 0.0,
             compute_delay: ComputeDelay::Zero.describe(),
             inputs: crate::inputs::AutonomyInputs::default().tag(),
+            localization_lateral_rms_m: f64::NAN,
+            localization_lateral_max_m: f64::NAN,
+            localization_yaw_rms_deg: f64::NAN,
+            localization_lost_s: f64::NAN,
+            localization: None,
             tracking: None,
             contacts: Vec::new(),
             planner_ms: cycle_ms.to_vec(),
