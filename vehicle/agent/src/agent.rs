@@ -104,6 +104,10 @@ pub struct RunSummary {
     /// The perception thread's counters (absent when the objects are not
     /// perceived).
     pub perception: Option<PerceptionSummary>,
+    /// The localizer's counts, time per scan and, on the simulated world,
+    /// the estimate's errors against its ego (`ego = "ndt-ekf"`; refreshed
+    /// once a second, so the last second may be missing).
+    pub localization: Option<crate::localize::LocalizationReport>,
     /// Gaps between consecutive applied commands, at the sender and at arrival.
     pub command_gaps: crate::core::CommandGaps,
     /// Commands and grant requests dropped at the rate bounds.
@@ -714,6 +718,7 @@ fn summarise(c: &VehicleCore, vid: &str, duration_s: f64) -> RunSummary {
             stages: p.stages.clone(),
             objects_at_end: p.objects.len(),
         }),
+        localization: c.localization_report(),
         command_gaps: c.command_gaps().clone(),
         rate_limited: d.commands_rate_limited,
         media_sessions: 0,

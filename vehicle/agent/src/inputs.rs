@@ -394,6 +394,7 @@ impl InputFeed {
                 scans: &frame.lidar,
                 gnss: frame.gnss.as_ref(),
                 ego: seen_from.unwrap_or(*measured),
+                truth: source.simulated_ego(),
                 twist,
             };
             t.submit(step);
@@ -409,10 +410,13 @@ impl InputFeed {
     }
 
     /// The localization's accuracy against the truth so far (inline
-    /// localization with [`InputFeed::record_truth`] called each step).
+    /// localization with [`InputFeed::record_truth`] called each step; on
+    /// the thread against the simulated world's ego, refreshed once a
+    /// second).
     pub fn localization_report(&self) -> Option<crate::localize::LocalizationReport> {
-        match &self.localization {
-            Localization::Inline(l) => Some(l.report()),
+        match (&self.localization, &self.thread) {
+            (Localization::Inline(l), _) => Some(l.report()),
+            (Localization::Threaded, Some(t)) => t.localization_report(),
             _ => None,
         }
     }

@@ -139,7 +139,7 @@ impl Errors {
 }
 
 /// Accuracy of an estimate over a run, against the simulator's truth.
-#[derive(Debug, Clone, Copy, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct ErrorReport {
     /// Steps compared.
     pub samples: usize,
@@ -156,15 +156,16 @@ pub struct ErrorReport {
 }
 
 /// The `localization` object of a run summary.
-#[derive(Debug, Clone, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct LocalizationReport {
     /// `ndt-ekf`.
     pub ego: &'static str,
     /// NDT + EKF against the truth (the figures of the run).
     #[serde(flatten)]
     pub ndt_ekf: ErrorReport,
-    /// The EKF on GNSS and the twist alone, against the truth.
-    pub gnss_odometry: ErrorReport,
+    /// The EKF on GNSS and the twist alone, against the truth (`None`
+    /// without the baseline: the agent).
+    pub gnss_odometry: Option<ErrorReport>,
     /// The used NDT matches themselves, against the truth at the end of
     /// their step (the scan's end lies within it).
     pub ndt_matches: ErrorReport,
@@ -432,7 +433,9 @@ impl LocalizationFeed {
         LocalizationReport {
             ego: "ndt-ekf",
             ndt_ekf: self.errors.report(self.lost_s),
-            gnss_odometry: self.baseline_errors.report(self.baseline_lost_s),
+            gnss_odometry: self
+                .with_baseline
+                .then(|| self.baseline_errors.report(self.baseline_lost_s)),
             ndt_matches: self.match_errors.report(0.0),
             scans: self.localizer.stats(),
             initialised_at_s: self.initialised_at_s,

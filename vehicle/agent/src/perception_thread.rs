@@ -19,7 +19,7 @@
 //! the newest scan and drops the older ones, counted; detections always
 //! reach the tracker in order. Not deterministic (real time): experiments
 //! run the perceiver inline instead.
-use crate::localize::{Estimate, LocalizationFeed};
+use crate::localize::{Estimate, LocalizationFeed, LocalizationReport};
 use crate::perceiver::Perceiver;
 use std::sync::mpsc::{channel, Receiver, Sender};
 use std::sync::{Arc, Mutex};
@@ -41,6 +41,7 @@ enum Input {
         scans: Vec<LidarScan>,
         gnss: Option<GnssFix>,
         ego: EgoState,
+        truth: Option<EgoState>,
         twist: Twist,
     },
     Stop,
@@ -80,6 +81,9 @@ pub struct StepInput<'a> {
     /// The ego state: the one to perceive from without a localizer, the
     /// measured one (speed, steering) with it.
     pub ego: EgoState,
+    /// A simulated world's true ego state, to judge the estimate by
+    /// (evaluation only, never an input).
+    pub truth: Option<EgoState>,
     /// The twist measured over the step.
     pub twist: Twist,
 }
@@ -90,6 +94,7 @@ pub struct PerceptionThread {
     tx: Sender<Input>,
     latest: Arc<Mutex<Perceived>>,
     estimate: Arc<Mutex<Option<Estimate>>>,
+    report: Arc<Mutex<Option<LocalizationReport>>>,
     handle: Option<JoinHandle<()>>,
 }
 
@@ -117,9 +122,11 @@ impl PerceptionThread {
         };
         let latest = Arc::new(Mutex::new(Perceived::default()));
         let estimate = Arc::new(Mutex::new(None));
+        let report = Arc::new(Mutex::new(None));
         let out = Outputs {
             perceived: latest.clone(),
             estimate: estimate.clone(),
+            report: report.clone(),
         };
         let handle = std::thread::Builder::new()
             .name("perception".into())
@@ -128,6 +135,7 @@ impl PerceptionThread {
             tx,
             latest,
             estimate,
+            report,
             handle: Some(handle),
         })
     }
@@ -140,8 +148,15 @@ impl PerceptionThread {
             scans: step.scans.to_vec(),
             gnss: step.gnss.copied(),
             ego: step.ego,
+            truth: step.truth,
             twist: step.twist,
         });
+    }
+
+    /// The localizer's report so far (refreshed once a second; `None`
+    /// without a localizer).
+    pub fn localization_report(&self) -> Option<LocalizationReport> {
+        self.report.lock().unwrap_or_else(|e| e.into_inner()).clone()
     }
 
     /// The localizer's latest estimate (`None` without a localizer or
@@ -182,6 +197,7 @@ struct Step {
     scans: Vec<LidarScan>,
     gnss: Option<GnssFix>,
     ego: EgoState,
+    truth: Option<EgoState>,
     twist: Twist,
 }
 
@@ -189,7 +205,12 @@ struct Step {
 struct Outputs {
     perceived: Arc<Mutex<Perceived>>,
     estimate: Arc<Mutex<Option<Estimate>>>,
+    report: Arc<Mutex<Option<LocalizationReport>>>,
 }
+
+/// How often the localization report is refreshed, s (it sorts every
+/// scan's time).
+const REPORT_PERIOD_S: f64 = 1.0;
 
 /// One drained batch: the steps in order, each with the scans completed
 /// since the step before it; and whether to stop after it. Scans fired
@@ -211,6 +232,7 @@ fn steps_of(batch: Vec<Input>, lidar: &mut Option<Lidar>, fired: &mut Vec<LidarS
                 mut scans,
                 gnss,
                 ego,
+                truth,
                 twist,
             } => {
                 scans.append(fired);
@@ -220,6 +242,7 @@ fn steps_of(batch: Vec<Input>, lidar: &mut Option<Lidar>, fired: &mut Vec<LidarS
                     scans,
                     gnss,
                     ego,
+                    truth,
                     twist,
                 });
             }
@@ -239,6 +262,7 @@ fn run(
     let mut dropped = 0;
     let mut seq = 0;
     let mut fired = Vec::new();
+    let mut reported_t_s = f64::NEG_INFINITY;
     while let Ok(first) = rx.recv() {
         let mut batch = vec![first];
         batch.extend(rx.try_iter());
@@ -256,6 +280,13 @@ fn run(
                     l.observe_parts(step.t_s, step.twist, step.gnss.as_ref(), &step.scans);
                     let estimate = l.estimate();
                     *out.estimate.lock().unwrap_or_else(|e| e.into_inner()) = estimate;
+                    if let Some(truth) = &step.truth {
+                        l.record(step.t_s, truth);
+                    }
+                    if step.t_s >= reported_t_s + REPORT_PERIOD_S || stop {
+                        reported_t_s = step.t_s;
+                        *out.report.lock().unwrap_or_else(|e| e.into_inner()) = Some(l.report());
+                    }
                     l.ego(&step.ego)
                 }
                 None => Some(step.ego),

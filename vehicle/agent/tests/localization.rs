@@ -50,10 +50,11 @@ fn ndt_ekf_drives_the_urban_canyon_within_the_targets() {
     assert_eq!(l.scans.initialisations, 1);
     assert!(l.scans.used as f64 >= 0.95 * l.scans.scans as f64, "{:?}", l.scans);
     // Without NDT the canyon shows.
+    let gnss = l.gnss_odometry.expect("the baseline runs in `vehicle simulate`");
     assert!(
-        l.gnss_odometry.lateral_max_m > 0.5 && l.gnss_odometry.lateral_max_m > 5.0 * l.ndt_ekf.lateral_max_m,
+        gnss.lateral_max_m > 0.5 && gnss.lateral_max_m > 5.0 * l.ndt_ekf.lateral_max_m,
         "GNSS + odometry lateral max {} m against NDT's {} m",
-        l.gnss_odometry.lateral_max_m,
+        gnss.lateral_max_m,
         l.ndt_ekf.lateral_max_m
     );
 }

@@ -373,6 +373,12 @@ impl<S: SensorSource> VehicleCore<S> {
         self.feed.inputs()
     }
 
+    /// The localizer's accuracy against the simulated world's ego so far
+    /// (`None` on the truth).
+    pub fn localization_report(&self) -> Option<crate::localize::LocalizationReport> {
+        self.feed.localization_report()
+    }
+
     /// The perception thread's latest output, if perception runs on one.
     pub fn perceived(&self) -> Option<crate::perception_thread::Perceived> {
         self.feed.perceived()

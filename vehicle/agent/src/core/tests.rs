@@ -827,24 +827,15 @@ fn static_map_params(cfg: &VehicleConfig, opts: &crate::world::WorldOptions) -> 
 /// covariance and the localizer's state, not the oracle's label.
 #[test]
 fn the_threaded_localizer_publishes_its_estimate_in_the_state() {
-    use crate::inputs::{EgoInput, ObjectInput};
     use tandem_common::msg::LocalizerState as W;
-    let mut cfg = cfg();
-    cfg.autonomy = AutonomyInputs {
-        objects: ObjectInput::Lidar,
-        ego: EgoInput::NdtEkf,
-    };
-    let opts = crate::world::WorldOptions {
-        scenario: Some("track".into()),
-        ..Default::default()
-    };
-    let priors = crate::localize::priors(&cfg, &opts, None).unwrap();
-    let sim = World::load(&cfg.world, cfg.sim, &opts).unwrap().sim;
+    let (cfg, priors, sim) = track_on_ndt_ekf(crate::inputs::ObjectInput::Lidar);
+    // As the agent wires it: no GNSS + odometry baseline beside it.
+    let localization = priors.localization.map(|l| l.without_baseline());
     let mut c = VehicleCore::new("veh", "track", cfg.core, sim, 7)
         .with_threaded_inputs(
             cfg.autonomy,
             crate::inputs::FeedParams::of(&cfg).with_static_map(priors.static_map),
-            priors.localization,
+            localization,
         )
         .unwrap();
     let first = c.state_msg(0).localization.unwrap();
@@ -874,6 +865,11 @@ fn the_threaded_localizer_publishes_its_estimate_in_the_state() {
     let d = (pose.x_m - truth.x_m).hypot(pose.y_m - truth.y_m);
     assert!(d < 0.1, "the estimate is {d:.3} m off");
     assert!(c.sim().ego().speed_mps > 1.0, "it drove on the estimate");
+    // The thread's report, against the simulated world's ego.
+    let r = c.localization_report().expect("a report from the thread");
+    assert!(r.ndt_ekf.samples >= 150, "{r:?}");
+    assert!(r.ndt_ekf.lateral_max_m < 0.3 && r.scans.losses == 0, "{r:?}");
+    assert!(r.gnss_odometry.is_none(), "no baseline in the agent");
 }
 
 /// A simulated world whose LiDAR goes blind (scans without a return, range 0) from
@@ -910,18 +906,7 @@ impl SensorSource for BlindingLidar {
 /// the car goes to SafeStop for `localization lost`, not before.
 #[test]
 fn a_blind_lidar_stops_the_car_once_localization_is_lost_too_long() {
-    use crate::inputs::{EgoInput, ObjectInput};
-    let mut cfg = cfg();
-    cfg.autonomy = AutonomyInputs {
-        objects: ObjectInput::SimTruth,
-        ego: EgoInput::NdtEkf,
-    };
-    let opts = crate::world::WorldOptions {
-        scenario: Some("track".into()),
-        ..Default::default()
-    };
-    let priors = crate::localize::priors(&cfg, &opts, None).unwrap();
-    let sim = World::load(&cfg.world, cfg.sim, &opts).unwrap().sim;
+    let (cfg, priors, sim) = track_on_ndt_ekf(crate::inputs::ObjectInput::SimTruth);
     let (path, ego) = (sim.path_to_goal(), *sim.ego());
     let source = BlindingLidar { sim, blind_from_s: 3.0 };
     let feed = crate::inputs::InputFeed::truth(&source).unwrap();
@@ -946,4 +931,23 @@ fn a_blind_lidar_stops_the_car_once_localization_is_lost_too_long() {
     );
     assert_eq!(c.safe_stops()[0].cause, Event::LocalizationLost);
     assert!(c.ego().speed_mps > 1.0, "it was driving when it stopped");
+}
+
+/// The configuration with `objects` and `ego = "ndt-ekf"`, the map priors
+/// of a mapping drive of `track`, and `track`'s world to drive.
+fn track_on_ndt_ekf(
+    objects: crate::inputs::ObjectInput,
+) -> (VehicleConfig, crate::localize::MapPriors, crate::sim::SimWorld) {
+    let mut cfg = cfg();
+    cfg.autonomy = AutonomyInputs {
+        objects,
+        ego: crate::inputs::EgoInput::NdtEkf,
+    };
+    let opts = crate::world::WorldOptions {
+        scenario: Some("track".into()),
+        ..Default::default()
+    };
+    let priors = crate::localize::priors(&cfg, &opts, None).unwrap();
+    let sim = World::load(&cfg.world, cfg.sim, &opts).unwrap().sim;
+    (cfg, priors, sim)
 }

@@ -161,17 +161,24 @@ pub fn runs_csv(runs: &[RunResult]) -> String {
     s
 }
 
-/// The ego estimate against the truth per planner and pedestrian count
-/// (runs with `ego = "ndt-ekf"`), as Markdown: the worst run of each
-/// figure, and the GNSS + odometry baseline's (empty without such runs).
-pub fn localization_markdown(runs: &[RunResult]) -> String {
+/// The (planner, pedestrians) groups of the runs that `has`, in order of
+/// first appearance.
+fn groups(runs: &[RunResult], has: impl Fn(&RunResult) -> bool) -> Vec<(String, usize)> {
     let mut keys: Vec<(String, usize)> = Vec::new();
-    for r in runs.iter().filter(|r| r.localization.is_some()) {
+    for r in runs.iter().filter(|r| has(r)) {
         let k = (r.planner.clone(), r.pedestrians);
         if !keys.contains(&k) {
             keys.push(k);
         }
     }
+    keys
+}
+
+/// The ego estimate against the truth per planner and pedestrian count
+/// (runs with `ego = "ndt-ekf"`), as Markdown: the worst run of each
+/// figure, and the GNSS + odometry baseline's (empty without such runs).
+pub fn localization_markdown(runs: &[RunResult]) -> String {
+    let keys = groups(runs, |r| r.localization.is_some());
     if keys.is_empty() {
         return String::new();
     }
@@ -196,7 +203,7 @@ pub fn localization_markdown(runs: &[RunResult]) -> String {
             worst(&|r| r.ndt_ekf.yaw_rms_deg),
             worst(&|r| r.ndt_ekf.lost_s),
             reports.iter().map(|r| r.scans.losses).sum::<usize>(),
-            worst(&|r| r.gnss_odometry.lateral_max_m),
+            worst(&|r| r.gnss_odometry.map_or(f64::NAN, |g| g.lateral_max_m)),
             worst(&|r| r.scan_ms[1]),
         );
     }
@@ -310,13 +317,7 @@ pub fn markdown(rows: &[Summary]) -> String {
 /// CLEAR-MOT of the pedestrian tracks per planner and pedestrian count,
 /// pooled over the runs, as Markdown (empty when no run was tracked).
 pub fn tracking_markdown(runs: &[RunResult]) -> String {
-    let mut keys: Vec<(String, usize)> = Vec::new();
-    for r in runs.iter().filter(|r| r.tracking.is_some()) {
-        let k = (r.planner.clone(), r.pedestrians);
-        if !keys.contains(&k) {
-            keys.push(k);
-        }
-    }
+    let keys = groups(runs, |r| r.tracking.is_some());
     if keys.is_empty() {
         return String::new();
     }
