@@ -13,10 +13,14 @@ async fn malformed_payloads_are_rejected_and_counted() {
     let mut veh = spawn_vehicle(&ep, "veh-m", &[], &logs).unwrap();
     let client = Client::connect(&ep).await.unwrap();
     let z = &client.session;
+    // Driving its route first (localized, planning), so that "still
+    // driving" below judges the garbage, not the start-up.
     let before = client
-        .wait_status("veh-m", Duration::from_secs(20), |_| true)
+        .wait_status("veh-m", Duration::from_secs(20), |s| {
+            s.state.as_ref().is_some_and(|st| st.speed_mps > 0.5)
+        })
         .await
-        .unwrap();
+        .expect("the vehicle drives");
     let cmd_key = keys::control_cmd("veh-m").key;
 
     // 1. garbage bytes with the right encoding

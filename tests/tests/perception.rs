@@ -2,7 +2,8 @@
 //! "lidar"` perceives on its own thread and publishes the tracked objects, their
 //! covariances and the planner's predictions on the objects key at 10 Hz,
 //! labelled as not an oracle, and the thinned obstacle returns of its scans
-//! on the points key; a headless tower receives both and keeps the
+//! on the points key (most on its map, placed with the NDT + EKF estimate,
+//! and labelled so); a headless tower receives both and keeps the
 //! bird's-eye view as a PNG with the walkers and the returns drawn; a run
 //! on the simulator's truth labels it as the oracle and sends no points.
 use std::time::{Duration, Instant};
@@ -10,9 +11,14 @@ use tandem_common::keys;
 use tandem_common::msg::{ObjectClass, ObstaclePoints, TrackedObjects};
 use tandem_tests::*;
 
-/// The objects messages of `vid` over `secs` seconds, and how many points
-/// messages came meanwhile.
-async fn objects_of(ep: &Endpoints, vid: &str, extra: &[&str], secs: u64) -> (Vec<TrackedObjects>, usize, Proc) {
+/// The objects messages of `vid` over `secs` seconds, and the points
+/// messages that came meanwhile.
+async fn objects_of(
+    ep: &Endpoints,
+    vid: &str,
+    extra: &[&str],
+    secs: u64,
+) -> (Vec<TrackedObjects>, Vec<ObstaclePoints>, Proc) {
     let logs = log_dir(&format!("perception-{vid}"));
     let mut args = vec!["--scenario", "crossing", "--pedestrians", "2"];
     args.extend_from_slice(extra);
@@ -34,20 +40,31 @@ async fn objects_of(ep: &Endpoints, vid: &str, extra: &[&str], secs: u64) -> (Ve
             got.push(m);
         }
     }
-    let mut n_points = 0;
-    while points.try_recv().is_ok() {
-        n_points += 1;
+    let mut pts = Vec::new();
+    while let Ok((p, _)) = points.try_recv() {
+        pts.push(p);
     }
-    (got, n_points, veh)
+    (got, pts, veh)
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_agent_publishes_lidar_tracks_with_predictions_and_labels_the_oracle() {
     let ep = Endpoints::new();
     // The default inputs: LiDAR perception.
-    let (got, n_points, veh) = objects_of(&ep, "veh-o", &[], 5).await;
+    let (got, pts, veh) = objects_of(&ep, "veh-o", &[], 5).await;
     // 2 Hz for 5 s.
-    assert!(n_points >= 5, "{n_points} points messages in 5 s");
+    assert!(pts.len() >= 5, "{} points messages in 5 s", pts.len());
+    // Localized on its map: most returns (the street's facades, poles,
+    // trees) lie on it, placed with the estimate; the walkers do not.
+    for p in &pts {
+        assert_eq!(p.on_map.len(), p.dx_cm.len(), "one label per point");
+        let on = p.on_map.iter().filter(|b| **b).count();
+        assert!(
+            on * 2 > p.on_map.len() && on < p.on_map.len(),
+            "{on} of {} on the map",
+            p.on_map.len()
+        );
+    }
     // 10 Hz for 5 s; generous for a loaded debug build.
     assert!(got.len() >= 20, "{} objects messages in 5 s", got.len());
     let times: Vec<f64> = got.iter().map(|m| m.t_s).collect();
@@ -100,15 +117,16 @@ async fn the_agent_publishes_lidar_tracks_with_predictions_and_labels_the_oracle
     // Walkers are drawn in the pedestrian green of tandem_tower::bev.
     let green = img.pixels().filter(|p| p.0 == [44, 160, 44]).count();
     assert!(green > 20, "{green} walker pixels in {}", png.display());
-    // The walkers' returns in tandem_tower::bev::POINT_COLOUR (the crossing
-    // has no other obstacle).
+    // The walkers' returns in tandem_tower::bev::POINT_COLOUR, the street's
+    // (on the vehicle's map) in MAP_POINT_COLOUR.
     let dots = img.pixels().filter(|p| p.0 == [20, 20, 120]).count();
     assert!(dots > 10, "{dots} point pixels in {}", png.display());
+    let on_map = img.pixels().filter(|p| p.0 == [165, 150, 135]).count();
+    assert!(on_map > 100, "{on_map} map point pixels in {}", png.display());
     drop(veh);
 
-    let (truth, n_points, _veh) =
-        objects_of(&Endpoints::new(), "veh-t", &["--set", "autonomy.objects=sim-truth"], 2).await;
-    assert_eq!(n_points, 0, "no points without LiDAR perception");
+    let (truth, pts, _veh) = objects_of(&Endpoints::new(), "veh-t", &["--set", "autonomy.objects=sim-truth"], 2).await;
+    assert!(pts.is_empty(), "no points without LiDAR perception");
     assert!(truth.len() >= 5, "{} objects messages in 2 s", truth.len());
     for m in &truth {
         assert!(

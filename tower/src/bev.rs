@@ -1,7 +1,9 @@
 //! The bird's-eye view of what the vehicle's autonomy plans around: the
 //! ego, the thinned obstacle returns of its latest LiDAR scan
-//! (`tandem/v/<vid>/points`, dark blue dots on top, when the vehicle perceives
-//! with LiDAR), the objects of `tandem/v/<vid>/objects` (boxes or discs coloured
+//! (`tandem/v/<vid>/points`, dots on top when the vehicle perceives with
+//! LiDAR: grey those its compare-map filter found on its map, placed with
+//! the ego estimate, dark blue the rest; the title gives the share on the
+//! map, so a localization error shows as structure off the map), the objects of `tandem/v/<vid>/objects` (boxes or discs coloured
 //! by class, track ids) and the planner's predictions (mean paths and 2σ
 //! ellipses), in the world frame around the ego; with a localizer, the
 //! estimate's 2σ position ellipse (light blue) and, on a simulated world,
@@ -89,6 +91,15 @@ fn localizer_state(state: i32) -> &'static str {
     }
 }
 
+/// The colour of the returns on the vehicle's map: a warm grey no class,
+/// text or (neutral grey) grid line uses.
+pub const MAP_POINT_COLOUR: RGBColor = RGBColor(165, 150, 135);
+
+/// The share of a points message's returns on the map, percent.
+pub fn on_map_pct(p: &ObstaclePoints) -> f64 {
+    100.0 * p.on_map.iter().filter(|b| **b).count() as f64 / p.on_map.len().max(1) as f64
+}
+
 /// The colour of the obstacle returns: a dark blue no class, text or grid
 /// line uses (those are class colours or greys).
 pub const POINT_COLOUR: RGBColor = RGBColor(20, 20, 120);
@@ -141,11 +152,17 @@ fn draw_view<DB: DrawingBackend>(
     let localization = ego.and_then(|s| s.localization.as_ref());
     let ego_oracle = localization.is_some_and(|l| l.oracle);
     let title = format!(
-        "{} objects at t = {:.1} s; {}{}{}",
+        "{} objects at t = {:.1} s; {}{}{}{}",
         objects.objects.len(),
         objects.t_s,
         objects.inputs,
         localization.map_or_else(String::new, |l| format!(", localizer {}", localizer_state(l.state))),
+        points
+            .filter(|p| !p.on_map.is_empty())
+            .map_or_else(String::new, |p| format!(
+                ", {:.0} % of the returns on the map",
+                on_map_pct(p)
+            )),
         if objects.oracle || ego_oracle {
             " — ORACLE (simulator ground truth)"
         } else {
@@ -217,10 +234,15 @@ fn draw_view<DB: DrawingBackend>(
                 .map_err(|e| err(&e))?;
         }
     }
-    // The returns on top: the points inside a box show what it was fitted to.
+    // The returns on top: the points inside a box show what it was fitted to;
+    // those the vehicle found on its map in grey, so structure off the map
+    // (blue) shows the estimate against the map.
     if let Some(p) = points {
         chart
-            .draw_series(point_positions(p).map(|q| Circle::new(q, 1, POINT_COLOUR.filled())))
+            .draw_series(point_positions(p).enumerate().map(|(i, q)| {
+                let on_map = p.on_map.get(i).copied().unwrap_or(false);
+                Circle::new(q, 1, if on_map { MAP_POINT_COLOUR } else { POINT_COLOUR }.filled())
+            }))
             .map_err(|e| err(&e))?;
     }
     root.present().map_err(|e| err(&e))?;
@@ -312,6 +334,17 @@ mod tests {
         let dots = count(&img, POINT_COLOUR);
         assert!(dots > 26, "{dots} point pixels");
         assert!(count(&img, green) > 20, "the walker is still drawn");
+        assert_eq!(count(&img, MAP_POINT_COLOUR), 0, "no map labels, no map colour");
+        // The half of the wall the vehicle found on its map is grey.
+        let labelled = ObstaclePoints {
+            on_map: (0..26).map(|i| i < 13).collect(),
+            ..wall.clone()
+        };
+        assert!((on_map_pct(&labelled) - 50.0).abs() < 1e-9);
+        write_png(&out, None, &msg, Some(&labelled)).unwrap();
+        png_rgb(&out, &mut img);
+        let (grey, blue) = (count(&img, MAP_POINT_COLOUR), count(&img, POINT_COLOUR));
+        assert!(grey > 13 && blue > 13, "{grey} map and {blue} other point pixels");
         std::fs::remove_dir_all(&dir).ok();
     }
 

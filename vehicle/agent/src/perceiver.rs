@@ -91,6 +91,9 @@ pub struct ScanPoints {
     pub points: Vec<Vec2>,
     /// Obstacle returns before thinning.
     pub returns: usize,
+    /// Per point: on the static map (the compare-map filter's); empty
+    /// without a map.
+    pub on_map: Vec<bool>,
 }
 
 /// The stages of a LiDAR scan, in order, as [`StageTimes`] names them.
@@ -312,14 +315,22 @@ fn lidar_measurements(
         p: to_world(ego.pose, [p.lidar_mount.x_m, p.lidar_mount.y_m, 0.0]),
         yaw: ego.pose.yaw,
     };
+    let thinned = bev::thin_labelled(&cloud, &labels, &params.bev);
     let points = ScanPoints {
         t_s: 0.0,
         origin: sensor.p,
-        points: bev::thin(&cloud, &labels, &params.bev)
+        points: thinned
             .iter()
-            .map(|q| to_world(sensor, [q[0] as f64, q[1] as f64, 0.0]))
+            .map(|(q, _)| to_world(sensor, [q[0] as f64, q[1] as f64, 0.0]))
             .collect(),
-        returns: labels.iter().filter(|l| **l == ground::PointClass::Obstacle).count(),
+        returns: labels
+            .iter()
+            .filter(|l| matches!(l, ground::PointClass::Obstacle | ground::PointClass::Static))
+            .count(),
+        on_map: match p.static_map {
+            Some(_) => thinned.iter().map(|(_, on)| *on).collect(),
+            None => Vec::new(),
+        },
     };
     let measurements = shapes
         .iter()

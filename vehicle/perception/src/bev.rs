@@ -18,22 +18,27 @@ pub struct BevParams {
 }
 
 /// The obstacle returns of `cloud` (`labels` from the ground filter, those
-/// on the static map included), one
-/// per occupied cell, nearest first, at most `p.max_points`: (x, y) in the
-/// sensor frame, metres.
+/// on the static map included), one per occupied cell, nearest first, at
+/// most `p.max_points`: (x, y) in the sensor frame, metres.
 pub fn thin(cloud: &PointCloud, labels: &[PointClass], p: &BevParams) -> Vec<[f32; 2]> {
+    thin_labelled(cloud, labels, p).into_iter().map(|(q, _)| q).collect()
+}
+
+/// [`thin`], each point with whether it lies on the static map (its cell's
+/// first return is [`PointClass::Static`]).
+pub fn thin_labelled(cloud: &PointCloud, labels: &[PointClass], p: &BevParams) -> Vec<([f32; 2], bool)> {
     let cell = p.cell_m.max(0.01);
-    let mut first: BTreeMap<(i32, i32), [f32; 2]> = BTreeMap::new();
+    let mut first: BTreeMap<(i32, i32), ([f32; 2], bool)> = BTreeMap::new();
     for (pt, l) in cloud.points.iter().zip(labels) {
         // Structure on the map stays in the view: the operator sees the street.
         if matches!(l, PointClass::Obstacle | PointClass::Static) {
             let key = ((pt.x / cell).floor() as i32, (pt.y / cell).floor() as i32);
-            first.entry(key).or_insert([pt.x, pt.y]);
+            first.entry(key).or_insert(([pt.x, pt.y], *l == PointClass::Static));
         }
     }
-    let mut out: Vec<[f32; 2]> = first.into_values().collect();
+    let mut out: Vec<([f32; 2], bool)> = first.into_values().collect();
     // Stable: equal ranges keep key order.
-    out.sort_by(|a, b| a[0].hypot(a[1]).total_cmp(&b[0].hypot(b[1])));
+    out.sort_by(|(a, _), (b, _)| a[0].hypot(a[1]).total_cmp(&b[0].hypot(b[1])));
     out.truncate(p.max_points);
     out
 }

@@ -136,6 +136,7 @@ impl<S: SensorSource> VehicleCore<S> {
             dx_cm: p.points.iter().map(|q| cm(q.x - p.origin.x)).collect(),
             dy_cm: p.points.iter().map(|q| cm(q.y - p.origin.y)).collect(),
             returns: p.returns as u32,
+            on_map: p.on_map.clone(),
         })
     }
 
