@@ -459,11 +459,7 @@ impl InputFeed {
     pub fn ego(&self, source: &dyn SensorSource, measured: &EgoState) -> Option<EgoState> {
         match &self.localization {
             Localization::Oracle => Some(source.simulated_ego().unwrap_or(*measured)),
-            Localization::Inline(l) => l
-                .estimate()
-                .filter(|e| e.state != LocalizerState::Uninitialised)
-                .map(|e| e.ego_at(self.t_s, measured)),
-            Localization::Threaded => self
+            Localization::Inline(_) | Localization::Threaded => self
                 .estimate()
                 .filter(|e| e.state != LocalizerState::Uninitialised)
                 .map(|e| e.ego_at(self.t_s, measured)),
