@@ -15,6 +15,7 @@ use anyhow::Context;
 use nalgebra::{Matrix2, Vector2, Vector3};
 use std::path::Path;
 use tandem_common::geometry::{wrap_angle, Pose2, Vec2};
+use tandem_common::stats::LatencyRecorder;
 use tandem_localization::ekf::{Ekf, EkfState};
 use tandem_localization::{Fix, LocalizationParams, Localizer, LocalizerState, LocalizerStats, NdtMap};
 use tandem_perception::deskew::{self, Mount, TwistEstimator};
@@ -248,8 +249,9 @@ pub struct LocalizationFeed {
     /// This step's used NDT poses, compared with the truth in `record`.
     step_matches: Vec<Pose2>,
     match_errors: Errors,
-    /// Wall time of each scan's downsampling, search or match and update, ms.
-    scan_ms: Vec<f64>,
+    /// Wall time of each scan's downsampling, search or match and update
+    /// (a histogram: the agent runs for hours, and reports every second).
+    scan_time: LatencyRecorder,
 }
 
 impl LocalizationFeed {
@@ -282,7 +284,7 @@ impl LocalizationFeed {
             initialised_at_s: None,
             step_matches: Vec::new(),
             match_errors: Errors::default(),
-            scan_ms: Vec::new(),
+            scan_time: LatencyRecorder::default(),
         })
     }
 
@@ -327,7 +329,7 @@ impl LocalizationFeed {
                 .collect();
             let started = std::time::Instant::now();
             let outcome = self.localizer.on_scan(deskew::end_time_s(scan), &points);
-            self.scan_ms.push(started.elapsed().as_secs_f64() * 1e3);
+            self.scan_time.record_s(started.elapsed().as_secs_f64());
             use tandem_localization::ScanOutcome as O;
             if let O::Used(m) | O::Initialised(m) | O::Rejected(m, _) | O::Unusable(m) = &outcome {
                 self.last_nvtl = m.nvtl;
@@ -440,11 +442,11 @@ impl LocalizationFeed {
             scans: self.localizer.stats(),
             initialised_at_s: self.initialised_at_s,
             map_voxels: self.map_voxels,
-            scan_ms: {
-                let v = tandem_common::stats::sorted(self.scan_ms.clone());
-                let q = |p| tandem_common::stats::quantile(&v, p);
-                [q(0.5), q(0.99), q(1.0)]
-            },
+            scan_ms: [
+                self.scan_time.quantile_ms(0.5),
+                self.scan_time.quantile_ms(0.99),
+                self.scan_time.max_ms(),
+            ],
         }
     }
 }
