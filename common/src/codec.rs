@@ -43,6 +43,7 @@ wire_message!(
     PlanSet,
     TrackedObjects,
     ObstaclePoints,
+    AssistanceRequest,
     MediaSignal,
     MediaStats
 );

@@ -7,6 +7,7 @@
 //! | `tandem/v/<vid>/state` | `VehicleState`, 50 Hz | DataHigh |
 //! | `tandem/v/<vid>/control/grant` | queryable `GrantRequest` → `GrantReply` | InteractiveHigh |
 //! | `tandem/v/<vid>/control/cmd` | `DriveCommand`, 50 Hz | RealTime |
+//! | `tandem/v/<vid>/assist` | `AssistanceRequest`, on change and every `core.assistance.repeat_s` while open | InteractiveHigh |
 //! | `tandem/v/<vid>/diag` | `Diagnostics`, 1 Hz | Background |
 //! | `tandem/v/<vid>/status` | queryable → `Status` | InteractiveHigh |
 //! | `tandem/v/<vid>/media/<tid>/to_vehicle` | `MediaSignal` tower → vehicle | InteractiveLow |
@@ -102,6 +103,20 @@ pub fn control_grant(vid: &str) -> Stream {
         key: vehicle(vid, "control/grant"),
         qos: qos::INTERACTIVE_HIGH,
     }
+}
+
+/// Assistance requests of vehicle `vid`: sent when raised, repeated while
+/// open, and on each change of status. Reliable: a tower must not miss one.
+pub fn assist(vid: &str) -> Stream {
+    Stream {
+        key: vehicle(vid, "assist"),
+        qos: qos::INTERACTIVE_HIGH,
+    }
+}
+
+/// Assistance requests of all vehicles.
+pub fn all_assist() -> String {
+    format!("{ROOT}/v/*/assist")
 }
 
 /// Diagnostics, 1 Hz.

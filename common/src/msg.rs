@@ -14,3 +14,31 @@ pub fn mode_name(m: i32) -> &'static str {
         Mode::Manual => "Manual",
     }
 }
+
+/// Name of an assistance reason for logs, summaries and the tower's
+/// banner (`stuck`, `no feasible plan`, ...); unknown values give `unspecified`.
+pub fn assistance_reason_name(r: i32) -> &'static str {
+    use AssistanceReason as R;
+    match R::try_from(r).unwrap_or(R::Unspecified) {
+        R::Unspecified => "unspecified",
+        R::Stuck => "stuck",
+        R::NoFeasiblePlan => "no feasible plan",
+        R::PlanStale => "plan stale",
+        R::LocalizationLost => "localization lost",
+        R::LocalizationUncertain => "localization uncertain",
+        R::UnknownObjectOnPath => "unknown object on the path",
+        R::UncertainTrack => "uncertain track on the path",
+    }
+}
+
+/// Name of an assistance request's status (`open`, `accepted`, ...).
+pub fn assistance_status_name(s: i32) -> &'static str {
+    use AssistanceStatus as S;
+    match S::try_from(s).unwrap_or(S::Unspecified) {
+        S::Unspecified => "unspecified",
+        S::Open => "open",
+        S::Accepted => "accepted",
+        S::Cancelled => "cancelled",
+        S::Closed => "closed",
+    }
+}

@@ -63,7 +63,13 @@ async fn the_tower_drives_a_car_behind_a_can_bus_and_losing_the_bus_stops_it() {
         "the agent does not say it drives over CAN: {}",
         veh.stderr()
     );
-    let _tower = spawn_tower(&ep, "rct-c", &["--input", "virtual-operator"], &logs).unwrap();
+    let _tower = spawn_tower(
+        &ep,
+        "rct-c",
+        &["--input", "virtual-operator", "--acquire-after-s", "0"],
+        &logs,
+    )
+    .unwrap();
     let client = Client::connect(&ep).await.unwrap();
     client
         .wait_status("veh-c", Duration::from_secs(30), |s| {

@@ -32,7 +32,13 @@ async fn driver_override_on_the_bus_takes_the_vehicle_from_the_tower() {
     let port = free_port();
     let bus = format!("udp:{port}");
     let veh = spawn_vehicle(&ep, "veh-d", &["--set", &udp_bus(port)], &logs).unwrap();
-    let _tower = spawn_tower(&ep, "rct-d", &["--input", "virtual-operator"], &logs).unwrap();
+    let _tower = spawn_tower(
+        &ep,
+        "rct-d",
+        &["--input", "virtual-operator", "--acquire-after-s", "0"],
+        &logs,
+    )
+    .unwrap();
     let client = Client::connect(&ep).await.unwrap();
     client
         .wait_status("veh-d", Duration::from_secs(20), |s| {

@@ -103,7 +103,13 @@ async fn killed_tower_means_safe_stop_then_a_restarted_tower_drives_again() {
     let ep = Endpoints::new();
     let logs = log_dir("kill");
     let _veh = spawn_vehicle(&ep, "veh-k", &[], &logs).unwrap();
-    let mut tower = spawn_tower(&ep, "rct-k", &["--input", "virtual-operator"], &logs).unwrap();
+    let mut tower = spawn_tower(
+        &ep,
+        "rct-k",
+        &["--input", "virtual-operator", "--acquire-after-s", "0"],
+        &logs,
+    )
+    .unwrap();
     let client = Client::connect(&ep).await.unwrap();
     let mut states = client.states("veh-k").await.unwrap();
     let s = client
@@ -172,7 +178,13 @@ async fn killed_tower_means_safe_stop_then_a_restarted_tower_drives_again() {
         "the estimate stands too"
     );
 
-    let _tower2 = spawn_tower(&ep, "rct-k", &["--input", "virtual-operator"], &logs.join("restart")).unwrap();
+    let _tower2 = spawn_tower(
+        &ep,
+        "rct-k",
+        &["--input", "virtual-operator", "--acquire-after-s", "0"],
+        &logs.join("restart"),
+    )
+    .unwrap();
     client
         .wait_status("veh-k", Duration::from_secs(10), |s| {
             mode(s) == Mode::Remote as i32 && speed(s) > 0.5
@@ -186,7 +198,13 @@ async fn second_tower_without_the_grant_cannot_move_the_vehicle() {
     let ep = Endpoints::new();
     let logs = log_dir("second");
     let _veh = spawn_vehicle(&ep, "veh-2", &[], &logs).unwrap();
-    let _a = spawn_tower(&ep, "rct-a", &["--input", "virtual-operator"], &logs).unwrap();
+    let _a = spawn_tower(
+        &ep,
+        "rct-a",
+        &["--input", "virtual-operator", "--acquire-after-s", "0"],
+        &logs,
+    )
+    .unwrap();
     let client = Client::connect(&ep).await.unwrap();
     client
         .wait_status("veh-2", Duration::from_secs(20), |s| {
@@ -262,7 +280,13 @@ async fn a_second_tower_with_the_same_id_is_refused_at_start_up() {
     let ep = Endpoints::new();
     let logs = log_dir("same-id");
     let _veh = spawn_vehicle(&ep, "veh-i", &[], &logs).unwrap();
-    let _a = spawn_tower(&ep, "rct-same", &["--input", "virtual-operator"], &logs).unwrap();
+    let _a = spawn_tower(
+        &ep,
+        "rct-same",
+        &["--input", "virtual-operator", "--acquire-after-s", "0"],
+        &logs,
+    )
+    .unwrap();
     let client = Client::connect(&ep).await.unwrap();
     client
         .wait_status("veh-i", Duration::from_secs(20), |s| {
@@ -270,7 +294,13 @@ async fn a_second_tower_with_the_same_id_is_refused_at_start_up() {
         })
         .await
         .unwrap();
-    let mut b = spawn_tower(&ep, "rct-same", &["--input", "virtual-operator"], &logs.join("second")).unwrap();
+    let mut b = spawn_tower(
+        &ep,
+        "rct-same",
+        &["--input", "virtual-operator", "--acquire-after-s", "0"],
+        &logs.join("second"),
+    )
+    .unwrap();
     let status = b.wait_exit(Duration::from_secs(15)).expect("the second tower exits");
     assert!(!status.success(), "the second tower must not run");
     let err = b.stderr();

@@ -151,6 +151,12 @@ impl TowerConfig {
             .all_positive(&fields!(v; speed_mps, pedal_gain_per_s, max_accel_mps2, max_decel_mps2))
             // More than a lane's width off the centre is not a lane any more.
             .within("lateral_offset_m", v.lateral_offset_m, -2.0, 2.0);
+        let a = &v.assist;
+        ck.section("virtual_operator.assist")
+            .all_non_negative(&fields!(a; reaction_time_s, perception_latency_s))
+            .all_positive(&fields!(a; pass_taper_m, pass_speed_mps, hand_back_lateral_m, hand_back_retry_s))
+            .non_negative("pass_margin_m", a.pass_margin_m)
+            .within("pass_offset_m", a.pass_offset_m, -8.0, 8.0);
         let p = &v.pursuit;
         ck.section("virtual_operator.pursuit")
             .all_positive(&fields!(p; wheelbase_m, lookahead_min_m, max_steering_rad))

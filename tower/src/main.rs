@@ -26,7 +26,8 @@ enum InputKind {
     Keyboard,
     /// Replay a script of timed commands (--script).
     Script,
-    /// A simulated human driver following the route.
+    /// A simulated human driver: answers assistance requests (or, with
+    /// --acquire-after-s, takes control) and follows the route.
     VirtualOperator,
 }
 
@@ -45,8 +46,9 @@ enum Cmd {
         /// Script file for `--input script`: lines of `t_s steering_rad accel_mps2`.
         #[arg(long)]
         script: Option<PathBuf>,
-        /// Request control this many seconds after discovery (default with
-        /// script or virtual operator: at once; keyboard: press g).
+        /// Request control this many seconds after discovery (default with a
+        /// script: at once; the virtual operator answers assistance
+        /// requests; keyboard: press g, or a to answer a request).
         #[arg(long)]
         acquire_after_s: Option<f64>,
         /// Release control this many seconds after it was granted.
@@ -125,7 +127,8 @@ fn main() -> anyhow::Result<()> {
         }
     };
     let unattended = matches!(input, InputKind::Script | InputKind::VirtualOperator);
-    let acquire_after_s = acquire_after_s.or(unattended.then_some(0.0));
+    // A script drives from the start; the virtual operator waits to be asked.
+    let acquire_after_s = acquire_after_s.or((input == InputKind::Script).then_some(0.0));
     let auto_reacquire = cfg.station.auto_reacquire && unattended;
     let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
     let summary = rt.block_on(station::run(StationOptions {

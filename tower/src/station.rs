@@ -15,8 +15,9 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tandem_common::codec::{self, header};
 use tandem_common::msg::{
-    grant_request::Action, mode_name, DriveCommand, GrantReply, GrantRequest, Mode, ObstaclePoints, Status,
-    TrackedObjects, VehicleState,
+    assistance_reason_name, assistance_status_name, grant_request::Action, mode_name, AssistanceRequest,
+    AssistanceStatus, DriveCommand, GrantReply, GrantRequest, Mode, ObstaclePoints, Status, TrackedObjects,
+    VehicleState,
 };
 use tandem_common::stats::LatencyRecorder;
 use tandem_common::sync::lock;
@@ -110,6 +111,31 @@ pub struct StationSummary {
     pub points_decode_errors: u64,
     /// Bird's-eye views written.
     pub bev_written: u64,
+    /// Every assistance request seen, of any vehicle.
+    pub assistance: Vec<AssistanceSeen>,
+    /// Assistance messages that could not be decoded (rejected, not shown).
+    pub assistance_decode_errors: u64,
+}
+
+/// An assistance request as this tower saw it.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct AssistanceSeen {
+    /// Vehicle id.
+    pub vehicle: String,
+    /// Request id.
+    pub request_id: u64,
+    /// Why (`stuck`, ...).
+    pub reason: String,
+    /// For the operator.
+    pub detail: String,
+    /// The vehicle's send stamp to this tower's receipt of the first
+    /// message, ms (both wall clocks: meaningful on one machine or with
+    /// synchronised clocks).
+    pub shown_after_ms: f64,
+    /// Its status as last seen (`open`, `accepted`, `cancelled`, `closed`).
+    pub status: String,
+    /// The tower that accepted it.
+    pub accepted_by: String,
 }
 
 /// A state sample as received: the state, when (monotonic), and when on the
@@ -135,6 +161,10 @@ struct Seen {
     objects_oracle: u64,
     bev_written: u64,
     alive: BTreeMap<String, bool>,
+    /// Each vehicle's latest assistance message.
+    assist: HashMap<String, AssistanceRequest>,
+    assist_seen: Vec<AssistanceSeen>,
+    assist_decode_errors: u64,
     decode_errors: u64,
     planner: String,
     plan_classes: BTreeMap<String, u64>,
@@ -167,12 +197,8 @@ impl Loss {
 }
 
 /// The overlay line of the video windows: what a remote driver needs at a glance.
-fn overlay_text(s: &VehicleState, rtt: Option<Duration>) -> String {
-    let assist = if s.mode == Mode::AssistanceRequested as i32 {
-        "   ASSISTANCE REQUESTED"
-    } else {
-        ""
-    };
+fn overlay_text(s: &VehicleState, rtt: Option<Duration>, assist: Option<&AssistanceRequest>) -> String {
+    let assist = assist_banner(assist).map(|b| format!("   {b}")).unwrap_or_default();
     format!(
         "{:.1} km/h  {}  rtt {}{assist}",
         s.speed_mps * 3.6,
@@ -180,6 +206,24 @@ fn overlay_text(s: &VehicleState, rtt: Option<Duration>) -> String {
         rtt.map(|d| format!("{:.0} ms", d.as_secs_f64() * 1e3))
             .unwrap_or_else(|| "timeout".into()),
     )
+}
+
+/// The line an operator must not miss while a vehicle asks for help:
+/// `ASSISTANCE REQUESTED #3: stuck (no progress ...)`, or who took it.
+fn assist_banner(r: Option<&AssistanceRequest>) -> Option<String> {
+    let r = r?;
+    let reason = assistance_reason_name(r.reason);
+    match AssistanceStatus::try_from(r.status).unwrap_or_default() {
+        AssistanceStatus::Open => Some(format!(
+            "ASSISTANCE REQUESTED #{}: {reason} ({})",
+            r.request_id, r.detail
+        )),
+        AssistanceStatus::Accepted => Some(format!(
+            "ASSISTANCE #{} ({reason}) taken by {}",
+            r.request_id, r.accepted_by
+        )),
+        _ => None,
+    }
 }
 
 /// The clock exchange to echo from the newest state: (its vehicle clock, our
@@ -200,18 +244,29 @@ async fn grant_request(
     state: Option<&Received>,
     timeout: Duration,
 ) -> anyhow::Result<GrantReply> {
+    let req = grant_msg(tid, action, token, resume_autonomy, state);
+    ask_grant(z, vid, &req, timeout).await
+}
+
+/// A grant request stamped now, echoing the newest state's clock.
+fn grant_msg(tid: &str, action: Action, token: u64, resume_autonomy: bool, state: Option<&Received>) -> GrantRequest {
     let (echo_clock_t_s, echo_received_ns) = echo(state);
-    let req = GrantRequest {
+    GrantRequest {
         header: Some(header(tid, wall_ns())),
         action: action as i32,
         grant_token: token,
         resume_autonomy,
         echo_clock_t_s,
         echo_received_ns,
-    };
+        assistance_request_id: 0,
+    }
+}
+
+/// Sends `req` and waits for the reply.
+async fn ask_grant(z: &zenoh::Session, vid: &str, req: &GrantRequest, timeout: Duration) -> anyhow::Result<GrantReply> {
     let replies = z
         .get(keys::control_grant(vid).key)
-        .payload(codec::encode(&req))
+        .payload(codec::encode(req))
         .encoding(session::encoding::<GrantRequest>())
         .timeout(timeout)
         .await
@@ -328,6 +383,7 @@ pub async fn run(mut opts: StationOptions) -> anyhow::Result<StationSummary> {
     } else {
         None
     };
+    let _assist = observe_assistance(&z, &seen, media.clone(), opts.line_end).await?;
     let rtt = Arc::new(Mutex::new(LatencyRecorder::default()));
     let sent = Arc::new(std::sync::atomic::AtomicU64::new(0));
     let status = StatusLines {
@@ -403,6 +459,8 @@ pub async fn run(mut opts: StationOptions) -> anyhow::Result<StationSummary> {
         summary.points_decode_errors = g.points_decode_errors;
         summary.objects_oracle = g.objects_oracle;
         summary.bev_written += g.bev_written;
+        summary.assistance.clone_from(&g.assist_seen);
+        summary.assistance_decode_errors = g.assist_decode_errors;
     }
     z.close().await.ok();
     Ok(summary)
@@ -524,6 +582,96 @@ async fn observe_points(
         })
         .await
         .map_err(|e| anyhow!("declaring the points subscriber: {e}"))
+}
+
+/// Every vehicle's assistance requests (`tandem/v/*/assist`): a new one is
+/// said at once (a warning, a line with the terminal bell, the video
+/// overlay's banner), and so is each change of its status; the latest kept
+/// per vehicle.
+async fn observe_assistance(
+    z: &zenoh::Session,
+    seen: &Arc<Mutex<Seen>>,
+    media: Option<Arc<MediaClient>>,
+    line_end: &'static str,
+) -> anyhow::Result<zenoh::pubsub::Subscriber<()>> {
+    let seen = seen.clone();
+    z.declare_subscriber(keys::all_assist())
+        .callback(move |s| {
+            let enc = session::encoding_str(s.encoding());
+            let Some(vid) = keys::vehicle_id_from_key(s.key_expr().as_str()).map(str::to_owned) else {
+                return;
+            };
+            let mut g = lock(&seen);
+            let r = match codec::decode::<AssistanceRequest>(&s.payload().to_bytes(), Some(&enc)) {
+                Ok(r) if r.request_id != 0 => r,
+                _ => {
+                    g.assist_decode_errors += 1;
+                    return;
+                }
+            };
+            let before = g
+                .assist
+                .get(&vid)
+                .filter(|b| b.request_id == r.request_id)
+                .map(|b| b.status);
+            if before != Some(r.status) {
+                announce(&mut g, &vid, &r, before.is_none(), line_end);
+                if let (Some(m), Some(st)) = (&media, g.states.get(&vid)) {
+                    m.set_overlay(overlay_text(&st.state, None, Some(&r)));
+                }
+            }
+            g.assist.insert(vid, r);
+        })
+        .await
+        .map_err(|e| anyhow!("declaring the assistance subscriber: {e}"))
+}
+
+/// Says a new request, or a change of its status, and records it.
+fn announce(g: &mut Seen, vid: &str, r: &AssistanceRequest, new: bool, line_end: &'static str) {
+    use std::io::Write;
+    let (reason, status) = (assistance_reason_name(r.reason), assistance_status_name(r.status));
+    let open = r.status == AssistanceStatus::Open as i32;
+    if new && g.assist_seen.len() < 1024 {
+        let shown_after_ms = r
+            .header
+            .as_ref()
+            .map_or(f64::NAN, |h| (wall_ns() as f64 - h.stamp_ns as f64) * 1e-6);
+        g.assist_seen.push(AssistanceSeen {
+            vehicle: vid.to_owned(),
+            request_id: r.request_id,
+            reason: reason.to_owned(),
+            detail: r.detail.clone(),
+            shown_after_ms,
+            ..Default::default()
+        });
+    }
+    if new && open {
+        warn!(vehicle = vid, request = r.request_id, reason, detail = %r.detail, "ASSISTANCE REQUESTED");
+        // The bell: an operator looking away hears it (headless too).
+        print!(
+            "\x07[{vid}] ASSISTANCE REQUESTED #{}: {reason} ({}){line_end}",
+            r.request_id, r.detail
+        );
+        let _ = std::io::stdout().flush();
+    } else {
+        info!(vehicle = vid, request = r.request_id, status, accepted_by = %r.accepted_by, "assistance request");
+        if r.status == AssistanceStatus::Accepted as i32 {
+            print!(
+                "[{vid}] assistance #{} taken by {}{line_end}",
+                r.request_id, r.accepted_by
+            );
+            let _ = std::io::stdout().flush();
+        }
+    }
+    if let Some(rec) = g
+        .assist_seen
+        .iter_mut()
+        .rev()
+        .find(|a| a.vehicle == vid && a.request_id == r.request_id)
+    {
+        rec.status = status.to_owned();
+        rec.accepted_by.clone_from(&r.accepted_by);
+    }
 }
 
 /// The live bird's-eye view window, when wanted and it opens (a failure is
@@ -660,8 +808,15 @@ impl StatusLines {
                         m.set_rtt(*d);
                     }
                 }
-                if let (Some(m), Some(r)) = (&self.media, lock(&self.seen).states.get(&v)) {
-                    m.set_overlay(overlay_text(&r.state, probe.as_ref().map(|(_, d)| *d)));
+                if let Some(m) = &self.media {
+                    let g = lock(&self.seen);
+                    if let Some(r) = g.states.get(&v) {
+                        m.set_overlay(overlay_text(
+                            &r.state,
+                            probe.as_ref().map(|(_, d)| *d),
+                            g.assist.get(&v),
+                        ));
+                    }
                 }
                 let line = self.line(&v, probe.as_ref().map(|(_, d)| *d));
                 print!("{line}{}", self.line_end);
@@ -680,8 +835,11 @@ impl StatusLines {
         match g.states.get(v) {
             Some(Received { state: s, at, .. }) => {
                 let p = s.pose.unwrap_or_default();
+                let assist = assist_banner(g.assist.get(v))
+                    .map(|b| format!("  {b}"))
+                    .unwrap_or_default();
                 format!(
-                    "[{tid}] {v}: {:<10} {:5.2} m/s  x {:7.2} y {:7.2}  plan {}{} {}  rtt {}  grant {}  progress {:.0}/{:.0} m  sent {}  (state {} ms old)",
+                    "[{tid}] {v}: {:<10} {:5.2} m/s  x {:7.2} y {:7.2}  plan {}{} {}  rtt {}  grant {}  progress {:.0}/{:.0} m  sent {}  (state {} ms old){assist}",
                     mode_name(s.mode),
                     s.speed_mps,
                     p.x_m,
@@ -891,6 +1049,13 @@ impl Controller {
         let mut sent_log = std::collections::VecDeque::new();
         let mut paused = false;
         let mut unauth_seq = 0u64;
+        // The assistance request an acquire answers (0: none).
+        let mut answering = 0u64;
+        // Stop and hold answering a request: release to hold once granted.
+        let mut hold_after_grant = false;
+        let mut pending_hold: Option<()> = None;
+        // A refused release is asked again no sooner than this.
+        let mut next_release = Instant::now();
         let mut tick = tokio::time::interval(self.command_period);
         tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
         loop {
@@ -901,14 +1066,35 @@ impl Controller {
             if opts.duration_s.is_some_and(|d| start.elapsed().as_secs_f64() >= d) {
                 break;
             }
-            let state = lock(&self.seen).states.get(&vid).cloned();
+            let (state, assist) = {
+                let g = lock(&self.seen);
+                (g.states.get(&vid).cloned(), g.assist.get(&vid).cloned())
+            };
+            let open_id = assist
+                .as_ref()
+                .filter(|r| r.status == AssistanceStatus::Open as i32)
+                .map(|r| r.request_id);
             let mut quit = false;
-            let mut release = false;
+            // Some(resume autonomy?) when the operator asks to give control back.
+            let mut release = pending_hold.take().map(|_| false);
             if let Some(input) = opts.input.as_mut() {
+                if let Some(r) = &assist {
+                    input.assistance(r);
+                }
                 for r in input.requests() {
+                    let held = matches!(control, Control::Held { .. });
                     match r {
-                        OperatorRequest::Acquire => want_control = true,
-                        OperatorRequest::ReleaseToAutonomy => release = true,
+                        OperatorRequest::Acquire => (want_control, answering) = (true, 0),
+                        OperatorRequest::AcceptAssistance | OperatorRequest::StopAndHold if !held => match open_id {
+                            Some(id) => {
+                                (want_control, answering) = (true, id);
+                                hold_after_grant = r == OperatorRequest::StopAndHold;
+                            }
+                            None => info!(vehicle = %vid, "no open assistance request to answer"),
+                        },
+                        OperatorRequest::AcceptAssistance => {}
+                        OperatorRequest::StopAndHold => release = Some(false),
+                        OperatorRequest::ReleaseToAutonomy => release = Some(true),
                         OperatorRequest::Quit => quit = true,
                     }
                 }
@@ -939,20 +1125,11 @@ impl Controller {
             match &mut control {
                 Control::Idle { next_try } => {
                     if want_control && Instant::now() >= *next_try && opts.input.is_some() {
-                        let r = grant_request(
-                            &self.z,
-                            &vid,
-                            &tid,
-                            Action::Acquire,
-                            last_token,
-                            false,
-                            state.as_ref(),
-                            self.timeout,
-                        )
-                        .await;
-                        match r {
+                        let mut req = grant_msg(&tid, Action::Acquire, last_token, false, state.as_ref());
+                        req.assistance_request_id = answering;
+                        match ask_grant(&self.z, &vid, &req, self.timeout).await {
                             Ok(r) if r.granted => {
-                                info!(vehicle = %vid, "control granted");
+                                info!(vehicle = %vid, assistance_request = answering, "control granted");
                                 out.grants += 1;
                                 last_token = r.grant_token;
                                 sent_log.clear();
@@ -961,11 +1138,23 @@ impl Controller {
                                     seq: 0,
                                     since: Instant::now(),
                                 };
+                                if let Some(input) = opts.input.as_mut() {
+                                    input.control_changed(true);
+                                }
+                                if std::mem::take(&mut hold_after_grant) {
+                                    pending_hold = Some(());
+                                }
+                                answering = 0;
                             }
                             Ok(r) => {
                                 warn!(vehicle = %vid, reason = %r.reason, holder = %r.holder, "control refused");
                                 *out.refusals.entry(r.reason.clone()).or_insert(0) += 1;
                                 *next_try = Instant::now() + self.retry;
+                                if answering != 0 && (!r.holder.is_empty() || r.reason.contains("no longer open")) {
+                                    // Another tower took it, or it cleared: nothing to answer.
+                                    info!(vehicle = %vid, request = answering, holder = %r.holder, "assistance request not ours to answer");
+                                    (want_control, answering, hold_after_grant) = (false, 0, false);
+                                }
                             }
                             Err(e) => {
                                 warn!(vehicle = %vid, error = %e, "grant request failed");
@@ -977,9 +1166,9 @@ impl Controller {
                 }
                 Control::Held { token, seq, since } => {
                     let held_s = since.elapsed().as_secs_f64();
-                    if release || opts.release_after_s.is_some_and(|r| held_s >= r) {
-                        // The keyboard's release key always hands back to autonomy.
-                        let resume = release || opts.resume_autonomy;
+                    let timed = opts.release_after_s.is_some_and(|r| held_s >= r) && Instant::now() >= next_release;
+                    let release = release.or(timed.then_some(opts.resume_autonomy));
+                    if let Some(resume) = release {
                         let r = grant_request(
                             &self.z,
                             &vid,
@@ -992,20 +1181,34 @@ impl Controller {
                         )
                         .await;
                         match r {
-                            Ok(r) if r.reason.is_empty() => {
-                                info!(vehicle = %vid, mode = mode_name(r.mode), "control released")
+                            Ok(r) if !r.reason.is_empty() => {
+                                // The vehicle keeps us in control (off the
+                                // route, no plan...): drive on, ask again later.
+                                warn!(vehicle = %vid, reason = %r.reason, "release refused: still driving");
+                                *out.refusals.entry(format!("release: {}", r.reason)).or_insert(0) += 1;
+                                next_release = Instant::now() + self.retry;
+                                if let Some(input) = opts.input.as_mut() {
+                                    input.release_refused(&r.reason);
+                                }
                             }
-                            Ok(r) => warn!(vehicle = %vid, reason = %r.reason, "release refused"),
-                            Err(e) => warn!(vehicle = %vid, error = %e, "release failed"),
+                            other => {
+                                match other {
+                                    Ok(r) => info!(vehicle = %vid, mode = mode_name(r.mode), "control released"),
+                                    Err(e) => warn!(vehicle = %vid, error = %e, "release failed"),
+                                }
+                                want_control = false;
+                                if let Some(input) = opts.input.as_mut() {
+                                    input.control_changed(false);
+                                }
+                                if opts.exit_after_release {
+                                    break;
+                                }
+                                control = Control::Idle {
+                                    next_try: Instant::now(),
+                                };
+                                continue;
+                            }
                         }
-                        want_control = false;
-                        if opts.exit_after_release {
-                            break;
-                        }
-                        control = Control::Idle {
-                            next_try: Instant::now(),
-                        };
-                        continue;
                     }
                     if let Some(loss) = state
                         .as_ref()
@@ -1021,6 +1224,9 @@ impl Controller {
                         );
                         *out.losses.entry(loss.as_str().into()).or_insert(0) += 1;
                         want_control = opts.auto_reacquire;
+                        if let Some(input) = opts.input.as_mut() {
+                            input.control_changed(false);
+                        }
                         control = Control::Idle {
                             next_try: Instant::now(),
                         };

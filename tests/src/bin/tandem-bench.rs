@@ -418,7 +418,7 @@ async fn deadman(kills: u32) -> anyhow::Result<()> {
         let mut tower = spawn_tower(
             &ep,
             "rct-b",
-            &["--input", "virtual-operator"],
+            &["--input", "virtual-operator", "--acquire-after-s", "0"],
             &logs.join(format!("run{i}")),
         )?;
         client

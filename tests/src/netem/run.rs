@@ -141,6 +141,8 @@ pub fn run_case(
     let mut tower_args = vec![
         "--input",
         "virtual-operator",
+        "--acquire-after-s",
+        "0",
         "--release-after-s",
         &release,
         "--resume-autonomy",

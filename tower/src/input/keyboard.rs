@@ -9,7 +9,7 @@ use tandem_common::sync::lock;
 
 /// Help line printed when keyboard driving starts.
 pub const HELP: &str =
-    "keys: ←/→ steer, ↑ accelerate, ↓ brake, space full brake, c centre, g take control, r release to autonomy, q quit";
+    "keys: ←/→ steer, ↑ accelerate, ↓ brake, space full brake, c centre, g take control, a accept assistance, r release to autonomy, h stop and hold, q quit";
 
 /// Keyboard step sizes (`[keyboard]` in `config/tower.toml`).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
@@ -82,7 +82,9 @@ impl Keyboard {
                     }
                     KeyCode::Char('c') => i.steering_rad = 0.0,
                     KeyCode::Char('g') => g.requests.push(OperatorRequest::Acquire),
+                    KeyCode::Char('a') => g.requests.push(OperatorRequest::AcceptAssistance),
                     KeyCode::Char('r') => g.requests.push(OperatorRequest::ReleaseToAutonomy),
+                    KeyCode::Char('h') => g.requests.push(OperatorRequest::StopAndHold),
                     // Not Esc: a split arrow-key sequence would read as Esc and quit mid-drive.
                     KeyCode::Char('q') => {
                         g.requests.push(OperatorRequest::Quit);

@@ -5,7 +5,7 @@ pub mod keyboard;
 pub mod script;
 pub mod virtual_operator;
 
-use tandem_common::msg::{Gear, VehicleState};
+use tandem_common::msg::{AssistanceRequest, Gear, VehicleState};
 
 /// What the operator asks the vehicle to do right now.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -33,8 +33,13 @@ impl Default for DriverInput {
 pub enum OperatorRequest {
     /// Take control of the vehicle.
     Acquire,
-    /// Hand control back to autonomy.
+    /// Take control answering the vehicle's open assistance request.
+    AcceptAssistance,
+    /// Hand control back to autonomy (the vehicle may refuse: then keep driving).
     ReleaseToAutonomy,
+    /// Stop and hold: release without autonomy (answering the open
+    /// request first when not driving).
+    StopAndHold,
     /// Leave the station.
     Quit,
 }
@@ -54,4 +59,11 @@ pub trait InputSource: Send {
     fn finished(&self, _t_s: f64) -> bool {
         false
     }
+    /// The driven vehicle's latest assistance request (any status), every
+    /// command cycle while there is one.
+    fn assistance(&mut self, _request: &AssistanceRequest) {}
+    /// Control was granted (`true`) or ended (`false`).
+    fn control_changed(&mut self, _held: bool) {}
+    /// The vehicle refused to take back control, saying why.
+    fn release_refused(&mut self, _reason: &str) {}
 }

@@ -2,10 +2,18 @@
 //! tests drive remotely without a person. It steers towards a look-ahead
 //! point on the route (pure pursuit, a classic driver model), at a lateral
 //! offset if asked, and works the pedals proportionally to the speed error.
-//! It sees only what the tower receives (the vehicle's state messages).
-use super::{DriverInput, InputSource};
+//! It sees only what the tower receives (the vehicle's state and assistance
+//! messages), and that late by its perception latency.
+//!
+//! Asked for help, it answers after its reaction time, passes the blocked
+//! stretch on the opposing lane (the route at `assist.pass_offset_m`, with
+//! tapers in and out), returns to the lane and hands back; a refused
+//! hand-back is tried again while it drives on in the lane.
+use super::{DriverInput, InputSource, OperatorRequest};
+use std::collections::VecDeque;
+use std::time::{Duration, Instant};
 use tandem_common::geometry::{Polyline, Pose2, Vec2};
-use tandem_common::msg::VehicleState;
+use tandem_common::msg::{AssistanceRequest, AssistanceStatus, Mode, VehicleState};
 use tandem_common::tracking::{PurePursuit, PurePursuitParams};
 
 /// Virtual-operator parameters (`[virtual_operator]` in `config/tower.toml`).
@@ -24,6 +32,40 @@ pub struct VirtualOperatorParams {
     pub max_decel_mps2: f64,
     /// Steering model.
     pub pursuit: PurePursuitParams,
+    /// Answering assistance requests.
+    pub assist: AssistDriving,
+}
+
+/// How the virtual operator answers a request (`[virtual_operator.assist]`).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AssistDriving {
+    /// From seeing a request to accepting it, s.
+    pub reaction_time_s: f64,
+    /// The state the operator acts on is this old, s.
+    pub perception_latency_s: f64,
+    /// Lateral offset of the passing line (the opposing lane's centre), m, positive left.
+    pub pass_offset_m: f64,
+    /// Length of each lane change, m.
+    pub pass_taper_m: f64,
+    /// Kept on the passing line beyond the blocked stretch, m.
+    pub pass_margin_m: f64,
+    /// Speed while passing, m/s.
+    pub pass_speed_mps: f64,
+    /// Back in the lane within this lateral error before handing back, m.
+    pub hand_back_lateral_m: f64,
+    /// A refused hand-back is asked again after this long, s.
+    pub hand_back_retry_s: f64,
+}
+
+/// What the operator is doing.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Task {
+    /// Not driving, or driving the route (control taken without a request).
+    Route,
+    /// Passing the stretch `[from, to]` of its path (arc length, m), then
+    /// handing back.
+    Pass { from_s_m: f64, to_s_m: f64 },
 }
 
 /// The virtual operator.
@@ -32,6 +74,18 @@ pub struct VirtualOperator {
     params: VirtualOperatorParams,
     path: Polyline,
     pursuit: PurePursuit,
+    /// An open request seen, and when.
+    seen: Option<(AssistanceRequest, Instant)>,
+    /// The request answered (accepted once, never twice).
+    answered: Option<u64>,
+    /// The stretch of the answered request on our path.
+    stretch: Option<(f64, f64)>,
+    task: Task,
+    held: bool,
+    /// States as received, with their receipt: the operator sees them late.
+    delay: VecDeque<(Instant, VehicleState)>,
+    pending: Vec<OperatorRequest>,
+    next_hand_back: Option<Instant>,
 }
 
 impl VirtualOperator {
@@ -41,6 +95,72 @@ impl VirtualOperator {
             params,
             pursuit: PurePursuit::new(params.pursuit),
             path,
+            seen: None,
+            answered: None,
+            stretch: None,
+            task: Task::Route,
+            held: false,
+            delay: VecDeque::new(),
+            pending: Vec::new(),
+            next_hand_back: None,
+        }
+    }
+
+    /// The state `perception_latency_s` old (the oldest kept before that).
+    fn perceived(&mut self, now: Instant, state: Option<&VehicleState>) -> Option<VehicleState> {
+        if let Some(s) = state {
+            if self.delay.back().is_none_or(|(_, b)| b.t_s != s.t_s) {
+                self.delay.push_back((now, s.clone()));
+            }
+        }
+        let latency = Duration::from_secs_f64(self.params.assist.perception_latency_s);
+        while self.delay.len() > 1 && self.delay[1].0 + latency <= now {
+            self.delay.pop_front();
+        }
+        self.delay.front().map(|(_, s)| s.clone())
+    }
+
+    /// The passing line's offset at arc length `s_m`.
+    fn offset_at(&self, s_m: f64) -> f64 {
+        let Task::Pass { from_s_m, to_s_m } = self.task else {
+            return self.params.lateral_offset_m;
+        };
+        let a = &self.params.assist;
+        let (start, end) = (from_s_m - a.pass_taper_m, to_s_m + a.pass_margin_m);
+        let share = if s_m < from_s_m {
+            (s_m - start) / a.pass_taper_m
+        } else if s_m <= end {
+            1.0
+        } else {
+            1.0 - (s_m - end) / a.pass_taper_m
+        };
+        self.params.lateral_offset_m + share.clamp(0.0, 1.0) * a.pass_offset_m
+    }
+
+    /// The blocked stretch of `r` on our path: its arc lengths are on the
+    /// vehicle's route, moved onto ours through where the vehicle stood.
+    fn stretch_on_our_path(&self, r: &AssistanceRequest) -> (f64, f64) {
+        let pose = r.pose.unwrap_or_default();
+        let shift = self.path.project(Vec2::new(pose.x_m, pose.y_m), None).s - r.route_progress_m;
+        let (from, to) = match r.blocked_to_s_m > r.blocked_from_s_m {
+            true => (r.blocked_from_s_m, r.blocked_to_s_m),
+            // Nothing named: pass what lies just ahead.
+            false => (r.route_progress_m + 5.0, r.route_progress_m + 15.0),
+        };
+        (from + shift, to + shift)
+    }
+
+    /// After the pass, back in the lane: hand back (again after a refusal).
+    fn maybe_hand_back(&mut self, now: Instant, s: &VehicleState, progress_m: f64, lateral_m: f64) {
+        let Task::Pass { to_s_m, .. } = self.task else {
+            return;
+        };
+        let a = self.params.assist;
+        let passed = progress_m > to_s_m + a.pass_margin_m + a.pass_taper_m;
+        let due = self.next_hand_back.is_none_or(|t| now >= t);
+        if passed && lateral_m.abs() <= a.hand_back_lateral_m && s.mode == Mode::Remote as i32 && due {
+            self.pending.push(OperatorRequest::ReleaseToAutonomy);
+            self.next_hand_back = Some(now + Duration::from_secs_f64(a.hand_back_retry_s));
         }
     }
 }
@@ -51,7 +171,8 @@ impl InputSource for VirtualOperator {
     }
 
     fn sample(&mut self, _t_s: f64, state: Option<&VehicleState>) -> DriverInput {
-        let Some(s) = state else {
+        let now = Instant::now();
+        let Some(s) = self.perceived(now, state) else {
             return DriverInput {
                 accel_mps2: -self.params.max_decel_mps2.min(1.0),
                 ..Default::default()
@@ -62,20 +183,62 @@ impl InputSource for VirtualOperator {
             p: Vec2::new(pose.x_m, pose.y_m),
             yaw: pose.yaw_rad,
         };
-        let out = self
-            .pursuit
-            .steer(&self.path, pose, s.speed_mps, self.params.lateral_offset_m);
+        let p = self.params;
+        let lookahead_m = p.pursuit.lookahead_min_m + p.pursuit.lookahead_gain_s * s.speed_mps.max(0.0);
+        let here = self.path.project(pose.p, None);
+        let offset = self.offset_at(here.s + lookahead_m);
+        let out = self.pursuit.steer(&self.path, pose, s.speed_mps, offset);
+        let speed = match self.task {
+            Task::Pass { .. } => p.assist.pass_speed_mps,
+            Task::Route => p.speed_mps,
+        };
+        self.maybe_hand_back(now, &s, out.progress_m, out.lateral_error_m);
         // Slow down towards the end of the route like a driver would.
-        let target = self
-            .params
-            .speed_mps
-            .min((2.0 * 1.0 * (out.remaining_m - 1.0).max(0.0)).sqrt());
-        let accel = (self.params.pedal_gain_per_s * (target - s.speed_mps))
-            .clamp(-self.params.max_decel_mps2, self.params.max_accel_mps2);
+        let target = speed.min((2.0 * 1.0 * (out.remaining_m - 1.0).max(0.0)).sqrt());
+        let accel = (p.pedal_gain_per_s * (target - s.speed_mps)).clamp(-p.max_decel_mps2, p.max_accel_mps2);
         DriverInput {
             steering_rad: out.steering_rad,
             accel_mps2: accel,
             ..Default::default()
         }
+    }
+
+    fn requests(&mut self) -> Vec<OperatorRequest> {
+        let react = Duration::from_secs_f64(self.params.assist.reaction_time_s);
+        let due = self
+            .seen
+            .as_ref()
+            .filter(|(r, at)| !self.held && self.answered != Some(r.request_id) && at.elapsed() >= react)
+            .map(|(r, _)| r.clone());
+        if let Some(r) = due {
+            self.answered = Some(r.request_id);
+            self.stretch = Some(self.stretch_on_our_path(&r));
+            self.pending.push(OperatorRequest::AcceptAssistance);
+        }
+        std::mem::take(&mut self.pending)
+    }
+
+    fn assistance(&mut self, r: &AssistanceRequest) {
+        let open = r.status == AssistanceStatus::Open as i32;
+        let known = self.seen.as_ref().is_some_and(|(s, _)| s.request_id == r.request_id);
+        match (open, known) {
+            (true, false) => self.seen = Some((r.clone(), Instant::now())),
+            // Taken by another tower, or cleared: nothing to answer.
+            (false, true) => self.seen = None,
+            _ => {}
+        }
+    }
+
+    fn control_changed(&mut self, held: bool) {
+        self.held = held;
+        self.next_hand_back = None;
+        self.task = match (held, self.stretch.take()) {
+            (true, Some((from_s_m, to_s_m))) => Task::Pass { from_s_m, to_s_m },
+            _ => Task::Route,
+        };
+    }
+
+    fn release_refused(&mut self, reason: &str) {
+        tracing::info!(reason, "virtual operator: hand-back refused, driving on in the lane");
     }
 }

@@ -26,8 +26,8 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tandem_common::codec::{self, header};
 use tandem_common::msg::{
-    mode_name, Diagnostics, DriveCommand, GrantReply, GrantRequest, Mode, ObstaclePoints, PlanSet, TrackedObjects,
-    VehicleState,
+    mode_name, AssistanceRequest, Diagnostics, DriveCommand, GrantReply, GrantRequest, Mode, ObstaclePoints, PlanSet,
+    TrackedObjects, VehicleState,
 };
 use tandem_common::sync::lock;
 use tandem_common::{keys, session, time::wall_ns};
@@ -112,6 +112,9 @@ pub struct RunSummary {
     pub command_gaps: crate::core::CommandGaps,
     /// Commands and grant requests dropped at the rate bounds.
     pub rate_limited: u64,
+    /// Every assistance request: reason, when raised, accepted (by whom),
+    /// first remote command, closed (how), autonomy moving again (vehicle clock).
+    pub assistance: Vec<crate::assist::AssistanceRecord>,
     /// Media sessions offered to towers.
     pub media_sessions: u64,
     /// Media signalling samples rejected, by reason.
@@ -466,6 +469,7 @@ struct Publishers {
     objects: zenoh::pubsub::Publisher<'static>,
     points: zenoh::pubsub::Publisher<'static>,
     diag: zenoh::pubsub::Publisher<'static>,
+    assist: zenoh::pubsub::Publisher<'static>,
 }
 
 impl Publishers {
@@ -481,6 +485,7 @@ impl Publishers {
             objects: declare("objects", keys::objects(vid)).await?,
             points: declare("points", keys::points(vid)).await?,
             diag: declare("diagnostics", keys::diag(vid)).await?,
+            assist: declare("assistance", keys::assist(vid)).await?,
         })
     }
 }
@@ -503,6 +508,7 @@ struct CycleOut {
     points: Option<ObstaclePoints>,
     diag: Option<Diagnostics>,
     plan: Option<PlanSet>,
+    assist: Option<AssistanceRequest>,
     goal: bool,
     mode: Mode,
     traffic: Vec<CanFrame>,
@@ -564,6 +570,7 @@ async fn control_loop(io: &mut LoopIo<'_>, cfg: &VehicleConfig, opts: &AgentOpti
                 objects: n.is_multiple_of(objects_every).then(|| c.objects_msg(stamp)),
                 points: n.is_multiple_of(points_every).then(|| c.points_msg(stamp)).flatten(),
                 diag: n.is_multiple_of(diag_every).then(|| c.diagnostics_msg(stamp)),
+                assist: c.assistance_msg(stamp),
                 goal: c.goal_reached(),
                 mode: c.mode(),
                 traffic: match (io.external_bus.is_some(), c.dbw_mut()) {
@@ -637,6 +644,11 @@ fn log_collisions(c: &VehicleCore, seen: usize) -> usize {
 }
 
 async fn publish(io: &LoopIo<'_>, out: &CycleOut) {
+    if let Some(a) = &out.assist {
+        if let Err(e) = session::put(&io.publishers.assist, a).await {
+            warn!(error = %e, "assistance request publication failed");
+        }
+    }
     if let Some(p) = &out.plan {
         if let Err(e) = session::put(&io.publishers.plan, p).await {
             warn!(error = %e, "plan publication failed");
@@ -721,6 +733,7 @@ fn summarise(c: &VehicleCore, vid: &str, duration_s: f64) -> RunSummary {
         localization: c.localization_report(),
         command_gaps: c.command_gaps().clone(),
         rate_limited: d.commands_rate_limited,
+        assistance: c.assistance_records().to_vec(),
         media_sessions: 0,
         media_rejected: Default::default(),
         media_keyframe_requests: 0,

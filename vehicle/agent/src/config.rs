@@ -506,6 +506,28 @@ impl VehicleConfig {
                     )
                 },
             );
+        let a = &core.assistance;
+        ck.section("core.assistance")
+            .all_positive(
+                &fields!(a; stuck_after_s, stuck_progress_m, lookahead_m, corridor_half_width_m,
+                unknown_ahead_m, max_position_std_m, max_track_std_m, repeat_s, max_hand_back_lateral_m,
+                max_hand_back_heading_deg, moving_speed_mps),
+            )
+            .all_non_negative(&fields!(a; crossing_clear_s, persist_s, clear_after_s))
+            .positive("infeasible_plans", a.infeasible_plans as f64)
+            .at_most(
+                "unknown_ahead_m",
+                a.unknown_ahead_m,
+                "core.assistance.lookahead_m",
+                a.lookahead_m,
+            )
+            // Stuck needs progress the car can make at a crawl within the time.
+            .below(
+                "stuck_progress_m",
+                a.stuck_progress_m,
+                "core.assistance.lookahead_m",
+                a.lookahead_m,
+            );
         let clock = &core.clock;
         ck.section("core.clock")
             .positive("window_s", clock.window_s)

@@ -14,6 +14,7 @@
 //! - [`teleop`]: control grant, command validation, staged deadman.
 //! - [`dbw`]: drive-by-wire over CAN (Movebox DBC, codec, bus backends, driver).
 //! - [`modes`]: operating modes.
+//! - [`assist`]: when the autonomy needs a human, and the request it keeps open.
 //! - [`core`]: all of the above combined into one steppable core over a
 //!   vehicle interface and a sensor source.
 //! - [`headless`]: the world driven by the path tracker in simulated time.
@@ -25,6 +26,7 @@
 //! [`can_tools`] are the `vehicle can` bench tools; [`ecu_process`] is
 //! `vehicle ecu-emulator`, the box and the car behind a CAN bus; [`config`] reads `config/vehicle.toml`.
 pub mod agent;
+pub mod assist;
 pub mod autonomy;
 pub mod can_tools;
 pub mod config;

@@ -1,7 +1,8 @@
 //! Vehicle operating modes, the typed events that change them, the
 //! transition table, and the log of changes.
 //!
-//! `Autonomous` → (`AssistanceRequested`) → `Remote` → `Autonomous`, plus
+//! `Autonomous` → (`AssistanceRequested`: hold, ask a tower) → `Remote` →
+//! `Autonomous`, plus
 //! `SafeStop` (brake to standstill in lane and hold) and `Manual` (the
 //! safety driver took over; beats everything). Only the vehicle changes mode.
 //!
@@ -46,11 +47,16 @@ pub enum Event {
     /// The localizer has been lost (no usable NDT match) for longer than
     /// the limit: the estimate is dead reckoning.
     LocalizationLost,
+    /// An assistance trigger fired (stuck, no feasible plan, uncertain
+    /// localization or perception): hold and ask a tower for help.
+    AssistanceNeeded,
+    /// The cause of the open assistance request cleared by itself.
+    AssistanceCleared,
 }
 
 impl Event {
     /// Every event, for exhaustive tests.
-    pub const ALL: [Event; 13] = [
+    pub const ALL: [Event; 15] = [
         Event::Granted,
         Event::ReleasedToAutonomy,
         Event::ReleasedToHold,
@@ -64,6 +70,8 @@ impl Event {
         Event::DriverEngaged,
         Event::PlanStale,
         Event::LocalizationLost,
+        Event::AssistanceNeeded,
+        Event::AssistanceCleared,
     ];
 
     /// Stable name: the mode log's reason and the report's cause.
@@ -82,6 +90,8 @@ impl Event {
             Event::DriverEngaged => "driver engaged",
             Event::PlanStale => "plan stale",
             Event::LocalizationLost => "localization lost",
+            Event::AssistanceNeeded => "assistance needed",
+            Event::AssistanceCleared => "assistance cleared",
         }
     }
 }
@@ -116,6 +126,8 @@ pub fn next(mode: Mode, event: Event) -> Option<Mode> {
         (M::Remote, E::Deadman | E::GrantExpired) => Some(M::SafeStop),
         (_, E::DbwFault | E::DbwStatusTimeout) if driving => Some(M::SafeStop),
         (M::Autonomous | M::AssistanceRequested, E::PlanStale | E::LocalizationLost) => Some(M::SafeStop),
+        (M::Autonomous, E::AssistanceNeeded) => Some(M::AssistanceRequested),
+        (M::AssistanceRequested, E::AssistanceCleared) => Some(M::Autonomous),
         _ => None,
     }
 }

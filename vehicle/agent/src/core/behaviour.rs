@@ -1,4 +1,5 @@
 use super::*;
+use crate::assist::Reason;
 
 impl<S: SensorSource> VehicleCore<S> {
     pub(super) fn standstill(&self) -> bool {
@@ -62,6 +63,7 @@ impl<S: SensorSource> VehicleCore<S> {
             self.stop_cause = None;
             self.stop_authority = None;
         }
+        self.assistance_on_mode(event, to);
     }
 
     /// Advances the vehicle to `now_s` by `dt_s`: grant expiry, plans
@@ -82,62 +84,78 @@ impl<S: SensorSource> VehicleCore<S> {
         self.plan_watchdog(now_s);
         let state = self.ego;
         match self.mode() {
-            Mode::Remote => match self.deadman.stage(now_s) {
-                Stage::Expired => {
-                    let g = self.grants.current().cloned();
-                    self.raise(Event::Deadman, None, g);
-                    self.actuators = self.safe_stop_command();
-                }
-                Stage::Degraded => {
-                    let hold = self.remote.map(|r| r.steering_rad).unwrap_or(state.steering_rad);
-                    self.actuators = ActuatorCommand {
-                        steering_rad: hold,
-                        accel_mps2: self.actuators.accel_mps2.min(0.0),
-                    };
-                }
-                Stage::Ok | Stage::Idle => {}
-            },
-            Mode::SafeStop => self.actuators = self.safe_stop_command(),
-            Mode::Autonomous | Mode::AssistanceRequested if self.autonomy.is_some() => {
-                let Some(ego) = self.feed.ego(&self.sensors, &state) else {
-                    // Not localized yet: stand, and let no plan age.
-                    self.actuators = self.safe_stop_command();
-                    if let Some(l) = &mut self.autonomy {
-                        l.reset(now_s, state.pose.p);
+            Mode::Remote => {
+                match self.deadman.stage(now_s) {
+                    Stage::Expired => {
+                        let g = self.grants.current().cloned();
+                        self.raise(Event::Deadman, None, g);
+                        self.actuators = self.safe_stop_command();
                     }
-                    return self.sense(now_s, dt_s);
-                };
-                let (feed, sensors) = (&self.feed, &self.sensors);
-                let l = self.autonomy.as_mut().expect("autonomy");
-                let tick = l.tick(now_s, &ego, || feed.objects(sensors, &ego));
-                self.actuators = tick.command;
-                if let Some(ms) = tick.accepted_ms {
-                    self.plan_taken(ms);
+                    Stage::Degraded => {
+                        let hold = self.remote.map(|r| r.steering_rad).unwrap_or(state.steering_rad);
+                        self.actuators = ActuatorCommand {
+                            steering_rad: hold,
+                            accel_mps2: self.actuators.accel_mps2.min(0.0),
+                        };
+                    }
+                    Stage::Ok | Stage::Idle => {}
                 }
-                let remaining = self.path.length() - self.progress_m;
-                if remaining <= self.params.autonomy.goal_tolerance_m
-                    && state.speed_mps <= self.params.standstill_speed_mps
-                    && !self.goal_reached
-                {
-                    self.goal_reached = true;
+                // Autonomy plans on in the operator's shadow: hand-back
+                // needs a fresh feasible plan.
+                if self.mode() == Mode::Remote {
+                    self.drive_autonomy(now_s, dt_s, &state);
                 }
             }
-            Mode::Autonomous | Mode::AssistanceRequested => {
-                let Some(ego) = self.feed.ego(&self.sensors, &state) else {
-                    self.actuators = self.safe_stop_command();
-                    return self.sense(now_s, dt_s);
-                };
-                let out = self.tracker.step(dt_s, &self.path, ego.pose, ego.speed_mps);
-                self.actuators = out.command;
-                if out.at_goal && state.speed_mps <= self.params.standstill_speed_mps && !self.goal_reached {
-                    self.goal_reached = true;
-                }
+            Mode::SafeStop => self.actuators = self.safe_stop_command(),
+            Mode::Autonomous => {
+                self.actuators = self
+                    .drive_autonomy(now_s, dt_s, &state)
+                    .unwrap_or_else(|| self.safe_stop_command());
+            }
+            Mode::AssistanceRequested => {
+                // Hold at a standstill; autonomy plans on, to see whether
+                // the cause clears by itself.
+                self.drive_autonomy(now_s, dt_s, &state);
+                self.actuators = self.safe_stop_command();
             }
             Mode::Manual | Mode::Unspecified => {
                 self.actuators = self.safe_stop_command();
             }
         }
+        self.assess_assistance(now_s);
         self.sense(now_s, dt_s)
+    }
+
+    /// One step of the autonomy (the plan loop, or the path tracker) on the
+    /// ego estimate: its command, `None` before the first estimate (then
+    /// nothing plans and no plan ages).
+    fn drive_autonomy(&mut self, now_s: f64, dt_s: f64, state: &EgoState) -> Option<ActuatorCommand> {
+        let Some(ego) = self.feed.ego(&self.sensors, state) else {
+            if let Some(l) = &mut self.autonomy {
+                l.reset(now_s, state.pose.p);
+            }
+            return None;
+        };
+        let driving = self.mode() == Mode::Autonomous;
+        let (command, at_goal) = match self.autonomy.as_mut() {
+            Some(l) => {
+                let (feed, sensors) = (&self.feed, &self.sensors);
+                let tick = l.tick(now_s, &ego, || feed.objects(sensors, &ego));
+                if let Some(ms) = tick.accepted_ms {
+                    self.plan_taken(ms);
+                }
+                let remaining = self.path.length() - self.progress_m;
+                (tick.command, remaining <= self.params.autonomy.goal_tolerance_m)
+            }
+            None => {
+                let out = self.tracker.step(dt_s, &self.path, ego.pose, ego.speed_mps);
+                (out.command, out.at_goal)
+            }
+        };
+        if driving && at_goal && state.speed_mps <= self.params.standstill_speed_mps {
+            self.goal_reached = true;
+        }
+        Some(command)
     }
 
     /// The vehicle's cycle on this step's actuator targets, and its sensors.
@@ -149,7 +167,8 @@ impl<S: SensorSource> VehicleCore<S> {
             steering_rad: self.actuators.steering_rad,
             accel_mps2: self.actuators.accel_mps2,
             gear: gear::DRIVE,
-            hazard: mode == Mode::SafeStop,
+            // Hazard lights while stopped for safety or waiting for help.
+            hazard: matches!(mode, Mode::SafeStop | Mode::AssistanceRequested),
             horn: false,
         };
         let motion = self.vehicle.cycle(now_s, dt_s, &cmd, &self.ego);
@@ -184,11 +203,20 @@ impl<S: SensorSource> VehicleCore<S> {
     fn plan_taken(&mut self, planner_ms: f64) {
         self.planner_ms = planner_ms;
         self.new_plan = true;
+        let moving = self.params.assistance.moving_speed_mps;
+        self.plan_verdict = self
+            .autonomy
+            .as_ref()
+            .and_then(|l| l.autonomy().plan())
+            .map(|p| PlanVerdict {
+                feasible: !p.braking,
+                moves: p.trajectory.states.iter().any(|x| x[3] > moving),
+            });
     }
 
     /// Autonomous driving on a plan too old, with a dead planner, or on a
-    /// localizer lost too long, is driving open-loop: SafeStop (the
-    /// assistance issue will ask for help here instead).
+    /// localizer lost too long, is driving open-loop: SafeStop, and a
+    /// request for help from there.
     pub(super) fn plan_watchdog(&mut self, now_s: f64) {
         if !self.autonomous() {
             return;
@@ -196,6 +224,7 @@ impl<S: SensorSource> VehicleCore<S> {
         if let Some(lost_s) = self.localization_lost_s() {
             let detail = format!("no usable NDT match for {lost_s:.1} s");
             self.raise(Event::LocalizationLost, Some(&detail), None);
+            self.ask_from_safe_stop(Reason::LocalizationLost, &detail);
             return;
         }
         let Some((age_s, alive)) = self
@@ -206,21 +235,24 @@ impl<S: SensorSource> VehicleCore<S> {
             return;
         };
         let limit_s = self.params.max_plan_age_ms as f64 * 1e-3;
-        if !alive {
-            self.raise(Event::PlanStale, Some("planner thread stopped"), None);
+        let detail = if !alive {
+            "planner thread stopped".to_owned()
         } else if !self.feed.alive() {
             // Planning on objects that no longer update is planning blind.
-            self.raise(Event::PlanStale, Some("perception thread stopped"), None);
+            "perception thread stopped".to_owned()
         } else if age_s > limit_s {
-            let detail = format!("plan {:.0} ms old", age_s * 1e3);
-            self.raise(Event::PlanStale, Some(&detail), None);
-        }
+            format!("plan {:.0} ms old", age_s * 1e3)
+        } else {
+            return;
+        };
+        self.raise(Event::PlanStale, Some(&detail), None);
+        self.ask_from_safe_stop(Reason::PlanStale, &detail);
     }
 
     /// How long since the localizer last used an NDT match (lost, or no
     /// scans), once that is longer than the limit (`None` otherwise, and on
     /// the truth).
-    fn localization_lost_s(&self) -> Option<f64> {
+    pub(super) fn localization_lost_s(&self) -> Option<f64> {
         let age_s = self.feed.localization_age_s()?;
         (age_s * 1e3 > self.params.max_localization_lost_ms as f64).then_some(age_s)
     }

@@ -69,6 +69,7 @@ impl<S: SensorSource> VehicleCore<S> {
                 self.last_command_t_s = now_s;
                 self.last_command_sent_t_s = self.last_command_sent_t_s.max(now_s - v.age_s);
                 self.gaps.record(now_s - v.age_s, now_s);
+                self.assist.command_applied(now_s);
                 Ok(v)
             }
             Err(r) => {
@@ -125,6 +126,11 @@ impl<S: SensorSource> VehicleCore<S> {
                 return Err(Refusal::BadToken);
             }
         }
+        // Answering a request that another tower took, or that cleared.
+        let answering = req.assistance_request_id;
+        if answering != 0 && self.assist.open().map(|(id, _)| id) != Some(answering) {
+            return Err(Refusal::RequestNotOpen);
+        }
         let stamp_ns = req.header.as_ref().map_or(0, |h| h.stamp_ns);
         self.clock_sample(tower, req.echo_clock_t_s, req.echo_received_ns, stamp_ns, now_s);
         if self.mode() == Mode::SafeStop {
@@ -143,6 +149,8 @@ impl<S: SensorSource> VehicleCore<S> {
             accel_mps2: 0.0,
         };
         self.raise(Event::Granted, None, None);
+        // Whoever takes control while the vehicle asks for help answers it.
+        self.assist.accept(now_s, tower);
         self.deadman.arm(now_s);
         self.gaps.last = None;
         Ok(g.token)
@@ -159,6 +167,14 @@ impl<S: SensorSource> VehicleCore<S> {
                 _ => {}
             }
             self.may_leave_stop()?;
+        }
+        if mode == Mode::Remote && req.resume_autonomy {
+            // Hand-back: the holder only, and only where autonomy can go on.
+            match self.grants.current() {
+                Some(g) if g.holder != tower => return Err(Refusal::NotHolder),
+                Some(g) if g.token != req.grant_token => return Err(Refusal::BadToken),
+                _ => self.hand_back_check()?,
+            }
         }
         let g = self.grants.release(tower, req.grant_token)?;
         match (mode, req.resume_autonomy) {

@@ -187,6 +187,8 @@ impl<S: SensorSource> VehicleCore<S> {
                 .unwrap_or_default(),
             clock_t_s: self.t_s,
             planner_ok: self.planner_ok(),
+            assistance_request_id: self.assist.active().map_or(0, |(id, _)| id),
+            assistance_reason: self.assist.active().map_or(0, |(_, r)| r.wire() as i32),
         }
     }
 

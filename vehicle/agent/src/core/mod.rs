@@ -15,8 +15,11 @@
 //! - `behaviour.rs`: the mode machine's behaviour per step (events, the
 //!   physics step, the plan watchdog, SafeStop, the guards of leaving it);
 //! - `grant_protocol.rs`: grant requests, drive commands, tower clocks;
+//! - `assistance.rs`: the assistance triggers per step, the request's life,
+//!   hand-back's conditions;
 //! - `dbw_health.rs`: what the drive-by-wire box reports, mapped to modes;
 //! - `messages.rs`: the state, plan, diagnostics and status messages.
+use crate::assist::{AssistParams, Assistance, Monitor, PlanVerdict};
 use crate::control::{ActuatorCommand, PathTracker, TrackerParams};
 use crate::dbw::driver::{DbwCommand, Health};
 use crate::dbw::interface::{VehicleInterface, VehicleMotion};
@@ -42,6 +45,7 @@ use tandem_common::msg::{
 use tandem_common::stats::LatencyRecorder;
 use tandem_types::{EgoState, SensorFrame, SensorSource};
 
+mod assistance;
 mod behaviour;
 mod dbw_health;
 mod grant_protocol;
@@ -71,6 +75,8 @@ pub struct CoreParams {
     pub max_localization_lost_ms: u32,
     /// The towers' clock-offset estimation.
     pub clock: ClockParams,
+    /// When to ask a tower for help, and hand-back's conditions.
+    pub assistance: AssistParams,
 }
 
 /// Result of a grant request, with the reply to send.
@@ -185,6 +191,12 @@ pub struct VehicleCore<S: SensorSource = SimWorld> {
     /// Commands the agent dropped at its rate bound before decoding.
     rate_limited: u64,
     gaps: CommandGaps,
+    /// Remote assistance: the triggers, the request, the records.
+    assist: Assistance,
+    /// The verdict on the plan that took over last, not yet assessed.
+    plan_verdict: Option<PlanVerdict>,
+    /// When the assistance triggers were last assessed, s.
+    assessed_t_s: f64,
 }
 
 /// Gaps between consecutive applied commands of one grant: at the sender
@@ -328,6 +340,9 @@ impl<S: SensorSource> VehicleCore<S> {
             stop_authority: None,
             rate_limited: 0,
             gaps: CommandGaps::default(),
+            assist: Assistance::new(Monitor::new(params.assistance)),
+            plan_verdict: None,
+            assessed_t_s: f64::NEG_INFINITY,
         }
     }
 

@@ -4,6 +4,8 @@ use crate::plan_loop::{ComputeDelay, InlineExecutor, PlanExecutor};
 use crate::world::World;
 use std::path::Path;
 
+mod assistance;
+
 const WALL0: u64 = 1_700_000_000_000_000_000;
 const DT: f64 = 0.01;
 
@@ -82,6 +84,7 @@ fn request_at(t: f64, tower: &str, action: Action, token: u64, resume: bool) -> 
         resume_autonomy: resume,
         echo_clock_t_s: t,
         echo_received_ns: wall(t),
+        assistance_request_id: 0,
     }
 }
 
@@ -602,8 +605,9 @@ fn hand_back_after_40_m_of_remote_driving_finds_the_ego_on_the_route_again() {
     let reference = Reference::new(world.sim.path().clone(), world.sim.boundaries(), 1.0);
     let autonomy = Autonomy::new(cfg.planning, reference, 3.0, Some(world.sim.goal_s_m()));
     let planner = make_planner(PlannerKind::Tmpc, &cfg.planning, ego_geometry(&cfg.sim.ego), 1).unwrap();
-    // Plans never arrive: the test looks at the request only.
-    let executor = Scripted::new(planner, &autonomy, 0.03, 0.0);
+    // Plans arrive 30 ms after their request: autonomy plans on in the
+    // operator's shadow (hand-back needs a fresh plan).
+    let executor = Scripted::new(planner, &autonomy, 0.03, f64::INFINITY);
     let requests = executor.requests.clone();
     let mut c = VehicleCore::new("veh", "track", cfg.core, world.sim, 7)
         .with_planner(PlanLoop::new(autonomy, Box::new(executor)), "tmpc");
@@ -611,15 +615,28 @@ fn hand_back_after_40_m_of_remote_driving_finds_the_ego_on_the_route_again() {
     let token = acquire(&mut c, t, "rct");
     let mut seq = 0;
     let start = c.sim().ego().pose.p;
+    // At the route's reference speed (3 m/s): a hand-back at a speed the
+    // planner has no feasible plan from is refused.
     while c.sim().ego().pose.p.dist(start) < 40.0 && t < 30.0 {
-        drive(&mut c, &mut t, token, &mut seq, 0.2, 1.0);
+        let accel = if c.sim().ego().speed_mps < 3.0 { 1.0 } else { 0.0 };
+        drive(&mut c, &mut t, token, &mut seq, 0.2, accel);
     }
-    ask(&mut c, t, "rct", Action::Release, token, true);
+    assert!(
+        requests.lock().unwrap().len() > 10,
+        "shadow plans while driven remotely"
+    );
+    let out = ask(&mut c, t, "rct", Action::Release, token, true);
+    assert!(out.refusal.is_none(), "{:?}", out.refusal);
     assert_eq!(c.mode(), Mode::Autonomous);
     let truth = path.project(c.sim().ego().pose.p, None).s;
     assert!(truth > 35.0, "{truth}");
-    assert!(requests.lock().unwrap().is_empty(), "no plans while driven remotely");
+    let before = requests.lock().unwrap().len();
     c.step(t + DT, DT);
+    assert_eq!(
+        requests.lock().unwrap().len(),
+        before + 1,
+        "the shadow plan is dropped: a new one is due"
+    );
     let req = requests.lock().unwrap().pop().expect("a plan is due at hand-back");
     // The plan starts `plan_lead_ms` ahead: where the car, braking
     // without a plan, will be by then.
@@ -687,16 +704,19 @@ fn the_perceived_inputs_plan_around_detections_and_tracks_and_the_truth_input_ar
             objects,
             ego: EgoInput::SimTruth,
         };
-        let mut c = VehicleCore::new("veh", "crossing", cfg.core, world.sim, 7)
+        // No plan, and no plan-age SafeStop meanwhile (it would stop the loop).
+        let mut params = cfg.core;
+        params.max_plan_age_ms = 10_000;
+        let mut c = VehicleCore::new("veh", "crossing", params, world.sim, 7)
             .with_inputs(inputs, static_map_params(&cfg, &opts), None)
             .unwrap()
             .with_planner(PlanLoop::new(autonomy, Box::new(executor)), "tmpc");
         let mut t = 0.0;
-        // The first request goes out before any detector frame; the loop
-        // resets at a hand-back, so ask again by taking and handing back.
+        // The first request goes out before any detector frame, and waits
+        // for its plan; a reset of the loop (what a hand-back does) asks again.
         run(&mut c, &mut t, 0.5, |_, _, _| {});
-        let token = acquire(&mut c, t, "rct");
-        ask(&mut c, t, "rct", Action::Release, token, true);
+        let ego = c.sim().ego().pose.p;
+        c.autonomy.as_mut().unwrap().reset(t, ego);
         c.step(t + DT, DT);
         let truth_ids: Vec<u32> = c.sim().objects().iter().map(|o| o.id).collect();
         let r = requests.lock().unwrap().clone();

@@ -54,6 +54,19 @@ pub enum Refusal {
     /// last holder's, or a fresh grant.
     #[error("no authority to leave this safe stop")]
     NoAuthority,
+    /// The assistance request answered is no longer open (another tower
+    /// took it, or its cause cleared).
+    #[error("assistance request no longer open")]
+    RequestNotOpen,
+    /// Hand-back refused: the localizer is lost, not started, or too uncertain.
+    #[error("hand-back refused: not localized")]
+    NotLocalized,
+    /// Hand-back refused: the vehicle is off its route.
+    #[error("hand-back refused: off the route ({0})")]
+    OffRoute(String),
+    /// Hand-back refused: autonomy has no fresh feasible plan from here.
+    #[error("hand-back refused: no feasible plan")]
+    NoFeasiblePlan,
 }
 
 impl Refusal {
@@ -71,6 +84,10 @@ impl Refusal {
             Refusal::ClockUnsynchronised => "clock_unsynchronised",
             Refusal::AwaitingEngage => "awaiting_engage",
             Refusal::NoAuthority => "no_authority",
+            Refusal::RequestNotOpen => "request_not_open",
+            Refusal::NotLocalized => "not_localized",
+            Refusal::OffRoute(_) => "off_route",
+            Refusal::NoFeasiblePlan => "no_feasible_plan",
         }
     }
 }
