@@ -195,6 +195,11 @@ impl Proc {
         let _ = Command::new("kill").arg("-TERM").arg(self.pid().to_string()).status();
     }
 
+    /// `kill -INT` (Ctrl-C: a clean exit with its summary).
+    pub fn interrupt(&mut self) {
+        let _ = Command::new("kill").arg("-INT").arg(self.pid().to_string()).status();
+    }
+
     /// Exit status if it exited.
     pub fn try_wait(&mut self) -> Option<ExitStatus> {
         self.child.try_wait().ok().flatten()

@@ -242,3 +242,99 @@ impl InputSource for VirtualOperator {
         tracing::info!(reason, "virtual operator: hand-back refused, driving on in the lane");
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::TowerConfig;
+    use tandem_common::lanelet2::LaneletMap;
+    use tandem_common::msg::{AssistanceReason, Pose2D};
+
+    /// The shipped operator on `blocked-lane`'s route of the town map.
+    fn operator() -> (VirtualOperator, Polyline) {
+        let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+        let cfg = TowerConfig::load(&root.join("config/tower.toml"), &[]).unwrap();
+        let map = LaneletMap::load(&root.join("config/maps/tandem_town.osm"), None).unwrap();
+        let (_, path) = map.route_or_longest(&[2001, 2002, 2003, 2004]).unwrap();
+        let mut params = cfg.virtual_operator.params;
+        params.assist.perception_latency_s = 0.0;
+        params.assist.reaction_time_s = 0.0;
+        (VirtualOperator::new(params, path.clone()), path)
+    }
+
+    fn state_at(path: &Polyline, s: f64, lateral: f64, speed: f64, t_s: f64) -> VehicleState {
+        let p = path.frenet_to_xy(s, lateral);
+        VehicleState {
+            t_s,
+            pose: Some(Pose2D {
+                x_m: p.x,
+                y_m: p.y,
+                yaw_rad: path.heading_at(s),
+            }),
+            speed_mps: speed,
+            mode: Mode::Remote as i32,
+            ..Default::default()
+        }
+    }
+
+    fn request(path: &Polyline, id: u64, at_s: f64) -> AssistanceRequest {
+        let p = path.frenet_to_xy(at_s, 0.0);
+        AssistanceRequest {
+            request_id: id,
+            reason: AssistanceReason::Stuck as i32,
+            status: AssistanceStatus::Open as i32,
+            route_progress_m: at_s,
+            pose: Some(Pose2D {
+                x_m: p.x,
+                y_m: p.y,
+                yaw_rad: 0.0,
+            }),
+            blocked_from_s_m: 30.0,
+            blocked_to_s_m: 47.0,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn answers_an_open_request_once_then_drives_out_past_the_stretch_and_back_and_hands_back() {
+        let (mut vo, path) = operator();
+        let r = request(&path, 4, 20.0);
+        vo.assistance(&r);
+        assert_eq!(vo.requests(), vec![OperatorRequest::AcceptAssistance]);
+        assert!(vo.requests().is_empty(), "answered once");
+        vo.control_changed(true);
+        // Standing at the request: it drives off, steering left towards
+        // the opposing lane.
+        let i = vo.sample(0.0, Some(&state_at(&path, 20.0, 0.0, 0.0, 1.0)));
+        assert!(i.accel_mps2 > 0.5, "{i:?}");
+        assert!(
+            vo.offset_at(30.0) > 3.4 && vo.offset_at(50.0) > 3.4,
+            "on the opposing lane along the stretch"
+        );
+        assert!(
+            vo.offset_at(15.0) < 0.1 && vo.offset_at(70.0) < 0.1,
+            "in the lane before and after"
+        );
+        let i = vo.sample(0.1, Some(&state_at(&path, 25.0, 0.5, 2.5, 1.1)));
+        assert!(i.steering_rad > 0.05, "steers out: {i:?}");
+        assert!(vo.requests().is_empty(), "no hand-back on the way");
+        // Past the stretch, back in the lane: hands back, and again after
+        // a refusal once the retry time passed.
+        vo.sample(0.2, Some(&state_at(&path, 66.0, 0.1, 2.5, 1.2)));
+        assert_eq!(vo.requests(), vec![OperatorRequest::ReleaseToAutonomy]);
+        vo.sample(0.3, Some(&state_at(&path, 66.3, 0.1, 2.5, 1.3)));
+        assert!(vo.requests().is_empty(), "not before the retry time");
+    }
+
+    #[test]
+    fn a_request_taken_by_another_tower_is_not_answered() {
+        let (mut vo, path) = operator();
+        vo.params.assist.reaction_time_s = 10.0;
+        let mut r = request(&path, 5, 20.0);
+        vo.assistance(&r);
+        r.status = AssistanceStatus::Accepted as i32;
+        vo.assistance(&r);
+        vo.params.assist.reaction_time_s = 0.0;
+        assert!(vo.requests().is_empty());
+    }
+}

@@ -635,6 +635,9 @@ impl VehicleConfig {
             .require("extend_state_step", (1..=500).contains(&e.extend_state_step), || {
                 format!("{} is outside 1..=500", e.extend_state_step)
             });
+        let z = &l.localizer;
+        ck.section("localization.localizer")
+            .all_positive(&fields!(z; pose_sigma_m, pose_yaw_sigma_rad, gnss_max_age_s, max_search_offset_m));
     }
 
     fn check_planning(&self, ck: &mut Check) {

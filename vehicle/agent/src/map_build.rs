@@ -4,9 +4,11 @@
 //! The simulated car drives the scenario's route at a constant speed, its
 //! LiDAR scanning; every return is placed in the map frame with the true
 //! pose of its own column (a mapping run gets these poses from SLAM or
-//! RTK + IMU post-processing). Returns on pedestrians and cyclists are left
-//! out by their ground-truth labels (a real run removes dynamic objects by
-//! other means), returns beyond `max_range_m` are dropped, and the rest is
+//! RTK + IMU post-processing). Returns on pedestrians and cyclists, and on
+//! temporary traffic control (cones, barriers: a construction zone is what
+//! the map does not know), are left out by their ground-truth labels (a
+//! real run removes them by other means, or maps before the works began);
+//! returns beyond `max_range_m` are dropped, and the rest is
 //! voxel-downsampled to `leaf_m` and written as binary PCD (readable by PCL
 //! and CloudCompare). Scenery and parked cars stay: they are the map.
 use crate::world::World;
@@ -49,7 +51,7 @@ pub struct MapBuildReport {
     pub scans: usize,
     /// Returns kept before downsampling.
     pub returns: usize,
-    /// Returns on pedestrians and cyclists, left out.
+    /// Returns on pedestrians, cyclists, cones and barriers, left out.
     pub dynamic_returns: usize,
     /// Points written.
     pub points: usize,
@@ -66,7 +68,7 @@ pub struct MappingDrive {
     pub points: Vec<Vector3<f64>>,
     /// Scans accumulated.
     pub scans: usize,
-    /// Returns on pedestrians and cyclists, left out.
+    /// Returns on pedestrians, cyclists, cones and barriers, left out.
     pub dynamic_returns: usize,
 }
 
@@ -94,7 +96,12 @@ pub fn mapping_drive(world: &mut World, speed_mps: f64, max_range_m: f64) -> any
             .sim
             .objects()
             .iter()
-            .filter(|o| matches!(o.class, ActorClass::Pedestrian | ActorClass::Cyclist))
+            .filter(|o| {
+                matches!(
+                    o.class,
+                    ActorClass::Pedestrian | ActorClass::Cyclist | ActorClass::Cone | ActorClass::Barrier
+                )
+            })
             .map(|o| o.id)
             .collect();
         let ego = EgoState {

@@ -6,6 +6,8 @@
 //!   within the fix's accuracy, about Autoware's 200 particles): each is
 //!   scored once, the best `init_candidates` are matched, and the best
 //!   usable match starts the EKF. GNSS gives no heading, hence the search.
+//!   A match that slid further than `max_search_offset_m` from the fix is
+//!   a wrong one and is not used (on a featureless stretch NDT slides).
 //! - **Tracking.** Each scan is matched from the EKF's prediction at the
 //!   scan's time; a usable match updates the EKF with the configured pose
 //!   covariance (Autoware's fixed `output_pose_covariance`); twists update
@@ -40,6 +42,10 @@ pub struct LocalizerParams {
     pub twist_yaw_rate_sigma_radps: f64,
     /// A GNSS fix older than this does not start the search, s.
     pub gnss_max_age_s: f64,
+    /// A search's match farther than this (plus the search's spread) from
+    /// where the search was centred is a wrong one: NDT slid along
+    /// featureless ground or locked onto look-alike structure, m.
+    pub max_search_offset_m: f64,
 }
 
 /// Where the localizer stands.
@@ -293,11 +299,13 @@ impl Localizer {
             }
         }
         candidates.sort_by(|a, b| b.0.total_cmp(&a.0));
+        let gate_m = l.max_search_offset_m + spread + antenna;
         let best = candidates
             .iter()
             .take(l.init_candidates)
             .filter_map(|(_, g)| self.matcher.align(scan, g).ok())
             .filter(NdtMatch::is_usable)
+            .filter(|m| Vector2::new(m.params[0], m.params[1]).metric_distance(&centre) <= gate_m)
             .max_by(|a, b| a.nvtl.total_cmp(&b.nvtl));
         let Some(m) = best else {
             return ScanOutcome::SearchFailed;

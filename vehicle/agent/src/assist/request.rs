@@ -39,6 +39,9 @@ pub struct AssistanceRecord {
     pub raised_t_s: f64,
     /// Route arc length there, m.
     pub progress_m: f64,
+    /// Since when the car had been standing when it was raised (`None`:
+    /// raised while moving).
+    pub standstill_t_s: Option<f64>,
     /// A tower took control with it.
     pub accepted_t_s: Option<f64>,
     /// That tower.
@@ -81,6 +84,7 @@ pub struct Assistance {
     farewell: Option<Active>,
     records: Vec<AssistanceRecord>,
     next_id: u64,
+    standing_since: Option<f64>,
 }
 
 impl Assistance {
@@ -92,6 +96,7 @@ impl Assistance {
             farewell: None,
             records: Vec::new(),
             next_id: 1,
+            standing_since: None,
         }
     }
 
@@ -113,6 +118,7 @@ impl Assistance {
             detail: trigger.detail.clone(),
             raised_t_s: t_s,
             progress_m,
+            standstill_t_s: self.standing_since,
             accepted_t_s: None,
             accepted_by: String::new(),
             first_command_t_s: None,
@@ -201,6 +207,16 @@ impl Assistance {
             r.closing = Some(how);
         }
         self.farewell = Some(a);
+    }
+
+    /// The car is `standing` at `t_s` (a request raised now says since when).
+    pub fn standing(&mut self, t_s: f64, standing: bool) {
+        match standing {
+            true => {
+                self.standing_since.get_or_insert(t_s);
+            }
+            false => self.standing_since = None,
+        }
     }
 
     /// Autonomy at `speed_mps` at `t_s`: marks when it moves again after a

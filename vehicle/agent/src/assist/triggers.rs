@@ -132,7 +132,7 @@ impl Monitor {
             return Some(trigger(
                 Reason::UnknownObjectOnPath,
                 format!("unclassified object on the path {d:.0} m ahead"),
-                &unknown,
+                &ahead,
             ));
         }
         let uncertain = self.uncertain_tracks(&ahead);
@@ -140,7 +140,7 @@ impl Monitor {
             return Some(trigger(
                 Reason::UncertainTrack,
                 format!("{} track(s) on the path too uncertain to plan around", uncertain.len()),
-                &uncertain,
+                &ahead,
             ));
         }
         if self.infeasible_run >= p.infeasible_plans {

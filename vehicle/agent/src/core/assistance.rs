@@ -35,6 +35,7 @@ impl<S: SensorSource> VehicleCore<S> {
             position_std_m: self.position_std_m(),
             plan: self.plan_verdict.take(),
         };
+        self.assist.standing(now_s, self.standstill());
         match mode {
             Mode::Autonomous => {
                 if let Some(t) = self.assist.monitor.observe(&obs) {

@@ -68,6 +68,13 @@ fn blocked_lane_asks_for_help_once_stuck_and_one_of_two_towers_takes_it() {
         asked_at - still
     );
     assert_eq!(c.sim().monitor().events().len(), 0, "stopped short of the zone");
+    let standing = c.assistance_records()[0]
+        .standstill_t_s
+        .expect("raised at a standstill");
+    assert!(
+        (standing - still).abs() <= 0.1 + 1e-9,
+        "the record's standstill {standing} vs {still}"
+    );
     let (id, reason) = c.assistance_active().unwrap();
     assert!(matches!(reason, Reason::Stuck | Reason::NoFeasiblePlan), "{reason:?}");
     let m = sent.last().expect("the request was sent").clone();
