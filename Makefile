@@ -4,7 +4,7 @@ SHELL := /bin/bash
 export CARGO_TARGET_DIR ?= /var/tmp/tandem-target
 CARGO ?= cargo
 
-.PHONY: deps demo test lint bench bench-overlay bench-latency bench-deadman bench-sim bench-can bench-planner bench-media experiment experiment-variants link netem-test netem-repeat
+.PHONY: deps demo demo-assist test lint bench bench-overlay bench-latency bench-deadman bench-sim bench-can bench-planner bench-media experiment experiment-variants link netem-test netem-repeat
 
 deps:
 	@scripts/install-deps.sh
@@ -12,6 +12,12 @@ deps:
 demo: deps
 	$(CARGO) build --release --bins
 	TANDEM_BIN_DIR=$(CARGO_TARGET_DIR)/release $(CARGO_TARGET_DIR)/release/tandem-demo
+
+# The assistance story: blocked-lane, a request, the virtual operator passes
+# and hands back; plot in reports/demo-assist.png.
+demo-assist: deps
+	$(CARGO) build --release --bins
+	TANDEM_BIN_DIR=$(CARGO_TARGET_DIR)/release $(CARGO_TARGET_DIR)/release/tandem-demo --assist
 
 # Skips of `make test` (the Python suite's), repeated with nextest's ignored
 # cases as its last lines: a skip is not a pass. A failing suite still fails.

@@ -18,6 +18,15 @@ pub struct Sample {
     pub mode: i32,
 }
 
+/// An event worth marking on both plots (a request, a hand-back).
+#[derive(Debug, Clone)]
+pub struct Mark {
+    /// Vehicle time, s.
+    pub t_s: f64,
+    /// What happened.
+    pub label: String,
+}
+
 fn mode_colour(mode: i32) -> RGBColor {
     match Mode::try_from(mode).unwrap_or(Mode::Unspecified) {
         Mode::Autonomous => RGBColor(31, 119, 180),
@@ -32,8 +41,16 @@ fn register_font() -> anyhow::Result<()> {
     tandem_common::plot::register_font().map_err(|e| anyhow::anyhow!(e))
 }
 
-/// Writes a PNG with the path over `bounds` (lane bounds) and speed over time.
-pub fn plot_run(out: &Path, title: &str, bounds: &[Vec<Vec2>], samples: &[Sample]) -> anyhow::Result<()> {
+/// Writes a PNG with the path over `bounds` (lane bounds) and speed over
+/// time, both coloured by mode, with `marks` on both (a dot on the path
+/// where the car was, a line on the speed plot).
+pub fn plot_run(
+    out: &Path,
+    title: &str,
+    bounds: &[Vec<Vec2>],
+    samples: &[Sample],
+    marks: &[Mark],
+) -> anyhow::Result<()> {
     register_font()?;
     let root = BitMapBackend::new(out, (1400, 600)).into_drawing_area();
     root.fill(&WHITE)?;
@@ -65,11 +82,23 @@ pub fn plot_run(out: &Path, title: &str, bounds: &[Vec<Vec2>], samples: &[Sample
         ))?;
     }
 
+    let at = |t: f64| {
+        samples
+            .iter()
+            .min_by(|a, b| (a.t_s - t).abs().total_cmp(&(b.t_s - t).abs()))
+    };
+    for m in marks {
+        if let Some(s) = at(m.t_s) {
+            map.draw_series([Circle::new((s.p.x, s.p.y), 6, BLACK.filled())])?;
+            map.draw_series([Text::new(m.label.clone(), (s.p.x, s.p.y), ("sans-serif", 14))])?;
+        }
+    }
+
     let t_max = samples.last().map(|s| s.t_s).unwrap_or(1.0).max(1.0);
     let v_max = samples.iter().map(|s| s.speed_mps).fold(1.0, f64::max) * 1.1;
     let mut speed = ChartBuilder::on(&right)
         .caption(
-            "speed (blue autonomous, orange remote, red SafeStop)",
+            "speed (blue autonomous, purple asking for help, orange remote, red SafeStop)",
             ("sans-serif", 16),
         )
         .margin(10)
@@ -86,6 +115,10 @@ pub fn plot_run(out: &Path, title: &str, bounds: &[Vec<Vec2>], samples: &[Sample
             [(w[0].t_s, w[0].speed_mps), (w[1].t_s, w[1].speed_mps)],
             mode_colour(w[0].mode).stroke_width(2),
         ))?;
+    }
+    for m in marks {
+        speed.draw_series(LineSeries::new([(m.t_s, 0.0), (m.t_s, v_max)], BLACK.stroke_width(1)))?;
+        speed.draw_series([Text::new(m.label.clone(), (m.t_s, v_max * 0.95), ("sans-serif", 14))])?;
     }
     root.present()?;
     Ok(())

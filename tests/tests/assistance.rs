@@ -115,22 +115,12 @@ fn blocked_lane_with_oracle_objects_is_passed_remotely_and_handed_back_without_c
     assert_eq!(v["collisions"].as_array().unwrap().len(), 0, "{}", v["collisions"]);
 }
 
-/// On the system's own perception (LiDAR, the default): the same story,
-/// and the autonomy itself stops short of the zone. The operator's pass is
-/// reported, not asserted: from where the LiDAR autonomy stops (straight,
-/// 2-4 m before the barriers) no forward-only pass clears them, and remote
-/// driving has no reverse gear yet.
+/// On the system's own perception and localization (LiDAR, NDT + EKF: the
+/// defaults): the same story, and no contact either.
 #[test]
-fn blocked_lane_on_lidar_perception_asks_for_help_before_touching_the_zone() {
+fn blocked_lane_on_lidar_perception_is_passed_remotely_and_handed_back_without_contact() {
     let (v, d, w, out) = blocked_lane("assist-lidar", &[]);
     assert!(!v["inputs"].as_str().unwrap().contains("ORACLE"), "{}", v["inputs"]);
-    let r = check_story(&v, &d, &w, &out);
-    let accepted = r["accepted_t_s"].as_f64().unwrap();
-    let collisions = v["collisions"].as_array().unwrap();
-    let autonomous: Vec<&Value> = collisions
-        .iter()
-        .filter(|c| c["t_s"].as_f64().unwrap() < accepted)
-        .collect();
-    assert!(autonomous.is_empty(), "contact before a tower drove: {autonomous:?}");
-    eprintln!("contacts while the virtual operator passed: {}", collisions.len());
+    check_story(&v, &d, &w, &out);
+    assert_eq!(v["collisions"].as_array().unwrap().len(), 0, "{}", v["collisions"]);
 }

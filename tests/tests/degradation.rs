@@ -3,7 +3,7 @@
 //! the vehicle's three cameras streaming to the tower; each case writes
 //! `reports/netem/<profile>.json`.
 use tandem_tests::netem::profile::{LinkProfile, SHIPPED};
-use tandem_tests::netem::run::{run_case, CaseReport, Streams};
+use tandem_tests::netem::run::{run_case, run_story, CaseReport, Story, Streams};
 use tandem_tests::{log_dir, repo_root};
 
 /// Resident memory either process may gain between the end of its start-up
@@ -546,4 +546,32 @@ fn matrix_table(rows: &[String]) -> String {
         "| profile | applied / sent | p50 ms | p99 ms | p99 target ms | max ms | deadman SafeStops | up lost outage / random / queue | video fps mean / min per camera-second | encoder target kbit/s | longest freeze ms | RSS growth MiB vehicle / tower |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n{}\n",
         rows.join("\n")
     )
+}
+
+/// The assistance story over `5g-edge` (commands and state only; the
+/// objects are the simulator's, as in every case of this suite): the
+/// vehicle on `blocked-lane` asks for help, the virtual operator in the
+/// other namespace answers, passes the zone and hands back, and the
+/// vehicle reaches its goal without contact or SafeStop.
+#[test]
+#[cfg_attr(not(netem), ignore = "needs root, /dev/net/tun and ip netns at build time")]
+fn assistance_over_5g_edge_is_answered_passed_and_handed_back() {
+    let p = LinkProfile::load(&repo_root(), "5g-edge").unwrap();
+    let logs = log_dir("netem-assist-5g-edge");
+    let tag = format!("a{}", std::process::id() % 10000);
+    let r = run_story(&p, 120.0, &tag, Streams::Control, &[], &logs, Story::Assist, |_| {}).unwrap();
+    let v = &r.vehicle;
+    eprintln!("assistance over 5g-edge: {}\ntower {}", v, r.tower);
+    let rec = &v["assistance"][0];
+    assert_eq!(rec["accepted_by"], "rct-n", "{v}");
+    assert_eq!(rec["closing"], "handed_back", "{v}");
+    assert_eq!(v["goal_reached"], true, "{v}");
+    assert_eq!(v["collisions"].as_array().map(|c| c.len()), Some(0), "{v}");
+    assert!(safe_stops(v).is_empty(), "{v}");
+    let shown = r.tower["assistance"][0]["shown_after_ms"].as_f64().unwrap();
+    eprintln!(
+        "request → tower {shown:.1} ms; → first remote command {:.2} s; hand-back → moving {:.2} s",
+        f(rec, "first_command_t_s") - f(rec, "raised_t_s"),
+        f(rec, "moving_again_t_s") - f(rec, "closed_t_s")
+    );
 }

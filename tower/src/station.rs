@@ -198,7 +198,10 @@ impl Loss {
 
 /// The overlay line of the video windows: what a remote driver needs at a glance.
 fn overlay_text(s: &VehicleState, rtt: Option<Duration>, assist: Option<&AssistanceRequest>) -> String {
-    let assist = assist_banner(assist).map(|b| format!("   {b}")).unwrap_or_default();
+    let mut assist = assist_banner(assist).map(|b| format!("   {b}")).unwrap_or_default();
+    if s.shield_active {
+        assist.push_str("   SHIELD BRAKING");
+    }
     format!(
         "{:.1} km/h  {}  rtt {}{assist}",
         s.speed_mps * 3.6,
@@ -835,9 +838,12 @@ impl StatusLines {
         match g.states.get(v) {
             Some(Received { state: s, at, .. }) => {
                 let p = s.pose.unwrap_or_default();
-                let assist = assist_banner(g.assist.get(v))
+                let mut assist = assist_banner(g.assist.get(v))
                     .map(|b| format!("  {b}"))
                     .unwrap_or_default();
+                if s.shield_active {
+                    assist.push_str(&format!("  SHIELD BRAKING ({} so far)", s.shield_interventions));
+                }
                 format!(
                     "[{tid}] {v}: {:<10} {:5.2} m/s  x {:7.2} y {:7.2}  plan {}{} {}  rtt {}  grant {}  progress {:.0}/{:.0} m  sent {}  (state {} ms old){assist}",
                     mode_name(s.mode),

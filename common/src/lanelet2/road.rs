@@ -78,6 +78,25 @@ impl LaneletMap {
         })
     }
 
+    /// The bounds of `route`'s own lanelets (no neighbours): the lane the
+    /// route keeps to.
+    pub fn lane_boundaries(&self, route: &[i64]) -> Result<RoadBoundaries, MapError> {
+        let (mut left, mut right) = (Vec::new(), Vec::new());
+        for id in route {
+            let l = self
+                .lanelets
+                .get(id)
+                .ok_or_else(|| MapError::Route(format!("lanelet {id} is not in the map")))?;
+            left.extend(l.left_nodes.iter().map(|n| self.nodes[n]));
+            right.extend(l.right_nodes.iter().map(|n| self.nodes[n]));
+        }
+        let poly = |pts: Vec<Vec2>| Polyline::new(pts).map_err(|_| MapError::Route("route has no length".into()));
+        Ok(RoadBoundaries {
+            left: poly(left)?,
+            right: poly(right)?,
+        })
+    }
+
     /// Whether `p` lies on a road lanelet (the drivable area).
     pub fn is_drivable(&self, p: Vec2) -> bool {
         self.lanelets.values().filter(|l| is_road(l)).any(|l| {
@@ -124,6 +143,13 @@ mod tests {
     #[test]
     fn boundaries_include_the_opposing_lane() {
         let m = LaneletMap::parse(TWO_WAY, Path::new("t.osm"), None).unwrap();
+        let lane = m.lane_boundaries(&[100]).unwrap();
+        assert!(
+            lane.left.points().iter().all(|p| p.y.abs() < 1e-9),
+            "the lane alone: {:?}",
+            lane.left
+        );
+        assert!(lane.right.points().iter().all(|p| (p.y + 3.5).abs() < 1e-9));
         let b = m.road_boundaries(&[100]).unwrap();
         assert!(b.left.points().iter().all(|p| (p.y - 3.5).abs() < 1e-9), "{:?}", b.left);
         assert!(b.right.points().iter().all(|p| (p.y + 3.5).abs() < 1e-9));

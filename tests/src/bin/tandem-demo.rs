@@ -2,13 +2,17 @@
 //! story: the vehicle starts autonomously, the tower takes control, the
 //! virtual operator drives, hands back to autonomy, and the vehicle finishes
 //! its route. Prints the tower's live status lines and a summary.
+//!
+//! `tandem-demo --assist` (`make demo-assist`): `blocked-lane`, where the
+//! vehicle stops before a construction zone and asks for help; the tower's
+//! virtual operator accepts, passes on the opposing lane and hands back.
 use anyhow::{anyhow, Context};
 use std::io::Write;
 use std::time::{Duration, Instant};
 use tandem_common::geometry::Vec2;
 use tandem_common::lanelet2::LaneletMap;
 use tandem_common::msg::mode_name;
-use tandem_tests::plot::{plot_run, Sample};
+use tandem_tests::plot::{plot_run, Mark, Sample};
 use tandem_tests::{log_dir, repo_root, spawn_tower, spawn_vehicle, Client, Endpoints};
 
 const ACQUIRE_AFTER_S: &str = "4";
@@ -18,7 +22,12 @@ fn main() -> anyhow::Result<()> {
     tokio::runtime::Builder::new_multi_thread()
         .enable_all()
         .build()?
-        .block_on(demo())
+        .block_on(async {
+            match std::env::args().any(|a| a == "--assist") {
+                true => assist_demo().await,
+                false => demo().await,
+            }
+        })
 }
 
 async fn demo() -> anyhow::Result<()> {
@@ -91,15 +100,7 @@ async fn demo() -> anyhow::Result<()> {
                 println!("-- tower released control and left; the vehicle drives on autonomously");
             }
         }
-        while let Ok((st, _)) = states.try_recv() {
-            let p = st.pose.unwrap_or_default();
-            samples.push(Sample {
-                t_s: st.t_s,
-                p: Vec2::new(p.x_m, p.y_m),
-                speed_mps: st.speed_mps,
-                mode: st.mode,
-            });
-        }
+        drain_states(&mut states, &mut samples);
         if tower_done.is_some() && last_line.elapsed() >= Duration::from_secs(1) {
             if let Some(s) = samples.last() {
                 println!(
@@ -192,6 +193,7 @@ async fn demo() -> anyhow::Result<()> {
         "Tandem demo: veh-1 driven by autonomy and by rct-1's virtual operator",
         &bounds,
         &samples,
+        &[],
     )?;
     println!(
         "plot                 {} ({} state samples)",
@@ -202,4 +204,158 @@ async fn demo() -> anyhow::Result<()> {
         return Err(anyhow!("the vehicle stopped without reaching its goal"));
     }
     Ok(())
+}
+
+/// The assistance story on `blocked-lane`, with the default inputs (LiDAR
+/// perception, NDT + EKF localization).
+async fn assist_demo() -> anyhow::Result<()> {
+    let ep = Endpoints::new();
+    let logs = log_dir("demo-assist");
+    println!("Tandem assistance demo: veh-1 on blocked-lane (a construction zone closes its lane), tower rct-1 on loopback port {}", ep.port);
+    println!("story: autonomous → stops before the zone → asks for help → the virtual operator accepts, passes on the opposing lane, hands back → goal");
+    println!("logs: {}\n", logs.display());
+    let mut veh = spawn_vehicle(
+        &ep,
+        "veh-1",
+        &["--scenario", "blocked-lane", "--exit-at-goal", "--duration-s", "150"],
+        &logs,
+    )?;
+    let mut tower = spawn_tower(
+        &ep,
+        "rct-1",
+        &[
+            "--vehicle",
+            "veh-1",
+            "--input",
+            "virtual-operator",
+            "--headless",
+            "--set",
+            "virtual_operator.map=\"maps/tandem_town.osm\"",
+            "--set",
+            "virtual_operator.route=[2001, 2002, 2003, 2004]",
+        ],
+        &logs,
+    )?;
+    let client = Client::connect(&ep).await?;
+    let mut states = client.states("veh-1").await?;
+    let (mut samples, mut printed, start) = (Vec::new(), 0, Instant::now());
+    let status = loop {
+        for line in tower.stdout().lines().skip(printed) {
+            if !line.starts_with("SUMMARY") {
+                println!("{}", line.replace('\u{7}', ""));
+            }
+            printed += 1;
+        }
+        drain_states(&mut states, &mut samples);
+        if let Some(s) = veh.try_wait() {
+            break s;
+        }
+        if start.elapsed() > Duration::from_secs(170) {
+            return Err(anyhow!(
+                "the vehicle did not finish within 170 s; see {}",
+                logs.display()
+            ));
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    };
+    tower.interrupt();
+    tower.wait_exit(Duration::from_secs(10));
+    if !status.success() {
+        return Err(anyhow!("vehicle exited with {status}: {}", veh.stderr()));
+    }
+    let v = veh.summary().context("vehicle summary")?;
+    let t = tower.summary().context("tower summary")?;
+    println!("\n==== Tandem assistance demo summary ====");
+    println!("inputs               {}", v["inputs"].as_str().unwrap_or_default());
+    println!("mode changes");
+    for m in v["mode_changes"].as_array().into_iter().flatten() {
+        println!("  {}", m.as_str().unwrap_or_default());
+    }
+    let f = |x: &serde_json::Value| x.as_f64();
+    let mut marks = Vec::new();
+    for r in v["assistance"].as_array().into_iter().flatten() {
+        let raised = f(&r["raised_t_s"]).unwrap_or(0.0);
+        let after = |k: &str| f(&r[k]).map_or("-".to_owned(), |x| format!("{:+.2} s", x - raised));
+        println!(
+            "request #{}           {} ({}) at {raised:.2} s; standing since {}; accepted by {} {}; first remote command {}; closed ({}) {}; autonomy moving again {}",
+            r["id"],
+            r["reason"].as_str().unwrap_or_default(),
+            r["detail"].as_str().unwrap_or_default(),
+            after("standstill_t_s"),
+            r["accepted_by"].as_str().unwrap_or_default(),
+            after("accepted_t_s"),
+            after("first_command_t_s"),
+            r["closing"].as_str().unwrap_or("open"),
+            after("closed_t_s"),
+            after("moving_again_t_s"),
+        );
+        marks.push(Mark {
+            t_s: raised,
+            label: format!("request #{}", r["id"]),
+        });
+        if let Some(a) = f(&r["accepted_t_s"]) {
+            marks.push(Mark {
+                t_s: a,
+                label: "accepted".into(),
+            });
+        }
+        if let Some(c) = f(&r["closed_t_s"]) {
+            marks.push(Mark {
+                t_s: c,
+                label: r["closing"].as_str().unwrap_or_default().replace('_', " "),
+            });
+        }
+    }
+    for s in t["assistance"].as_array().into_iter().flatten() {
+        println!(
+            "tower shown after     {:.1} ms (request #{})",
+            f(&s["shown_after_ms"]).unwrap_or(f64::NAN),
+            s["request_id"]
+        );
+    }
+    let contacts = v["collisions"].as_array().map_or(0, |c| c.len());
+    println!("contacts             {contacts} {}", v["collisions"]);
+    println!("goal reached         {}", v["goal_reached"]);
+    let map = LaneletMap::load(&repo_root().join("config/maps/tandem_town.osm"), None)?;
+    let near = |p: &Vec2| samples.iter().any(|s| s.p.dist(*p) < 25.0);
+    let bounds: Vec<Vec<Vec2>> = map
+        .lanelets
+        .values()
+        .flat_map(|l| [l.left.clone(), l.right.clone()])
+        .filter(|b| b.iter().any(near))
+        .collect();
+    std::fs::create_dir_all(repo_root().join("reports"))?;
+    let png = repo_root().join("reports/demo-assist.png");
+    plot_run(
+        &png,
+        "Tandem: veh-1 asks for help on blocked-lane, rct-1's virtual operator passes and hands back",
+        &bounds,
+        &samples,
+        &marks,
+    )?;
+    println!(
+        "plot                 {} ({} state samples)",
+        png.display(),
+        samples.len()
+    );
+    if v["goal_reached"] != serde_json::Value::Bool(true) {
+        return Err(anyhow!("the vehicle stopped without reaching its goal"));
+    }
+    Ok(())
+}
+
+/// The state samples received so far, for the plot.
+fn drain_states(
+    states: &mut tokio::sync::mpsc::UnboundedReceiver<(tandem_common::msg::VehicleState, Instant)>,
+    samples: &mut Vec<Sample>,
+) {
+    while let Ok((st, _)) = states.try_recv() {
+        let p = st.pose.unwrap_or_default();
+        samples.push(Sample {
+            t_s: st.t_s,
+            p: Vec2::new(p.x_m, p.y_m),
+            speed_mps: st.speed_mps,
+            mode: st.mode,
+        });
+    }
 }

@@ -94,6 +94,18 @@ pub fn rss_mib(pid: u32) -> f64 {
         .unwrap_or(f64::NAN)
 }
 
+/// What the vehicle and the tower do over the link.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Story {
+    /// The virtual operator takes control at once on the track and hands
+    /// back 1.5 s before the end.
+    Drive,
+    /// `blocked-lane`: the vehicle asks for help, the virtual operator
+    /// answers, passes the zone and hands back; the vehicle exits at its
+    /// goal.
+    Assist,
+}
+
 /// Runs `profile` for `duration_s` with namespaces tagged `tag`, logs in
 /// `logs`, the tower given `tower_set` as `--set` overrides; `every_second` sees the link counters, the tower's status line
 /// and both processes' memory once a second.
@@ -104,6 +116,30 @@ pub fn run_case(
     streams: Streams,
     tower_set: &[String],
     logs: &Path,
+    every_second: impl FnMut(&Tick),
+) -> anyhow::Result<CaseReport> {
+    run_story(
+        profile,
+        duration_s,
+        tag,
+        streams,
+        tower_set,
+        logs,
+        Story::Drive,
+        every_second,
+    )
+}
+
+/// [`run_case`] with the given story.
+#[allow(clippy::too_many_arguments)]
+pub fn run_story(
+    profile: &LinkProfile,
+    duration_s: f64,
+    tag: &str,
+    streams: Streams,
+    tower_set: &[String],
+    logs: &Path,
+    story: Story,
     mut every_second: impl FnMut(&Tick),
 ) -> anyhow::Result<CaseReport> {
     let link = EmulatedLink::start(profile, tag, 7)?;
@@ -129,6 +165,9 @@ pub fn run_case(
     // with them, three cameras and the planner, a release to autonomy met a
     // 310 ms old plan (a SafeStop) in the handover case.
     let mut veh_args = vec!["--duration-s", &d, "--set", "autonomy.objects=sim-truth"];
+    if story == Story::Assist {
+        veh_args.extend(["--scenario", "blocked-lane", "--exit-at-goal"]);
+    }
     if video {
         veh_args.extend(["--set", "media.enabled=true", "--set", &veh_bind]);
     }
@@ -138,18 +177,30 @@ pub fn run_case(
     let release = format!("{}", duration_s - 1.5);
     let td = format!("{}", duration_s - 0.5);
     let media_arg = media_dir.display().to_string();
-    let mut tower_args = vec![
-        "--input",
-        "virtual-operator",
-        "--acquire-after-s",
-        "0",
-        "--release-after-s",
-        &release,
-        "--resume-autonomy",
-        "--exit-after-release",
-        "--duration-s",
-        &td,
-    ];
+    let mut tower_args = match story {
+        Story::Drive => vec![
+            "--input",
+            "virtual-operator",
+            "--acquire-after-s",
+            "0",
+            "--release-after-s",
+            &release,
+            "--resume-autonomy",
+            "--exit-after-release",
+            "--duration-s",
+            &td,
+        ],
+        Story::Assist => vec![
+            "--input",
+            "virtual-operator",
+            "--set",
+            "virtual_operator.map=\"maps/tandem_town.osm\"",
+            "--set",
+            "virtual_operator.route=[2001, 2002, 2003, 2004]",
+            "--duration-s",
+            &td,
+        ],
+    };
     if video {
         tower_args.extend([
             "--set",
@@ -199,6 +250,10 @@ pub fn run_case(
             });
             next += 1.0;
         }
+    }
+    if story == Story::Assist {
+        // The vehicle left at its goal: the operator has nothing more to do.
+        tower.interrupt();
     }
     tower.wait_exit(Duration::from_secs(20));
     let vehicle = veh

@@ -318,11 +318,20 @@ mod tests {
         let i = vo.sample(0.1, Some(&state_at(&path, 25.0, 0.5, 2.5, 1.1)));
         assert!(i.steering_rad > 0.05, "steers out: {i:?}");
         assert!(vo.requests().is_empty(), "no hand-back on the way");
-        // Past the stretch, back in the lane: hands back, and again after
-        // a refusal once the retry time passed.
-        vo.sample(0.2, Some(&state_at(&path, 66.0, 0.1, 2.5, 1.2)));
+        // Along the stretch and past it (the driver sees the car move on):
+        // no hand-back until back in the lane beyond it, then one, and not
+        // again before the retry time.
+        for (i, s) in (26..=63).enumerate() {
+            let lateral = if s < 60 { 3.5 } else { 0.1 };
+            vo.sample(
+                0.2 + 0.1 * i as f64,
+                Some(&state_at(&path, s as f64, lateral, 2.5, 1.2 + 0.1 * i as f64)),
+            );
+            assert!(vo.requests().is_empty(), "no hand-back at {s} m");
+        }
+        vo.sample(5.0, Some(&state_at(&path, 65.0, 0.1, 2.5, 6.0)));
         assert_eq!(vo.requests(), vec![OperatorRequest::ReleaseToAutonomy]);
-        vo.sample(0.3, Some(&state_at(&path, 66.3, 0.1, 2.5, 1.3)));
+        vo.sample(5.1, Some(&state_at(&path, 65.3, 0.1, 2.5, 6.1)));
         assert!(vo.requests().is_empty(), "not before the retry time");
     }
 

@@ -112,6 +112,8 @@ pub struct RunSummary {
     pub command_gaps: crate::core::CommandGaps,
     /// Commands and grant requests dropped at the rate bounds.
     pub rate_limited: u64,
+    /// What the shield did with the remote commands (absent when off).
+    pub shield: Option<crate::core::ShieldReport>,
     /// Every assistance request: reason, when raised, accepted (by whom),
     /// first remote command, closed (how), autonomy moving again (vehicle clock).
     pub assistance: Vec<crate::assist::AssistanceRecord>,
@@ -264,6 +266,16 @@ fn build_core(
     // physics and control loop must not wait for it).
     let kind = cfg.planning.planner;
     let workers = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    if cfg.remote.shield == crate::config::ShieldMode::On {
+        let shield = crate::planning::shield::Shield::new(cfg.remote.shield_rollout, ego_geometry(&cfg.sim.ego));
+        core = core.with_shield(shield, cfg.planning.prediction);
+        info!(
+            horizon_s = cfg.remote.shield_rollout.horizon_s,
+            "shared control: the shield filters remote commands"
+        );
+    } else {
+        warn!("shared control off: remote commands are applied as validated ([remote] shield = \"off\")");
+    }
     if let Some(planner) = make_planner(kind, &cfg.planning, ego_geometry(&cfg.sim.ego), workers) {
         let autonomy = Autonomy::new(cfg.planning, reference, speed, Some(goal_s));
         let plan_loop = PlanLoop::threaded(autonomy, planner).context("starting the planner thread")?;
@@ -734,6 +746,7 @@ fn summarise(c: &VehicleCore, vid: &str, duration_s: f64) -> RunSummary {
         command_gaps: c.command_gaps().clone(),
         rate_limited: d.commands_rate_limited,
         assistance: c.assistance_records().to_vec(),
+        shield: c.shield_report().cloned(),
         media_sessions: 0,
         media_rejected: Default::default(),
         media_keyframe_requests: 0,

@@ -26,6 +26,8 @@ pub struct VehicleConfig {
     pub dbw: DbwConfig,
     /// Vehicle core parameters.
     pub core: CoreParams,
+    /// Remote driving: the shield between the operator and the actuators.
+    pub remote: RemoteConfig,
     /// What the autonomy is fed.
     pub autonomy: crate::inputs::AutonomyInputs,
     /// Motion planning.
@@ -38,6 +40,26 @@ pub struct VehicleConfig {
     pub perception: tandem_perception::PerceptionParams,
     /// Localization: the NDT map and matcher, the EKF.
     pub localization: tandem_localization::LocalizationParams,
+}
+
+/// `[remote]`: shared control.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RemoteConfig {
+    /// Whether the shield filters the operator's commands.
+    pub shield: ShieldMode,
+    /// Its rollout.
+    pub shield_rollout: tandem_planning::shield::ShieldParams,
+}
+
+/// `remote.shield`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ShieldMode {
+    /// Commands that would meet a pedestrian or cyclist are braked.
+    On,
+    /// The operator's commands are applied as validated.
+    Off,
 }
 
 /// `[vehicle]`: which vehicle the agent drives.
@@ -173,6 +195,12 @@ impl VehicleConfig {
         self.planning.mpc.max_steering_rad = steer;
         self.planning.autoware.max_steering_rad = steer;
         self.planning.tracking.max_steering_rad = steer;
+        let sh = &mut self.remote.shield_rollout;
+        sh.risk = self.planning.mpc.risk;
+        sh.discs = self.planning.mpc.discs;
+        sh.max_decel_mps2 = self.core.limits.max_decel_mps2;
+        sh.max_accel_mps2 = self.core.limits.max_accel_mps2;
+        sh.steering_rate_radps = self.sim.ego.actuators.max_steering_rate_radps;
     }
 
     fn check_agent_and_world(&self, ck: &mut Check) {
@@ -506,6 +534,11 @@ impl VehicleConfig {
                     )
                 },
             );
+        let sh = &self.remote.shield_rollout;
+        ck.section("remote.shield_rollout")
+            .all_positive(&fields!(sh; horizon_s, dt_s, brake_step_mps2))
+            .at_most("dt_s", sh.dt_s, "remote.shield_rollout.horizon_s", sh.horizon_s)
+            .at_most("horizon_s", sh.horizon_s, "10 s", 10.0);
         let a = &core.assistance;
         ck.section("core.assistance")
             .all_positive(

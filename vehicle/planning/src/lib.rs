@@ -5,6 +5,8 @@
 //! - [`prediction`]: constant-velocity Gaussian predictions of the actors.
 //! - [`guidance`]: visibility-PRM in (x, y, t) and homotopy classes.
 //! - [`mpc`]: chance-constrained MPC on the kinematic bicycle, SQP on clarabel.
+//! - [`shield`]: shared control: an operator's command rolled forward against
+//!   the predictions, braked when it would meet a pedestrian or cyclist.
 //!
 //! Everything here is pure and deterministic: no I/O, no clock. The only
 //! threads are the planner's own scoped workers, whose results are collected
@@ -16,6 +18,7 @@ pub mod pass_ahead;
 pub mod plan;
 pub mod prediction;
 pub mod reference;
+pub mod shield;
 pub mod tmpc;
 
 pub use plan::{Candidate, Plan, Planner, PlanningInput, Trajectory};

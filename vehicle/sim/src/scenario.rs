@@ -12,6 +12,18 @@ use tandem_common::config::{self, ConfigError};
 /// A closed interval `[lo, hi]` sampled uniformly.
 pub type Range = [f64; 2];
 
+/// The planner's bounds along the route.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Corridor {
+    /// The road: the route's lanes with their side-by-side neighbours
+    /// (the opposing lane included).
+    #[default]
+    Road,
+    /// The route's own lanes only.
+    Lane,
+}
+
 /// A scenario file.
 #[derive(Debug, Clone, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -41,6 +53,11 @@ pub struct Scenario {
     /// Gap acceptance of pedestrians about to set off, seconds (overrides
     /// `[sim.pedestrians] gap_acceptance_s`; default there: 0, off).
     pub pedestrians_gap_acceptance_s: Option<f64>,
+    /// Where the planner may drive: the whole road (default) or only the
+    /// route's own lane (crossing into the opposing lane is then an
+    /// operator's call).
+    #[serde(default)]
+    pub corridor: Corridor,
     /// Static obstacles.
     #[serde(default)]
     pub obstacles: Vec<ObstacleSpec>,

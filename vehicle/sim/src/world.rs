@@ -206,7 +206,10 @@ impl SimWorld {
     /// scenario's own seed for its reference runs).
     pub fn new(params: SimParams, scenario: &Scenario, map: &LaneletMap, seed: u64) -> Result<Self, SimError> {
         let (route, path) = map.route_or_longest(&scenario.route)?;
-        let boundaries = map.road_boundaries(&route)?;
+        let boundaries = match scenario.corridor {
+            crate::scenario::Corridor::Road => map.road_boundaries(&route)?,
+            crate::scenario::Corridor::Lane => map.lane_boundaries(&route)?,
+        };
         let bad = |what: String| SimError::Scenario {
             scenario: scenario.name.clone(),
             what,
@@ -424,7 +427,8 @@ impl SimWorld {
         self.goal_s_m
     }
 
-    /// Road boundaries along the route.
+    /// The planner's bounds along the route: the road's edges, or the
+    /// route lane's (the scenario's `corridor`).
     pub fn boundaries(&self) -> &RoadBoundaries {
         &self.boundaries
     }

@@ -104,6 +104,7 @@ impl<S: SensorSource> VehicleCore<S> {
                 // needs a fresh feasible plan.
                 if self.mode() == Mode::Remote {
                     self.drive_autonomy(now_s, dt_s, &state);
+                    self.refresh_shield(now_s, false);
                 }
             }
             Mode::SafeStop => self.actuators = self.safe_stop_command(),

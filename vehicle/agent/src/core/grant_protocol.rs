@@ -56,10 +56,11 @@ impl<S: SensorSource> VehicleCore<S> {
         });
         match self.validator.validate(self.grants.current(), remote, age_s, cmd) {
             Ok(v) => {
-                self.actuators = ActuatorCommand {
+                let wanted = ActuatorCommand {
                     steering_rad: v.steering_rad,
                     accel_mps2: v.accel_mps2,
                 };
+                self.actuators = self.shielded(now_s, wanted);
                 self.remote = Some(v);
                 self.deadman.feed(now_s - v.age_s);
                 self.grants.renew((now_s * 1000.0) as u64);
@@ -149,6 +150,7 @@ impl<S: SensorSource> VehicleCore<S> {
             accel_mps2: 0.0,
         };
         self.raise(Event::Granted, None, None);
+        self.refresh_shield(now_s, true);
         // Whoever takes control while the vehicle asks for help answers it.
         self.assist.accept(now_s, tower);
         self.deadman.arm(now_s);

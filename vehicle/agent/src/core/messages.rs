@@ -189,6 +189,8 @@ impl<S: SensorSource> VehicleCore<S> {
             planner_ok: self.planner_ok(),
             assistance_request_id: self.assist.active().map_or(0, |(id, _)| id),
             assistance_reason: self.assist.active().map_or(0, |(_, r)| r.wire() as i32),
+            shield_interventions: self.shield_report().map_or(0, |r| r.interventions),
+            shield_active: self.mode() == Mode::Remote && self.shield_report().is_some_and(|r| r.active),
         }
     }
 

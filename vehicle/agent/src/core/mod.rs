@@ -17,6 +17,8 @@
 //! - `grant_protocol.rs`: grant requests, drive commands, tower clocks;
 //! - `assistance.rs`: the assistance triggers per step, the request's life,
 //!   hand-back's conditions;
+//! - `shared_control.rs`: the shield between the operator's commands and
+//!   the actuators;
 //! - `dbw_health.rs`: what the drive-by-wire box reports, mapped to modes;
 //! - `messages.rs`: the state, plan, diagnostics and status messages.
 use crate::assist::{AssistParams, Assistance, Monitor, PlanVerdict};
@@ -47,6 +49,8 @@ use tandem_types::{EgoState, SensorFrame, SensorSource};
 
 mod assistance;
 mod behaviour;
+mod shared_control;
+pub use shared_control::{ShieldEvent, ShieldReport};
 mod dbw_health;
 mod grant_protocol;
 mod messages;
@@ -197,6 +201,8 @@ pub struct VehicleCore<S: SensorSource = SimWorld> {
     plan_verdict: Option<PlanVerdict>,
     /// When the assistance triggers were last assessed, s.
     assessed_t_s: f64,
+    /// The shield between the operator and the actuators, if on.
+    shared: Option<shared_control::SharedControl>,
 }
 
 /// Gaps between consecutive applied commands of one grant: at the sender
@@ -343,6 +349,7 @@ impl<S: SensorSource> VehicleCore<S> {
             assist: Assistance::new(Monitor::new(params.assistance)),
             plan_verdict: None,
             assessed_t_s: f64::NEG_INFINITY,
+            shared: None,
         }
     }
 

@@ -137,10 +137,12 @@ fn hand_back_is_refused_off_the_route_and_taken_in_the_lane_past_the_zone() {
         c.step(t, DT);
     }
     let (id, _) = c.assistance_active().expect("asked for help");
+    let m = c.assistance_msg(wall(t)).expect("the request");
+    let (from, to) = (m.blocked_from_s_m, m.blocked_to_s_m);
+    assert!(to > from, "a blocked stretch: {m:?}");
     let out = acquire_answering(&mut c, t, "rct", id);
     let token = out.reply.grant_token;
     let path = c.path.clone();
-    let start_s = c.progress_m;
     // A driver on the opposing lane (3.5 m left) past the zone and back:
     // pure pursuit on the offset line.
     let mut pursuit = tandem_common::tracking::PurePursuit::new(tandem_common::tracking::PurePursuitParams {
@@ -149,10 +151,10 @@ fn hand_back_is_refused_off_the_route_and_taken_in_the_lane_past_the_zone() {
         lookahead_gain_s: 0.8,
         max_steering_rad: 0.45,
     });
-    // Out over 8 m, on the opposing lane past the zone (it ends 8 m ahead),
-    // back over 10 m.
+    // As the virtual operator: out over 10 m before the request's blocked
+    // stretch, on the opposing lane along it and 5 m beyond, back over 10 m.
     let offset = |s: f64| {
-        let share = ((s - start_s) / 8.0).min(1.0 - (s - (start_s + 14.0)) / 10.0);
+        let share = ((s - (from - 10.0)) / 10.0).min(1.0 - (s - (to + 5.0)) / 10.0);
         3.5 * share.clamp(0.0, 1.0)
     };
     let (mut seq, mut off_route_refused, mut handed_back_at) = (0, false, None);
@@ -176,7 +178,7 @@ fn hand_back_is_refused_off_the_route_and_taken_in_the_lane_past_the_zone() {
             assert_eq!(c.mode(), Mode::Remote, "stays with the operator");
             off_route_refused = true;
         }
-        if s_now > start_s + 26.0 && lateral.abs() < 0.3 {
+        if s_now > to + 17.0 && lateral.abs() < 0.3 {
             let out = ask(&mut c, t, "rct", Action::Release, token, true);
             if out.refusal.is_none() {
                 handed_back_at = Some(t);
@@ -205,19 +207,28 @@ fn hand_back_is_refused_off_the_route_and_taken_in_the_lane_past_the_zone() {
     assert!(c.assistance_active().is_none());
 }
 
-/// Hand-back needs a fresh feasible plan: with a planner that stopped
-/// answering it is refused, and the vehicle stays in Remote.
-#[test]
-fn hand_back_without_a_fresh_plan_is_refused() {
+/// A core on the track driven by T-MPC++ at 3 m/s through the executor
+/// `make` builds around the planner and the autonomy.
+fn track_core(
+    make: impl FnOnce(Box<dyn crate::planning::Planner>, &Autonomy) -> Box<dyn PlanExecutor>,
+) -> (VehicleCore, VehicleConfig) {
     let cfg = cfg();
     let world = World::load(&cfg.world, cfg.sim, &Default::default()).unwrap();
     let reference = Reference::new(world.sim.path().clone(), world.sim.boundaries(), 1.0);
     let autonomy = Autonomy::new(cfg.planning, reference, 3.0, Some(world.sim.goal_s_m()));
     let planner = make_planner(PlannerKind::Tmpc, &cfg.planning, ego_geometry(&cfg.sim.ego), 1).unwrap();
+    let executor = make(planner, &autonomy);
+    let c = VehicleCore::new("veh", "track", cfg.core, world.sim, 7)
+        .with_planner(PlanLoop::new(autonomy, executor), "tmpc");
+    (c, cfg)
+}
+
+/// Hand-back needs a fresh feasible plan: with a planner that stopped
+/// answering it is refused, and the vehicle stays in Remote.
+#[test]
+fn hand_back_without_a_fresh_plan_is_refused() {
     // Plans until 2 s, then none.
-    let executor = Scripted::new(planner, &autonomy, 0.03, 2.0);
-    let mut c = VehicleCore::new("veh", "track", cfg.core, world.sim, 7)
-        .with_planner(PlanLoop::new(autonomy, Box::new(executor)), "tmpc");
+    let (mut c, cfg) = track_core(|p, a| Box::new(Scripted::new(p, a, 0.03, 2.0)));
     let mut t = 0.0;
     run(&mut c, &mut t, 1.0, |_, _, _| {});
     let token = acquire(&mut c, t, "rct");
@@ -240,14 +251,7 @@ fn hand_back_without_a_fresh_plan_is_refused() {
 /// answers; a resume closes the request.
 #[test]
 fn a_stale_plan_asks_for_help_from_safe_stop() {
-    let cfg = cfg();
-    let world = World::load(&cfg.world, cfg.sim, &Default::default()).unwrap();
-    let reference = Reference::new(world.sim.path().clone(), world.sim.boundaries(), 1.0);
-    let autonomy = Autonomy::new(cfg.planning, reference, 3.0, Some(world.sim.goal_s_m()));
-    let planner = make_planner(PlannerKind::Tmpc, &cfg.planning, ego_geometry(&cfg.sim.ego), 1).unwrap();
-    let executor = Scripted::new(planner, &autonomy, 0.03, 2.0);
-    let mut c = VehicleCore::new("veh", "track", cfg.core, world.sim, 7)
-        .with_planner(PlanLoop::new(autonomy, Box::new(executor)), "tmpc");
+    let (mut c, _) = track_core(|p, a| Box::new(Scripted::new(p, a, 0.03, 2.0)));
     let mut t = 0.0;
     run(&mut c, &mut t, 3.0, |_, _, _| {});
     assert_eq!(c.mode(), Mode::SafeStop);
@@ -274,17 +278,12 @@ fn a_stale_plan_asks_for_help_from_safe_stop() {
 /// autonomy drives on: no feasible plan for 3 s, then plans again.
 #[test]
 fn a_request_whose_cause_clears_is_cancelled_and_autonomy_drives_on() {
-    let cfg = cfg();
-    let world = World::load(&cfg.world, cfg.sim, &Default::default()).unwrap();
-    let reference = Reference::new(world.sim.path().clone(), world.sim.boundaries(), 1.0);
-    let autonomy = Autonomy::new(cfg.planning, reference, 3.0, Some(world.sim.goal_s_m()));
-    let planner = make_planner(PlannerKind::Tmpc, &cfg.planning, ego_geometry(&cfg.sim.ego), 1).unwrap();
-    let executor = Infeasible {
-        inner: InlineExecutor::new(planner, &autonomy, ComputeDelay::Fixed(0.03)),
-        until_s: 5.0,
-    };
-    let mut c = VehicleCore::new("veh", "track", cfg.core, world.sim, 7)
-        .with_planner(PlanLoop::new(autonomy, Box::new(executor)), "tmpc");
+    let (mut c, cfg) = track_core(|p, a| {
+        Box::new(Infeasible {
+            inner: InlineExecutor::new(p, a, ComputeDelay::Fixed(0.03)),
+            until_s: 5.0,
+        })
+    });
     let mut t = 0.0;
     let mut asked = None;
     while t < 20.0 && c.mode() != Mode::AssistanceRequested {

@@ -1,0 +1,355 @@
+//! Shared control: a safety shield between the remote operator and the
+//! actuators. Each commanded (steering, acceleration) is rolled forward
+//! over a short horizon with the kinematic bicycle, against the
+//! predictions of pedestrians and cyclists and the planner's own chance
+//! constraint; when the rollout would violate it, the closest command that
+//! does not is applied instead: the same steering with the least braking
+//! that keeps clear, or, with none, the braking that keeps the most
+//! clearance. A walker who stands close to the car's path is passed at a
+//! walking pace (a constant-velocity prediction cannot see them step out).
+//! On a clear road the operator's command passes unchanged.
+//!
+//! Design note: `vehicle/planning/README.md` ("Shield").
+use crate::mpc::chance::{margin, normal, probit};
+use crate::mpc::model::{ix, Bicycle, State};
+use crate::mpc::EgoGeometry;
+use crate::prediction::Prediction;
+use tandem_common::geometry::Vec2;
+
+/// `[remote.shield]` parameters.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct ShieldParams {
+    /// How far each command is rolled forward, s.
+    pub horizon_s: f64,
+    /// The rollout's step (and the predictions'), s.
+    pub dt_s: f64,
+    /// Braking candidates are this far apart, m/s².
+    pub brake_step_mps2: f64,
+    /// A pedestrian or cyclist standing this close to the car (body disc
+    /// centre to them) might step out: the car passes slowly, m.
+    pub near_standing_m: f64,
+    /// ... at most this fast, m/s (it can stop within a walker's first step).
+    pub near_standing_speed_mps: f64,
+    /// ε of each chance constraint (the planner's `planning.mpc.risk`;
+    /// filled in, not in the file).
+    #[serde(skip_deserializing, default)]
+    pub risk: f64,
+    /// Discs along the body (the planner's `planning.mpc.discs`; filled in).
+    #[serde(skip_deserializing, default)]
+    pub discs: usize,
+    /// The hardest braking applied, m/s², positive (`core.limits.max_decel_mps2`; filled in).
+    #[serde(skip_deserializing, default)]
+    pub max_decel_mps2: f64,
+    /// The hardest acceleration applied, m/s² (`core.limits.max_accel_mps2`; filled in).
+    #[serde(skip_deserializing, default)]
+    pub max_accel_mps2: f64,
+    /// How fast the road wheels follow a steering command, rad/s
+    /// (`sim.ego.actuators.max_steering_rate_radps`; filled in).
+    #[serde(skip_deserializing, default)]
+    pub steering_rate_radps: f64,
+}
+
+/// A remote command: road-wheel angle (rad) and acceleration (m/s²).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Command {
+    /// Road-wheel angle, rad, positive left.
+    pub steering_rad: f64,
+    /// Acceleration, m/s²; negative brakes.
+    pub accel_mps2: f64,
+}
+
+/// What the shield did with one command.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Verdict {
+    /// The command to apply.
+    pub command: Command,
+    /// It differs from the operator's.
+    pub intervened: bool,
+    /// The operator's command would have met this object this far ahead, s.
+    pub conflict: Option<(u32, f64)>,
+}
+
+/// The shield.
+#[derive(Debug, Clone)]
+pub struct Shield {
+    params: ShieldParams,
+    model: Bicycle,
+    disc_offsets_m: Vec<f64>,
+    disc_radius_m: f64,
+    kappa: f64,
+}
+
+impl Shield {
+    /// A shield for a car of geometry `ego`.
+    pub fn new(params: ShieldParams, ego: EgoGeometry) -> Self {
+        let (disc_offsets_m, disc_radius_m) = ego.discs(params.discs);
+        Self {
+            params,
+            model: Bicycle {
+                wheelbase_m: ego.wheelbase_m,
+            },
+            disc_offsets_m,
+            disc_radius_m,
+            kappa: probit(1.0 - params.risk),
+        }
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &ShieldParams {
+        &self.params
+    }
+
+    /// Steps the predictions must have: the horizon in steps of `dt_s`.
+    pub fn steps(&self) -> usize {
+        (self.params.horizon_s / self.params.dt_s).ceil() as usize
+    }
+
+    /// The command to apply at `t_s` from state `x0` when the operator asks
+    /// for `wanted`; `predictions` start at `t0_s` in steps of `dt_s`
+    /// (only the dynamic ones count: pedestrians and cyclists).
+    pub fn filter(&self, t_s: f64, x0: &State, wanted: Command, predictions: &[Prediction], t0_s: f64) -> Verdict {
+        let dynamic: Vec<&Prediction> = predictions.iter().filter(|p| p.dynamic).collect();
+        let Some(conflict) = self.first_conflict(t_s, x0, wanted, &dynamic, t0_s) else {
+            return Verdict {
+                command: wanted,
+                intervened: false,
+                conflict: None,
+            };
+        };
+        // Candidates on a ladder from the hardest braking up to the
+        // operator's own (never faster than asked): the safe one closest to
+        // the operator's; with none safe, the one that keeps the most
+        // clearance (a walker setting off just beside the car is cleared by
+        // going on, not by stopping in their way).
+        let p = self.params;
+        let top = wanted.accel_mps2.max(-p.max_decel_mps2);
+        let n = ((top + p.max_decel_mps2) / p.brake_step_mps2).ceil() as usize;
+        let mut best: Option<(f64, f64)> = None;
+        for k in 0..=n {
+            let a = (-p.max_decel_mps2 + k as f64 * p.brake_step_mps2).min(top);
+            let c = Command {
+                accel_mps2: a,
+                ..wanted
+            };
+            let clear = self.clearance(t_s, x0, c, &dynamic, t0_s).min(0.0);
+            let better = best.is_none_or(|(b_a, b_clear)| {
+                clear > b_clear + 1e-9
+                    || (clear >= b_clear - 1e-9
+                        && (a - wanted.accel_mps2).abs() < (b_a - wanted.accel_mps2).abs() - 1e-9)
+            });
+            if better {
+                best = Some((a, clear));
+            }
+        }
+        let accel = best.map_or(-p.max_decel_mps2, |(a, _)| a);
+        Verdict {
+            command: Command {
+                accel_mps2: accel,
+                ..wanted
+            },
+            intervened: true,
+            conflict: Some(conflict),
+        }
+    }
+
+    /// The least clearance over the horizon of `cmd`, held, to the
+    /// obstacles' chance-constraint margins (negative: violated), m.
+    fn clearance(&self, t_s: f64, x0: &State, cmd: Command, obstacles: &[&Prediction], t0_s: f64) -> f64 {
+        let mut worst = f64::INFINITY;
+        self.rollout(t_s, x0, cmd, obstacles, t0_s, |_, _, c| {
+            worst = worst.min(c);
+            false
+        });
+        worst
+    }
+
+    /// The first step at which `cmd`, held, brings an ego disc inside an
+    /// obstacle's chance-constraint margin: (object id, time ahead s).
+    fn first_conflict(
+        &self,
+        t_s: f64,
+        x0: &State,
+        cmd: Command,
+        obstacles: &[&Prediction],
+        t0_s: f64,
+    ) -> Option<(u32, f64)> {
+        let mut hit = None;
+        self.rollout(t_s, x0, cmd, obstacles, t0_s, |id, ahead_s, clear| {
+            if clear < 0.0 {
+                hit = Some((id, ahead_s));
+            }
+            hit.is_some()
+        });
+        hit
+    }
+
+    /// Rolls `cmd` forward and calls `each(object, time ahead, clearance)`
+    /// for every ego disc and obstacle at every step, until it returns true.
+    fn rollout(
+        &self,
+        t_s: f64,
+        x0: &State,
+        cmd: Command,
+        obstacles: &[&Prediction],
+        t0_s: f64,
+        mut each: impl FnMut(u32, f64, f64) -> bool,
+    ) {
+        if obstacles.is_empty() {
+            return;
+        }
+        let p = self.params;
+        let mut x = *x0;
+        for k in 1..=self.steps() {
+            x = self.advance(&x, cmd);
+            let t = t_s + k as f64 * p.dt_s;
+            for o in obstacles {
+                // Past its last step an obstacle is not checked (a set-off
+                // hypothesis ends; real predictions cover the horizon).
+                let i = ((t - t0_s) / p.dt_s).round().max(0.0) as usize;
+                let (Some(&mu), Some(&grown)) = (o.mean.get(i), o.cov.get(i)) else {
+                    continue;
+                };
+                // A walker standing still is held to the slow pass below, not
+                // to an intent spread that would grow over the lane.
+                let standing = o.mean.len() > 1 && o.mean[o.mean.len() - 1].dist(o.mean[0]) < 0.5;
+                let cov = if standing { o.cov[0] } else { grown };
+                for off in &self.disc_offsets_m {
+                    let c = Vec2::new(x[ix::X] + off * x[ix::PSI].cos(), x[ix::Y] + off * x[ix::PSI].sin());
+                    let a = normal(mu, c, Vec2::new(1.0, 0.0));
+                    let mut clear = a.dot(c.minus(mu)) - margin(a, &cov, self.disc_radius_m + o.radius_m, self.kappa);
+                    // Passing a walker who stands (and might step out): slowly.
+                    if standing && c.dist(mu) < p.near_standing_m {
+                        clear = clear.min(p.near_standing_speed_mps - x[ix::V]);
+                    }
+                    if each(o.id, k as f64 * p.dt_s, clear) {
+                        return;
+                    }
+                }
+            }
+        }
+    }
+
+    /// One step holding `cmd`: the wheels turn towards its angle at the
+    /// steering rate, the speed never goes below zero.
+    fn advance(&self, x: &State, cmd: Command) -> State {
+        let p = self.params;
+        let rate = ((cmd.steering_rad - x[ix::DELTA]) / p.dt_s).clamp(-p.steering_rate_radps, p.steering_rate_radps);
+        // Braking ends at a standstill, not in reverse.
+        let v = x[ix::V];
+        let accel = if v + cmd.accel_mps2 * p.dt_s < 0.0 {
+            -v / p.dt_s
+        } else {
+            cmd.accel_mps2
+        };
+        self.model.step(x, &[accel, rate], p.dt_s)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::prediction::Cov2;
+
+    fn shield() -> Shield {
+        Shield::new(
+            ShieldParams {
+                horizon_s: 2.5,
+                dt_s: 0.1,
+                risk: 0.05,
+                discs: 3,
+                brake_step_mps2: 1.0,
+                near_standing_m: 4.0,
+                near_standing_speed_mps: 1.5,
+                max_decel_mps2: 6.0,
+                max_accel_mps2: 2.0,
+                steering_rate_radps: 0.6,
+            },
+            EgoGeometry {
+                wheelbase_m: 2.7,
+                length_m: 4.6,
+                width_m: 1.8,
+                rear_overhang_m: 1.0,
+            },
+        )
+    }
+
+    /// A pedestrian at `(x, y)` walking at `(vx, vy)`, predicted from t = 0.
+    fn walker(id: u32, x: f64, y: f64, vx: f64, vy: f64, dynamic: bool) -> Prediction {
+        let steps = 40;
+        Prediction {
+            id,
+            radius_m: 0.3,
+            dynamic,
+            mean: (0..=steps)
+                .map(|k| Vec2::new(x + vx * 0.1 * k as f64, y + vy * 0.1 * k as f64))
+                .collect(),
+            cov: (0..=steps).map(|_| Cov2::isotropic(0.1)).collect(),
+        }
+    }
+
+    fn at(v: f64) -> State {
+        [0.0, 0.0, 0.0, v, 0.0, 0.0]
+    }
+
+    const GO: Command = Command {
+        steering_rad: 0.0,
+        accel_mps2: 1.0,
+    };
+
+    #[test]
+    fn a_clear_road_changes_nothing() {
+        let s = shield();
+        let beside = walker(1, 10.0, 4.0, 0.0, 0.0, true);
+        let v = s.filter(0.0, &at(4.0), GO, &[beside], 0.0);
+        assert_eq!((v.command, v.intervened), (GO, false));
+        assert_eq!(s.filter(0.0, &at(4.0), GO, &[], 0.0).command, GO);
+    }
+
+    #[test]
+    fn a_pedestrian_crossing_ahead_is_braked_for_with_the_least_braking_that_keeps_clear() {
+        let s = shield();
+        // 9 m ahead, 2.5 m to the right, walking left at 1.2 m/s: in the
+        // car's path in about 2 s.
+        let crossing = walker(7, 9.0, -2.5, 0.0, 1.2, true);
+        let v = s.filter(0.0, &at(4.0), GO, std::slice::from_ref(&crossing), 0.0);
+        assert!(v.intervened);
+        assert_eq!(v.conflict.map(|c| c.0), Some(7));
+        assert!(v.command.accel_mps2 < 0.0, "{v:?}");
+        assert_eq!(v.command.steering_rad, 0.0, "steering is the operator's");
+        // The braking chosen keeps clear; one step less would not.
+        let less = Command {
+            accel_mps2: v.command.accel_mps2 + 1.0,
+            ..GO
+        };
+        assert!(s.first_conflict(0.0, &at(4.0), v.command, &[&crossing], 0.0).is_none());
+        if less.accel_mps2 <= 0.0 {
+            assert!(s.first_conflict(0.0, &at(4.0), less, &[&crossing], 0.0).is_some());
+        }
+    }
+
+    #[test]
+    fn static_obstacles_are_the_operators_and_nothing_safe_means_full_braking() {
+        let s = shield();
+        let barrier = walker(2, 5.0, 0.0, 0.0, 0.0, false);
+        assert!(!s.filter(0.0, &at(4.0), GO, &[barrier], 0.0).intervened);
+        // Walking into the car's front now: no braking avoids it.
+        let close = walker(3, 3.0, -0.9, 0.0, 1.0, true);
+        let v = s.filter(0.0, &at(4.0), GO, &[close], 0.0);
+        assert_eq!(v.command.accel_mps2, -6.0);
+    }
+
+    #[test]
+    fn the_rollout_stops_at_a_standstill() {
+        let s = shield();
+        let x = s.advance(
+            &at(0.2),
+            Command {
+                steering_rad: 0.0,
+                accel_mps2: -6.0,
+            },
+        );
+        assert_eq!(x[ix::V], 0.0);
+        assert!(x[ix::X] >= 0.0);
+    }
+}
