@@ -116,9 +116,11 @@ pub fn plot_run(
             mode_colour(w[0].mode).stroke_width(2),
         ))?;
     }
-    for m in marks {
+    for (i, m) in marks.iter().enumerate() {
         speed.draw_series(LineSeries::new([(m.t_s, 0.0), (m.t_s, v_max)], BLACK.stroke_width(1)))?;
-        speed.draw_series([Text::new(m.label.clone(), (m.t_s, v_max * 0.95), ("sans-serif", 14))])?;
+        // Staggered: marks a second apart would print over each other.
+        let y = v_max * (0.95 - 0.06 * (i % 3) as f64);
+        speed.draw_series([Text::new(m.label.clone(), (m.t_s, y), ("sans-serif", 14))])?;
     }
     root.present()?;
     Ok(())

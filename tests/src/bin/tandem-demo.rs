@@ -188,22 +188,14 @@ async fn demo() -> anyhow::Result<()> {
         .collect();
     std::fs::create_dir_all(repo_root().join("reports"))?;
     let png = repo_root().join("reports/demo.png");
-    plot_run(
+    plot_and_check(
         &png,
         "Tandem demo: veh-1 driven by autonomy and by rct-1's virtual operator",
         &bounds,
         &samples,
         &[],
-    )?;
-    println!(
-        "plot                 {} ({} state samples)",
-        png.display(),
-        samples.len()
-    );
-    if v["goal_reached"] != serde_json::Value::Bool(true) {
-        return Err(anyhow!("the vehicle stopped without reaching its goal"));
-    }
-    Ok(())
+        &v,
+    )
 }
 
 /// The assistance story on `blocked-lane`, with the default inputs (LiDAR
@@ -326,13 +318,27 @@ async fn assist_demo() -> anyhow::Result<()> {
         .collect();
     std::fs::create_dir_all(repo_root().join("reports"))?;
     let png = repo_root().join("reports/demo-assist.png");
-    plot_run(
+    plot_and_check(
         &png,
         "Tandem: veh-1 asks for help on blocked-lane, rct-1's virtual operator passes and hands back",
         &bounds,
         &samples,
         &marks,
-    )?;
+        &v,
+    )
+}
+
+/// Writes the run's plot, says where, and fails when the vehicle (summary
+/// `v`) did not reach its goal.
+fn plot_and_check(
+    png: &std::path::Path,
+    title: &str,
+    bounds: &[Vec<Vec2>],
+    samples: &[Sample],
+    marks: &[Mark],
+    v: &serde_json::Value,
+) -> anyhow::Result<()> {
+    plot_run(png, title, bounds, samples, marks)?;
     println!(
         "plot                 {} ({} state samples)",
         png.display(),
