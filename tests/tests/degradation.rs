@@ -568,7 +568,9 @@ fn assistance_over_5g_edge_is_answered_passed_and_handed_back() {
     assert_eq!(v["goal_reached"], true, "{v}");
     assert_eq!(v["collisions"].as_array().map(|c| c.len()), Some(0), "{v}");
     assert!(safe_stops(v).is_empty(), "{v}");
-    let shown = r.tower["assistance"][0]["shown_after_ms"].as_f64().unwrap();
+    let shown = r.tower["assistance"][0]["shown_after_ms"]
+        .as_f64()
+        .unwrap_or_else(|| panic!("the tower's summary names the request: {}", r.tower));
     eprintln!(
         "request → tower {shown:.1} ms; → first remote command {:.2} s; hand-back → moving {:.2} s",
         f(rec, "first_command_t_s") - f(rec, "raised_t_s"),

@@ -1064,10 +1064,14 @@ impl Controller {
         let mut next_release = Instant::now();
         let mut tick = tokio::time::interval(self.command_period);
         tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+        // One stream for the whole loop: a Ctrl-C that arrives while a grant
+        // request is awaited is kept for the next select (a fresh
+        // `ctrl_c()` per iteration would miss it and the station hang on).
+        let mut interrupt = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::interrupt())?;
         loop {
             tokio::select! {
                 _ = tick.tick() => {}
-                _ = tokio::signal::ctrl_c() => { info!("interrupted"); break; }
+                _ = interrupt.recv() => { info!("interrupted"); break; }
             }
             if opts.duration_s.is_some_and(|d| start.elapsed().as_secs_f64() >= d) {
                 break;
