@@ -33,12 +33,13 @@ fn acquire_answering(c: &mut VehicleCore, t: f64, tower: &str, request: u64) -> 
     c.on_grant_request(t, &req)
 }
 
-/// `blocked-lane`: the car stops before the barriers and, `stuck_after_s`
-/// later (within a second more), asks for help naming what blocks and
-/// where, holding with its hazard lights; of two towers the one answering
-/// the open request gets control, the other is told it is taken; a request
-/// id that is not open is refused; the request is sent, repeated and
-/// marked accepted.
+/// `blocked-lane`: the car stops before the barriers and, within
+/// `stuck_after_s` + 1 s of its standstill (stuck, or no feasible plan
+/// first), asks for help naming what blocks and where, and holds still; of
+/// two towers the one answering the open request gets control, the other is
+/// told it is taken; a request id that is not open is refused; the request
+/// is sent, repeated and marked accepted, and its first applied command
+/// recorded. (The hazard lights are not observable here: no drive-by-wire.)
 #[test]
 fn blocked_lane_asks_for_help_once_stuck_and_one_of_two_towers_takes_it() {
     let (mut c, cfg) = planned_core("blocked-lane");
