@@ -48,7 +48,7 @@ impl<S: SensorSource> VehicleCore<S> {
             }
             Mode::Autonomous => {
                 self.tracker.reset();
-                let ego = self.ego.pose.p;
+                let ego = self.localized().pose.p;
                 // Remote driving may have gone anywhere: find the ego on the
                 // whole route again, not near where autonomy last saw it.
                 self.progress_m = self.path.project(ego, None).s;
@@ -153,10 +153,25 @@ impl<S: SensorSource> VehicleCore<S> {
                 (out.command, out.at_goal)
             }
         };
-        if driving && at_goal && state.speed_mps <= self.params.standstill_speed_mps {
+        if !(driving && (at_goal || self.goal_reached)) {
+            return Some(command);
+        }
+        if state.speed_mps <= self.params.standstill_speed_mps {
             self.goal_reached = true;
         }
-        Some(command)
+        // At the goal the car stops and stays stopped. The planner aims at
+        // the route's very end, which an estimate a few centimetres short
+        // of it would have the car creep towards for ever.
+        Some(ActuatorCommand {
+            steering_rad: command.steering_rad,
+            accel_mps2: -self.params.autonomy.stop_decel_mps2,
+        })
+    }
+
+    /// The ego the autonomy drives on (the estimate; the measured state
+    /// before the first one): route progress is the vehicle's own belief.
+    fn localized(&self) -> EgoState {
+        self.feed.ego(&self.sensors, &self.ego).unwrap_or(self.ego)
     }
 
     /// The vehicle's cycle on this step's actuator targets, and its sensors.
@@ -184,7 +199,9 @@ impl<S: SensorSource> VehicleCore<S> {
         self.dbw_mode_logic(now_s);
         let after = self.ego;
         self.distance_m += after.pose.p.dist(before);
-        self.progress_m = self.path.project(after.pose.p, Some((self.progress_m, 10.0))).s;
+        if let Some(e) = self.feed.ego(&self.sensors, &after) {
+            self.progress_m = self.path.project(e.pose.p, Some((self.progress_m, 10.0))).s;
+        }
         if self.mode() == Mode::SafeStop
             && self.standstill_t_s == 0.0
             && after.speed_mps <= self.params.standstill_speed_mps

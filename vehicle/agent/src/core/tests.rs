@@ -186,6 +186,47 @@ fn tmpc_drives_the_test_track_through_the_drive_by_wire_chain() {
     assert!(!c.state_msg(0).plan_class.is_empty());
 }
 
+/// At the goal the car stops and stays stopped, even when the planner
+/// aims past the route's end (as it does when the estimate lags the car):
+/// it brakes once within the goal tolerance, stands within a braking
+/// distance of there (10 m short of the planner's stop point), and has
+/// not moved 10 s later.
+#[test]
+fn the_car_stops_at_the_goal_and_stays_there_whatever_the_planner_aims_at() {
+    use crate::autonomy::{ego_geometry, make_planner, Autonomy};
+    use crate::planning::{PlannerKind, Reference};
+    let cfg = cfg();
+    let world = World::load(&cfg.world, cfg.sim, &Default::default()).unwrap();
+    let reference = Reference::new(world.sim.path().clone(), world.sim.boundaries(), 1.0);
+    let length = world.sim.path().length();
+    // The planner's stop point 10 m beyond the end of the route.
+    let autonomy = Autonomy::new(cfg.planning, reference, 3.0, Some(world.sim.goal_s_m() + 10.0));
+    let planner = make_planner(PlannerKind::Tmpc, &cfg.planning, ego_geometry(&cfg.sim.ego), 1).unwrap();
+    let mut c = VehicleCore::new("veh", "track", cfg.core, world.sim, 7)
+        .with_planner(PlanLoop::inline(autonomy, planner, ComputeDelay::Zero), "tmpc");
+    let tolerance = cfg.core.autonomy.goal_tolerance_m;
+    let mut t = 0.0;
+    while length - c.progress_m > tolerance && t < 90.0 {
+        t += DT;
+        c.step(t, DT);
+    }
+    assert!(t < 90.0, "the goal tolerance was not reached");
+    let (entered, v) = (c.distance_m(), c.sim().ego().speed_mps);
+    while !c.goal_reached() && t < 120.0 {
+        t += DT;
+        c.step(t, DT);
+    }
+    assert!(c.goal_reached(), "no standstill at the goal in {t} s");
+    // Braking at the stop deceleration, after the actuators' response.
+    let braking_m = v * v / (2.0 * cfg.core.autonomy.stop_decel_mps2) + 0.3 * v;
+    let rolled = c.distance_m() - entered;
+    assert!(rolled <= braking_m, "rolled {rolled:.2} m from {v:.2} m/s");
+    let stopped = c.distance_m();
+    run(&mut c, &mut t, 10.0, |_, _, _| {});
+    assert!(c.distance_m() - stopped < 0.01, "moved {} m", c.distance_m() - stopped);
+    assert_eq!(c.mode(), Mode::Autonomous);
+}
+
 #[test]
 fn grant_switches_to_remote_and_commands_drive() {
     let (mut c, _) = core();
