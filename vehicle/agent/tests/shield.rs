@@ -185,6 +185,25 @@ fn on_a_clear_road_the_shield_changes_nothing() {
     assert!(worst <= 0.05, "paths differ by {worst} m");
 }
 
+/// Static obstacles: the careless operator drives `blocked-lane` along its
+/// lane, into the construction zone. With the shield off the car runs into
+/// the cones at speed; with it on, it is braked to a stand before them,
+/// untouched, and never passes (the operator never steers round).
+#[test]
+fn the_shield_stops_a_careless_operator_before_a_construction_zone() {
+    let cfg = config();
+    let off = drive(&cfg, "blocked-lane", None, None, false, 4.0);
+    assert!(
+        off.contacts.first().is_some_and(|c| c.1 > 2.0),
+        "without the shield the car meets the zone at speed: {:?}",
+        off.contacts
+    );
+    let on = drive(&cfg, "blocked-lane", None, None, true, 4.0);
+    assert_eq!(on.collisions, 0, "{:?}", on.contacts);
+    assert!(on.interventions > 0);
+    assert!(!on.reached_end);
+}
+
 /// The figures of `BENCHMARKS.md` ("Shared control"): every tuning and
 /// evaluation seed, shield on and off. Not part of `make test` (about 10
 /// minutes): `cargo test -p tandem-vehicle --test shield -- --ignored --nocapture`.

@@ -7,13 +7,16 @@
 //! that keeps clear, or, with none, the braking that keeps the most
 //! clearance. A walker who stands close to the car's path is passed at a
 //! walking pace (a constant-velocity prediction cannot see them step out).
+//! Static obstacles (cones, barriers, parked cars) count over the stopping
+//! time only, plus `static_lookahead_s`: a driver steers around them, so
+//! the command is held no longer than it takes to stop before one.
 //! On a clear road the operator's command passes unchanged.
 //!
 //! Design note: `vehicle/planning/README.md` ("Shield").
 use crate::mpc::chance::{margin, normal, probit};
 use crate::mpc::model::{ix, Bicycle, State};
 use crate::mpc::EgoGeometry;
-use crate::prediction::Prediction;
+use crate::prediction::{Cov2, Prediction};
 use tandem_common::geometry::Vec2;
 
 /// `[remote.shield]` parameters.
@@ -31,6 +34,9 @@ pub struct ShieldParams {
     pub near_standing_m: f64,
     /// ... at most this fast, m/s (it can stop within a walker's first step).
     pub near_standing_speed_mps: f64,
+    /// A static obstacle counts while the car could still stop before it:
+    /// over the stopping time at the hardest braking plus this, s.
+    pub static_lookahead_s: f64,
     /// ε of each chance constraint (the planner's `planning.mpc.risk`;
     /// filled in, not in the file).
     #[serde(skip_deserializing, default)]
@@ -77,6 +83,9 @@ pub struct Shield {
     model: Bicycle,
     disc_offsets_m: Vec<f64>,
     disc_radius_m: f64,
+    /// The body rectangle in the rear-axle frame: rear and front ends
+    /// along the heading, half width, m.
+    body: (f64, f64, f64),
     kappa: f64,
 }
 
@@ -91,6 +100,11 @@ impl Shield {
             },
             disc_offsets_m,
             disc_radius_m,
+            body: (
+                -ego.rear_overhang_m,
+                ego.length_m - ego.rear_overhang_m,
+                0.5 * ego.width_m,
+            ),
             kappa: probit(1.0 - params.risk),
         }
     }
@@ -107,10 +121,11 @@ impl Shield {
 
     /// The command to apply at `t_s` from state `x0` when the operator asks
     /// for `wanted`; `predictions` start at `t0_s` in steps of `dt_s`
-    /// (only the dynamic ones count: pedestrians and cyclists).
+    /// (the dynamic ones over the horizon, the static ones over the
+    /// stopping time plus `static_lookahead_s`).
     pub fn filter(&self, t_s: f64, x0: &State, wanted: Command, predictions: &[Prediction], t0_s: f64) -> Verdict {
-        let dynamic: Vec<&Prediction> = predictions.iter().filter(|p| p.dynamic).collect();
-        let Some(conflict) = self.first_conflict(t_s, x0, wanted, &dynamic, t0_s) else {
+        let all: Vec<&Prediction> = predictions.iter().collect();
+        let Some(conflict) = self.first_conflict(t_s, x0, wanted, &all, t0_s) else {
             return Verdict {
                 command: wanted,
                 intervened: false,
@@ -132,7 +147,7 @@ impl Shield {
                 accel_mps2: a,
                 ..wanted
             };
-            let clear = self.clearance(t_s, x0, c, &dynamic, t0_s).min(0.0);
+            let clear = self.clearance(t_s, x0, c, &all, t0_s).min(0.0);
             let better = best.is_none_or(|(b_a, b_clear)| {
                 clear > b_clear + 1e-9
                     || (clear >= b_clear - 1e-9
@@ -199,11 +214,39 @@ impl Shield {
             return;
         }
         let p = self.params;
+        // From the speed now, so every candidate is held to the same stretch.
+        let static_s = x0[ix::V].max(0.0) / p.max_decel_mps2.max(1e-9) + p.static_lookahead_s;
+        // A static obstacle already inside its margin (perceived boxes
+        // overlap, or a tight pass) counts only if the car closes on it:
+        // braking beside it helps nothing.
+        let present: Vec<f64> = obstacles
+            .iter()
+            .map(|o| match (o.dynamic, o.mean.first(), o.cov.first()) {
+                (false, Some(&mu), Some(cov)) => self.body_clearance(x0, mu, cov, o.radius_m).min(0.0),
+                _ => 0.0,
+            })
+            .collect();
         let mut x = *x0;
         for k in 1..=self.steps() {
             x = self.advance(&x, cmd);
             let t = t_s + k as f64 * p.dt_s;
-            for o in obstacles {
+            for (o, now) in obstacles.iter().zip(&present) {
+                if !o.dynamic {
+                    if k as f64 * p.dt_s > static_s + 1e-9 {
+                        continue;
+                    }
+                    let (Some(&mu), Some(cov)) = (o.mean.first(), o.cov.first()) else {
+                        continue;
+                    };
+                    if each(
+                        o.id,
+                        k as f64 * p.dt_s,
+                        self.body_clearance(&x, mu, cov, o.radius_m) - now,
+                    ) {
+                        return;
+                    }
+                    continue;
+                }
                 // Past its last step an obstacle is not checked (a set-off
                 // hypothesis ends; real predictions cover the horizon).
                 let i = ((t - t0_s) / p.dt_s).round().max(0.0) as usize;
@@ -215,11 +258,9 @@ impl Shield {
                 let standing = o.mean.len() > 1 && o.mean[o.mean.len() - 1].dist(o.mean[0]) < 0.5;
                 let cov = if standing { o.cov[0] } else { grown };
                 for off in &self.disc_offsets_m {
-                    let c = Vec2::new(x[ix::X] + off * x[ix::PSI].cos(), x[ix::Y] + off * x[ix::PSI].sin());
-                    let a = normal(mu, c, Vec2::new(1.0, 0.0));
-                    let mut clear = a.dot(c.minus(mu)) - margin(a, &cov, self.disc_radius_m + o.radius_m, self.kappa);
+                    let mut clear = self.disc_clearance(&x, *off, mu, &cov, o.radius_m);
                     // Passing a walker who stands (and might step out): slowly.
-                    if standing && c.dist(mu) < p.near_standing_m {
+                    if standing && self.disc_centre(&x, *off).dist(mu) < p.near_standing_m {
                         clear = clear.min(p.near_standing_speed_mps - x[ix::V]);
                     }
                     if each(o.id, k as f64 * p.dt_s, clear) {
@@ -227,6 +268,43 @@ impl Shield {
                     }
                 }
             }
+        }
+    }
+
+    /// The centre of the body disc `off_m` ahead of the rear axle at `x`.
+    fn disc_centre(&self, x: &State, off_m: f64) -> Vec2 {
+        Vec2::new(x[ix::X] + off_m * x[ix::PSI].cos(), x[ix::Y] + off_m * x[ix::PSI].sin())
+    }
+
+    /// Clearance of that disc to an obstacle disc at `mu` (covariance
+    /// `cov`, radius `radius_m`) beyond the chance constraint's margin, m.
+    fn disc_clearance(&self, x: &State, off_m: f64, mu: Vec2, cov: &Cov2, radius_m: f64) -> f64 {
+        let c = self.disc_centre(x, off_m);
+        let a = normal(mu, c, Vec2::new(1.0, 0.0));
+        a.dot(c.minus(mu)) - margin(a, cov, self.disc_radius_m + radius_m, self.kappa)
+    }
+
+    /// Clearance of the body rectangle at `x` to an obstacle disc at `mu`
+    /// beyond the chance constraint's margin (negative: inside it), m. The
+    /// exact body, not the discs that over-cover it: a construction zone is
+    /// passed closer than the discs allow.
+    fn body_clearance(&self, x: &State, mu: Vec2, cov: &Cov2, radius_m: f64) -> f64 {
+        let (rear, front, half) = self.body;
+        let (h, n) = (
+            Vec2::new(x[ix::PSI].cos(), x[ix::PSI].sin()),
+            Vec2::new(-x[ix::PSI].sin(), x[ix::PSI].cos()),
+        );
+        let d = mu.minus(Vec2::new(x[ix::X], x[ix::Y]));
+        let (u, v) = (d.dot(h), d.dot(n));
+        let (qu, qv) = (u.clamp(rear, front), v.clamp(-half, half));
+        let q = Vec2::new(x[ix::X], x[ix::Y]).plus(h.scale(qu)).plus(n.scale(qv));
+        let outside = mu.dist(q);
+        if outside > 1e-9 {
+            outside - margin(normal(mu, q, h), cov, radius_m, self.kappa)
+        } else {
+            // Inside the body: minus the depth to its nearest side.
+            let depth = (u - rear).min(front - u).min(half - v.abs());
+            -depth - margin(h, cov, radius_m, self.kappa)
         }
     }
 
@@ -261,6 +339,7 @@ mod tests {
                 brake_step_mps2: 1.0,
                 near_standing_m: 4.0,
                 near_standing_speed_mps: 1.5,
+                static_lookahead_s: 1.0,
                 max_decel_mps2: 6.0,
                 max_accel_mps2: 2.0,
                 steering_rate_radps: 0.6,
@@ -328,11 +407,61 @@ mod tests {
         }
     }
 
+    /// A barrier is braked for once the car could only just stop before it,
+    /// not from afar; one beside the path, passed by steering away, passed
+    /// close alongside, or already within its margin and not closed on,
+    /// changes nothing.
     #[test]
-    fn static_obstacles_are_the_operators_and_nothing_safe_means_full_braking() {
+    fn a_static_obstacle_ahead_is_braked_for_within_the_stopping_distance_only() {
         let s = shield();
-        let barrier = walker(2, 5.0, 0.0, 0.0, 0.0, false);
-        assert!(!s.filter(0.0, &at(4.0), GO, &[barrier], 0.0).intervened);
+        // The body ends 3.6 m ahead of the axle; the barrier's disc is
+        // 0.3 m, its margin 0.16 m more.
+        let barrier = |x: f64, y: f64| walker(2, x, y, 0.0, 0.0, false);
+        // 4 m/s: stopping takes 0.67 s, the lookahead 1.67 s (~6.7 m).
+        assert!(
+            !s.filter(0.0, &at(4.0), GO, &[barrier(20.0, 0.0)], 0.0).intervened,
+            "far off"
+        );
+        let v = s.filter(0.0, &at(4.0), GO, &[barrier(7.0, 0.0)], 0.0);
+        assert!(v.intervened && v.command.accel_mps2 < 0.0, "{v:?}");
+        assert_eq!(v.conflict.map(|c| c.0), Some(2));
+        let braked = v.command;
+        assert!(s
+            .first_conflict(0.0, &at(4.0), braked, &[&barrier(7.0, 0.0)], 0.0)
+            .is_none());
+        // Beside the path, 2.5 m left of the car's centre line.
+        assert!(!s.filter(0.0, &at(4.0), GO, &[barrier(7.0, 2.5)], 0.0).intervened);
+        // Steering hard left misses one ahead on the right.
+        let left = Command {
+            steering_rad: 0.4,
+            ..GO
+        };
+        assert!(!s.filter(0.0, &at(4.0), left, &[barrier(8.0, -1.0)], 0.0).intervened);
+        assert!(s.filter(0.0, &at(4.0), GO, &[barrier(8.0, -1.0)], 0.0).intervened);
+        // A close pass, 0.6 m from the body side to the barrier's centre
+        // (a disc abreast of it would be inside its margin, the body is
+        // not): straight on is left alone; turning into it is not.
+        let alongside = barrier(4.5, -1.5);
+        assert!(s.disc_clearance(&at(2.0), 4.5, alongside.mean[0], &alongside.cov[0], 0.3) < 0.0);
+        assert!(
+            !s.filter(0.0, &at(2.0), GO, std::slice::from_ref(&alongside), 0.0)
+                .intervened
+        );
+        let right = Command {
+            steering_rad: -0.3,
+            ..GO
+        };
+        assert!(s.filter(0.0, &at(2.0), right, &[alongside], 0.0).intervened);
+        // Already inside the margin (0.3 m from the side): only closing on
+        // it counts, and going straight past does not.
+        let tight = barrier(1.3, -1.2);
+        assert!(s.body_clearance(&at(2.0), tight.mean[0], &tight.cov[0], 0.3) < 0.0);
+        assert!(!s.filter(0.0, &at(2.0), GO, &[tight], 0.0).intervened);
+    }
+
+    #[test]
+    fn nothing_safe_means_full_braking() {
+        let s = shield();
         // Walking into the car's front now: no braking avoids it.
         let close = walker(3, 3.0, -0.9, 0.0, 1.0, true);
         let v = s.filter(0.0, &at(4.0), GO, &[close], 0.0);
