@@ -39,7 +39,7 @@ fn acquire_answering(c: &mut VehicleCore, t: f64, tower: &str, request: u64) -> 
 /// two towers the one answering the open request gets control, the other is
 /// told it is taken; a request id that is not open is refused; the request
 /// is sent, repeated and marked accepted, and its first applied command
-/// recorded. (The hazard lights are not observable here: no drive-by-wire.)
+/// recorded (the hazard lights: the next test but one).
 #[test]
 fn blocked_lane_asks_for_help_once_stuck_and_one_of_two_towers_takes_it() {
     let (mut c, cfg) = planned_core("blocked-lane");
@@ -356,4 +356,69 @@ impl PlanExecutor for Infeasible {
     fn reset(&mut self) {
         self.inner.reset();
     }
+}
+
+/// The hazard lights, as the drive-by-wire box gets them (the
+/// `MB_BODY_CMD` frames on the bus, decoded with the DBC): off while
+/// autonomy drives to the zone, on from the step the vehicle asks for help
+/// and all the while it waits, off again once a tower drives it.
+#[test]
+fn the_hazard_lights_are_on_while_the_vehicle_waits_for_help() {
+    let (c, cfg) = planned_core("blocked-lane");
+    let db = std::sync::Arc::new(crate::dbw::dbc::Database::load(&cfg.dbw.dbc).unwrap());
+    let e = &cfg.sim.ego;
+    let link = SimDbwLink::new(
+        db.clone(),
+        cfg.dbw.driver,
+        cfg.dbw.ecu_emulator,
+        e.track_m,
+        e.wheelbase_m,
+    );
+    let mut c = c.with_drive_by_wire(link);
+    // The hazard bit of every body frame put on the bus in this step.
+    let body = |c: &mut VehicleCore| -> Vec<bool> {
+        let frames = c.dbw_mut().expect("the simulated drive-by-wire").drain_traffic();
+        frames
+            .iter()
+            .filter_map(|f| db.decode(f).ok())
+            .filter(|d| d.message == "MB_BODY_CMD")
+            .map(|d| d.signals.iter().any(|(n, v)| n == "HAZARD_LIGHTS" && *v == 1.0))
+            .collect()
+    };
+    let mut seen: std::collections::BTreeMap<(i32, bool), usize> = Default::default();
+    let mut t = 0.0;
+    let mut step = |c: &mut VehicleCore, t: &mut f64| {
+        *t += DT;
+        c.step(*t, DT);
+        let mode = c.mode() as i32;
+        for on in body(c) {
+            *seen.entry((mode, on)).or_default() += 1;
+        }
+    };
+    while t < 40.0 && c.mode() != Mode::AssistanceRequested {
+        step(&mut c, &mut t);
+    }
+    let (id, _) = c.assistance_active().expect("asked for help");
+    for _ in 0..300 {
+        step(&mut c, &mut t);
+    }
+    assert_eq!(c.mode(), Mode::AssistanceRequested);
+    let out = acquire_answering(&mut c, t, "rct-a", id);
+    assert!(out.reply.granted, "{:?}", out.refusal);
+    for seq in 1..=100 {
+        let cmd = command("rct-a", out.reply.grant_token, seq, t, 0.0, 0.0);
+        c.on_drive_command(t, &cmd).unwrap();
+        step(&mut c, &mut t);
+    }
+    assert_eq!(c.mode(), Mode::Remote);
+    let n = |m: Mode, on: bool| seen.get(&(m as i32, on)).copied().unwrap_or(0);
+    assert!(
+        n(Mode::Autonomous, false) > 100 && n(Mode::Autonomous, true) == 0,
+        "{seen:?}"
+    );
+    assert!(
+        n(Mode::AssistanceRequested, true) >= 29 && n(Mode::AssistanceRequested, false) == 0,
+        "{seen:?}"
+    );
+    assert!(n(Mode::Remote, false) >= 9 && n(Mode::Remote, true) == 0, "{seen:?}");
 }
