@@ -199,6 +199,12 @@ fn the_shield_stops_a_careless_operator_before_a_construction_zone() {
         off.contacts
     );
     let on = drive(&cfg, "blocked-lane", None, None, true, 4.0);
+    eprintln!(
+        "construction zone: shield off, contacts at (t s, ego m/s) {:?}; on, stood at x = {:.2} m (rear axle) after {} interventions",
+        off.contacts,
+        on.path.last().map_or(f64::NAN, |p| p.x),
+        on.interventions
+    );
     assert_eq!(on.collisions, 0, "{:?}", on.contacts);
     assert!(on.interventions > 0);
     assert!(!on.reached_end);
