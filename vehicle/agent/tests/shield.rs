@@ -37,10 +37,13 @@ struct Drive {
     interventions: u64,
     path: Vec<tandem_common::geometry::Vec2>,
     reached_end: bool,
+    /// Route arc length reached, m.
+    final_s_m: f64,
 }
 
 /// Drives `scenario` (seed, pedestrians) remotely from t = 0 with the
-/// operator at `speed_mps`, the shield on or off, for at most `secs`.
+/// operator at `speed_mps`, the shield on or off, for at most 40 s; the
+/// shield sees the simulator's objects (ORACLE).
 fn drive(
     cfg: &VehicleConfig,
     scenario: &str,
@@ -48,6 +51,21 @@ fn drive(
     seed: Option<u64>,
     shield: bool,
     speed_mps: f64,
+) -> Drive {
+    drive_on(cfg, scenario, pedestrians, seed, shield, speed_mps, None)
+}
+
+/// [`drive`], the shield seeing `lidar`'s perception when given: the
+/// simulated LiDAR and detector through ground removal, clustering, the
+/// compare-map filter on this static map, and tracking (the true ego).
+fn drive_on(
+    cfg: &VehicleConfig,
+    scenario: &str,
+    pedestrians: Option<usize>,
+    seed: Option<u64>,
+    shield: bool,
+    speed_mps: f64,
+    lidar: Option<&std::sync::Arc<tandem_perception::map_filter::StaticMap>>,
 ) -> Drive {
     let opts = WorldOptions {
         scenario: Some(scenario.into()),
@@ -58,6 +76,16 @@ fn drive(
     let world = World::load(&cfg.world, cfg.sim, &opts).unwrap();
     let path: Polyline = world.sim.path_to_goal();
     let mut c = VehicleCore::new("veh", scenario, cfg.core, world.sim, 7);
+    if let Some(map) = lidar {
+        use tandem_vehicle::inputs::{AutonomyInputs, EgoInput, FeedParams, ObjectInput};
+        let inputs = AutonomyInputs {
+            objects: ObjectInput::Lidar,
+            ego: EgoInput::SimTruth,
+        };
+        c = c
+            .with_inputs(inputs, FeedParams::of(cfg).with_static_map(Some(map.clone())), None)
+            .expect("LiDAR inputs on the simulated world");
+    }
     if shield {
         let s = Shield::new(cfg.remote.shield_rollout, ego_geometry(&cfg.sim.ego));
         c = c.with_shield(s, cfg.planning.prediction);
@@ -120,6 +148,7 @@ fn drive(
             .map(|e| (e.t_s, e.ego_speed_mps))
             .collect(),
         interventions: c.shield_report().map_or(0, |r| r.interventions),
+        final_s_m: trace.last().map_or(0.0, |p| path.project(*p, None).s),
         path: trace,
         reached_end,
     }
@@ -208,6 +237,62 @@ fn the_shield_stops_a_careless_operator_before_a_construction_zone() {
     assert_eq!(on.collisions, 0, "{:?}", on.contacts);
     assert!(on.interventions > 0);
     assert!(!on.reached_end);
+}
+
+/// The shield on LiDAR perception's tracks (`BENCHMARKS.md`, "Shared
+/// control"): the first 20 evaluation seeds of `crossing` with 4
+/// pedestrians, shield on and off. Not part of `make test` (debug: about 15
+/// minutes): `cargo test -p tandem-vehicle --test shield -- --ignored
+/// --nocapture shield_on_lidar_benchmark`.
+#[test]
+#[ignore]
+fn shield_on_lidar_benchmark() {
+    let mut cfg = config();
+    cfg.autonomy.objects = tandem_vehicle::inputs::ObjectInput::Lidar;
+    cfg.autonomy.ego = tandem_vehicle::inputs::EgoInput::SimTruth;
+    let opts = WorldOptions {
+        scenario: Some("crossing".into()),
+        pedestrians: Some(4),
+        seed: None,
+        overrides: vec![],
+    };
+    let priors = tandem_vehicle::localize::priors(&cfg, &opts, None).expect("the static map");
+    let map = priors.static_map.expect("a compare-map filter for LiDAR objects");
+    let seeds = evaluation_seeds(&cfg, 20);
+    let started = std::time::Instant::now();
+    // The oracle's objects on the same seeds, side by side.
+    for (name, lidar) in [("simulator objects (ORACLE)", None), ("LiDAR tracks", Some(&map))] {
+        let (mut on, mut off, mut hit_on, mut hit_off, mut end_on, mut inter) = (0, 0, 0, 0, 0, 0);
+        let (mut speeds, mut reached) = (Vec::new(), Vec::new());
+        for &seed in &seeds {
+            let a = drive_on(&cfg, "crossing", Some(4), Some(seed), true, 4.0, lidar);
+            let b = drive_on(&cfg, "crossing", Some(4), Some(seed), false, 4.0, lidar);
+            on += a.collisions;
+            off += b.collisions;
+            hit_on += (a.collisions > 0) as usize;
+            hit_off += (b.collisions > 0) as usize;
+            end_on += a.reached_end as usize;
+            inter += a.interventions;
+            speeds.extend(a.contacts.iter().map(|c| format!("{:.2}", c.1)));
+            reached.push(a.final_s_m);
+            eprintln!(
+                "{name} seed {seed}: on {} off {}, on reached {:.1} m ({:.0} s)",
+                a.collisions,
+                b.collisions,
+                a.final_s_m,
+                started.elapsed().as_secs_f64()
+            );
+        }
+        reached.sort_by(f64::total_cmp);
+        println!(
+            "| {name}, evaluation {}–{} | {} | {hit_on} ({on} contacts; ego m/s {}) | {hit_off} ({off} contacts) | {end_on} | median {:.1} m | {inter} |",
+            seeds[0],
+            seeds[seeds.len() - 1],
+            seeds.len(),
+            speeds.join(", "),
+            reached[reached.len() / 2]
+        );
+    }
 }
 
 /// The figures of `BENCHMARKS.md` ("Shared control"): every tuning and
