@@ -42,23 +42,12 @@ struct Drive {
 }
 
 /// Drives `scenario` (seed, pedestrians) remotely from t = 0 with the
-/// operator at `speed_mps`, the shield on or off, for at most 40 s; the
-/// shield sees the simulator's objects (ORACLE).
+/// operator at `speed_mps`, the shield on or off, for at most 40 s. The
+/// shield sees the simulator's objects (ORACLE), or with `lidar`
+/// perception's: the simulated LiDAR and detector through ground removal,
+/// clustering, the compare-map filter on this static map, and tracking
+/// (the true ego).
 fn drive(
-    cfg: &VehicleConfig,
-    scenario: &str,
-    pedestrians: Option<usize>,
-    seed: Option<u64>,
-    shield: bool,
-    speed_mps: f64,
-) -> Drive {
-    drive_on(cfg, scenario, pedestrians, seed, shield, speed_mps, None)
-}
-
-/// [`drive`], the shield seeing `lidar`'s perception when given: the
-/// simulated LiDAR and detector through ground removal, clustering, the
-/// compare-map filter on this static map, and tracking (the true ego).
-fn drive_on(
     cfg: &VehicleConfig,
     scenario: &str,
     pedestrians: Option<usize>,
@@ -173,8 +162,8 @@ fn the_shield_keeps_a_careless_operator_off_the_pedestrians_it_would_hit() {
     let (mut on, mut off, mut interventions, mut ends, mut runs_off) = (0, 0, 0, 0, 0);
     let mut hit_seeds = Vec::new();
     for seed in evaluation_seeds(&cfg, 50) {
-        let a = drive(&cfg, "crossing", Some(4), Some(seed), true, 4.0);
-        let b = drive(&cfg, "crossing", Some(4), Some(seed), false, 4.0);
+        let a = drive(&cfg, "crossing", Some(4), Some(seed), true, 4.0, None);
+        let b = drive(&cfg, "crossing", Some(4), Some(seed), false, 4.0, None);
         on += a.collisions;
         off += b.collisions;
         interventions += a.interventions;
@@ -205,8 +194,8 @@ fn the_shield_keeps_a_careless_operator_off_the_pedestrians_it_would_hit() {
 #[test]
 fn on_a_clear_road_the_shield_changes_nothing() {
     let cfg = config();
-    let a = drive(&cfg, "track", None, None, true, 4.0);
-    let b = drive(&cfg, "track", None, None, false, 4.0);
+    let a = drive(&cfg, "track", None, None, true, 4.0, None);
+    let b = drive(&cfg, "track", None, None, false, 4.0, None);
     assert_eq!(a.interventions, 0);
     assert!(a.reached_end && b.reached_end);
     assert_eq!(a.path.len(), b.path.len());
@@ -221,13 +210,13 @@ fn on_a_clear_road_the_shield_changes_nothing() {
 #[test]
 fn the_shield_stops_a_careless_operator_before_a_construction_zone() {
     let cfg = config();
-    let off = drive(&cfg, "blocked-lane", None, None, false, 4.0);
+    let off = drive(&cfg, "blocked-lane", None, None, false, 4.0, None);
     assert!(
         off.contacts.first().is_some_and(|c| c.1 > 2.0),
         "without the shield the car meets the zone at speed: {:?}",
         off.contacts
     );
-    let on = drive(&cfg, "blocked-lane", None, None, true, 4.0);
+    let on = drive(&cfg, "blocked-lane", None, None, true, 4.0, None);
     eprintln!(
         "construction zone: shield off, contacts at (t s, ego m/s) {:?}; on, stood at x = {:.2} m (rear axle) after {} interventions",
         off.contacts,
@@ -265,8 +254,8 @@ fn shield_on_lidar_benchmark() {
         let (mut on, mut off, mut hit_on, mut hit_off, mut end_on, mut inter) = (0, 0, 0, 0, 0, 0);
         let (mut speeds, mut reached) = (Vec::new(), Vec::new());
         for &seed in &seeds {
-            let a = drive_on(&cfg, "crossing", Some(4), Some(seed), true, 4.0, lidar);
-            let b = drive_on(&cfg, "crossing", Some(4), Some(seed), false, 4.0, lidar);
+            let a = drive(&cfg, "crossing", Some(4), Some(seed), true, 4.0, lidar);
+            let b = drive(&cfg, "crossing", Some(4), Some(seed), false, 4.0, lidar);
             on += a.collisions;
             off += b.collisions;
             hit_on += (a.collisions > 0) as usize;
@@ -309,8 +298,8 @@ fn shield_benchmark() {
             (0, 0, 0, 0, 0, 0, 0, 0);
         let mut speeds = Vec::new();
         for seed in seeds {
-            let a = drive(&cfg, "crossing", Some(4), Some(seed), true, 4.0);
-            let b = drive(&cfg, "crossing", Some(4), Some(seed), false, 4.0);
+            let a = drive(&cfg, "crossing", Some(4), Some(seed), true, 4.0, None);
+            let b = drive(&cfg, "crossing", Some(4), Some(seed), false, 4.0, None);
             n += 1;
             on += a.collisions;
             off += b.collisions;
