@@ -76,6 +76,21 @@ pub struct Verdict {
     pub conflict: Option<(u32, f64)>,
 }
 
+/// What the rollouts of one filtered command run against: the time and
+/// state now, the predictions (from `t0_s`), and what holds for every
+/// candidate.
+struct Situation<'a> {
+    t_s: f64,
+    x0: State,
+    obstacles: &'a [Prediction],
+    t0_s: f64,
+    /// Static obstacles count over this much of the rollout, s.
+    static_s: f64,
+    /// Each obstacle's present clearance where a static one is already
+    /// inside its margin (else 0), m.
+    present: Vec<f64>,
+}
+
 /// The shield.
 #[derive(Debug, Clone)]
 pub struct Shield {
@@ -124,8 +139,8 @@ impl Shield {
     /// (the dynamic ones over the horizon, the static ones over the
     /// stopping time plus `static_lookahead_s`).
     pub fn filter(&self, t_s: f64, x0: &State, wanted: Command, predictions: &[Prediction], t0_s: f64) -> Verdict {
-        let all: Vec<&Prediction> = predictions.iter().collect();
-        let Some(conflict) = self.first_conflict(t_s, x0, wanted, &all, t0_s) else {
+        let now = self.situation(t_s, x0, predictions, t0_s);
+        let Some(conflict) = self.first_conflict(&now, wanted) else {
             return Verdict {
                 command: wanted,
                 intervened: false,
@@ -147,7 +162,7 @@ impl Shield {
                 accel_mps2: a,
                 ..wanted
             };
-            let clear = self.clearance(t_s, x0, c, &all, t0_s).min(0.0);
+            let clear = self.clearance(&now, c).min(0.0);
             let better = best.is_none_or(|(b_a, b_clear)| {
                 clear > b_clear + 1e-9
                     || (clear >= b_clear - 1e-9
@@ -170,9 +185,9 @@ impl Shield {
 
     /// The least clearance over the horizon of `cmd`, held, to the
     /// obstacles' chance-constraint margins (negative: violated), m.
-    fn clearance(&self, t_s: f64, x0: &State, cmd: Command, obstacles: &[&Prediction], t0_s: f64) -> f64 {
+    fn clearance(&self, now: &Situation, cmd: Command) -> f64 {
         let mut worst = f64::INFINITY;
-        self.rollout(t_s, x0, cmd, obstacles, t0_s, |_, _, c| {
+        self.rollout(now, cmd, |_, _, c| {
             worst = worst.min(c);
             false
         });
@@ -181,16 +196,9 @@ impl Shield {
 
     /// The first step at which `cmd`, held, brings an ego disc inside an
     /// obstacle's chance-constraint margin: (object id, time ahead s).
-    fn first_conflict(
-        &self,
-        t_s: f64,
-        x0: &State,
-        cmd: Command,
-        obstacles: &[&Prediction],
-        t0_s: f64,
-    ) -> Option<(u32, f64)> {
+    fn first_conflict(&self, now: &Situation, cmd: Command) -> Option<(u32, f64)> {
         let mut hit = None;
-        self.rollout(t_s, x0, cmd, obstacles, t0_s, |id, ahead_s, clear| {
+        self.rollout(now, cmd, |id, ahead_s, clear| {
             if clear < 0.0 {
                 hit = Some((id, ahead_s));
             }
@@ -199,40 +207,46 @@ impl Shield {
         hit
     }
 
-    /// Rolls `cmd` forward and calls `each(object, time ahead, clearance)`
-    /// for every ego disc and obstacle at every step, until it returns true.
-    fn rollout(
-        &self,
-        t_s: f64,
-        x0: &State,
-        cmd: Command,
-        obstacles: &[&Prediction],
-        t0_s: f64,
-        mut each: impl FnMut(u32, f64, f64) -> bool,
-    ) {
-        if obstacles.is_empty() {
-            return;
-        }
+    /// What every candidate of one [`Shield::filter`] call is rolled out
+    /// against.
+    fn situation<'a>(&self, t_s: f64, x0: &State, obstacles: &'a [Prediction], t0_s: f64) -> Situation<'a> {
         let p = self.params;
-        // From the speed now, so every candidate is held to the same stretch.
-        let static_s = x0[ix::V].max(0.0) / p.max_decel_mps2.max(1e-9) + p.static_lookahead_s;
         // A static obstacle already inside its margin (perceived boxes
         // overlap, or a tight pass) counts only if the car closes on it:
         // braking beside it helps nothing.
-        let present: Vec<f64> = obstacles
+        let present = obstacles
             .iter()
             .map(|o| match (o.dynamic, o.mean.first(), o.cov.first()) {
                 (false, Some(&mu), Some(cov)) => self.body_clearance(x0, mu, cov, o.radius_m).min(0.0),
                 _ => 0.0,
             })
             .collect();
-        let mut x = *x0;
+        Situation {
+            t_s,
+            x0: *x0,
+            obstacles,
+            t0_s,
+            // From the speed now, so every candidate is held to the same stretch.
+            static_s: x0[ix::V].max(0.0) / p.max_decel_mps2.max(1e-9) + p.static_lookahead_s,
+            present,
+        }
+    }
+
+    /// Rolls `cmd` forward from `now` and calls `each(object, time ahead,
+    /// clearance)` for every ego disc (the body, for a static obstacle) and
+    /// obstacle at every step, until it returns true.
+    fn rollout(&self, now: &Situation, cmd: Command, mut each: impl FnMut(u32, f64, f64) -> bool) {
+        if now.obstacles.is_empty() {
+            return;
+        }
+        let p = self.params;
+        let mut x = now.x0;
         for k in 1..=self.steps() {
             x = self.advance(&x, cmd);
-            let t = t_s + k as f64 * p.dt_s;
-            for (o, now) in obstacles.iter().zip(&present) {
+            let t = now.t_s + k as f64 * p.dt_s;
+            for (o, present) in now.obstacles.iter().zip(&now.present) {
                 if !o.dynamic {
-                    if k as f64 * p.dt_s > static_s + 1e-9 {
+                    if k as f64 * p.dt_s > now.static_s + 1e-9 {
                         continue;
                     }
                     let (Some(&mu), Some(cov)) = (o.mean.first(), o.cov.first()) else {
@@ -241,7 +255,7 @@ impl Shield {
                     if each(
                         o.id,
                         k as f64 * p.dt_s,
-                        self.body_clearance(&x, mu, cov, o.radius_m) - now,
+                        self.body_clearance(&x, mu, cov, o.radius_m) - present,
                     ) {
                         return;
                     }
@@ -249,7 +263,7 @@ impl Shield {
                 }
                 // Past its last step an obstacle is not checked (a set-off
                 // hypothesis ends; real predictions cover the horizon).
-                let i = ((t - t0_s) / p.dt_s).round().max(0.0) as usize;
+                let i = ((t - now.t0_s) / p.dt_s).round().max(0.0) as usize;
                 let (Some(&mu), Some(&grown)) = (o.mean.get(i), o.cov.get(i)) else {
                     continue;
                 };
@@ -401,9 +415,10 @@ mod tests {
             accel_mps2: v.command.accel_mps2 + 1.0,
             ..GO
         };
-        assert!(s.first_conflict(0.0, &at(4.0), v.command, &[&crossing], 0.0).is_none());
+        let now = s.situation(0.0, &at(4.0), std::slice::from_ref(&crossing), 0.0);
+        assert!(s.first_conflict(&now, v.command).is_none());
         if less.accel_mps2 <= 0.0 {
-            assert!(s.first_conflict(0.0, &at(4.0), less, &[&crossing], 0.0).is_some());
+            assert!(s.first_conflict(&now, less).is_some());
         }
     }
 
@@ -426,8 +441,9 @@ mod tests {
         assert!(v.intervened && v.command.accel_mps2 < 0.0, "{v:?}");
         assert_eq!(v.conflict.map(|c| c.0), Some(2));
         let braked = v.command;
+        let ahead = [barrier(7.0, 0.0)];
         assert!(s
-            .first_conflict(0.0, &at(4.0), braked, &[&barrier(7.0, 0.0)], 0.0)
+            .first_conflict(&s.situation(0.0, &at(4.0), &ahead, 0.0), braked)
             .is_none());
         // Beside the path, 2.5 m left of the car's centre line.
         assert!(!s.filter(0.0, &at(4.0), GO, &[barrier(7.0, 2.5)], 0.0).intervened);
