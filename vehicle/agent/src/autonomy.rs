@@ -193,14 +193,7 @@ impl Autonomy {
         self.next_plan_t_s = t_s + 1.0 / self.cfg.replan_hz;
         self.progress_m = self.reference.path.project(ego.pose.p, Some((self.progress_m, 10.0))).s;
         let lead = self.lead_s();
-        let now = [
-            ego.pose.p.x,
-            ego.pose.p.y,
-            ego.pose.yaw,
-            ego.speed_mps,
-            ego.steering_rad,
-            self.progress_m,
-        ];
+        let now = model_state(ego, self.progress_m);
         let x0 = forecast(self.plan.as_ref(), now, t_s, lead, self.cfg.mpc.brake_decel_mps2);
         let mut actors = actors_from_objects(objects, &self.cfg.prediction);
         for a in actors.iter_mut().filter(|a| a.dynamic) {
@@ -288,6 +281,18 @@ impl Autonomy {
             },
         }
     }
+}
+
+/// `ego` at route arc length `s_m` as the planning model's state.
+pub fn model_state(ego: &EgoState, s_m: f64) -> State {
+    [
+        ego.pose.p.x,
+        ego.pose.p.y,
+        ego.pose.yaw,
+        ego.speed_mps,
+        ego.steering_rad,
+        s_m,
+    ]
 }
 
 /// The ego state `lead_s` after `t_s`, from the state `now`: along `plan`

@@ -73,14 +73,7 @@ impl<S: SensorSource> VehicleCore<S> {
     /// The ego state the autonomy sees, as the planning model's state.
     fn model_state(&self) -> crate::planning::mpc::model::State {
         let e = self.feed.ego(&self.sensors, &self.ego).unwrap_or(self.ego);
-        [
-            e.pose.p.x,
-            e.pose.p.y,
-            e.pose.yaw,
-            e.speed_mps,
-            e.steering_rad,
-            self.progress_m,
-        ]
+        crate::autonomy::model_state(&e, self.progress_m)
     }
 
     /// Predicts the objects afresh when the last prediction is
