@@ -205,8 +205,8 @@ fn on_a_clear_road_the_shield_changes_nothing() {
 
 /// Static obstacles: the careless operator drives `blocked-lane` along its
 /// lane, into the construction zone. With the shield off the car runs into
-/// the cones at speed; with it on, it is braked to a stand before them,
-/// untouched, and never passes (the operator never steers round).
+/// the cones at speed; with it on, it is braked, touches nothing, and never
+/// reaches the end of the route (the operator never steers round).
 #[test]
 fn the_shield_stops_a_careless_operator_before_a_construction_zone() {
     let cfg = config();
