@@ -8,7 +8,7 @@ use tandem_tests::*;
 
 /// The blocked-lane story with the given vehicle arguments: the vehicle's
 /// summary, the driving tower's and the watching tower's.
-fn blocked_lane(name: &str, vehicle_extra: &[&str]) -> (Value, Value, Value, String) {
+fn blocked_lane(name: &str, vehicle_extra: &[&str]) -> (Value, Value, Value, String, std::path::PathBuf) {
     let ep = Endpoints::new();
     let logs = log_dir(name);
     let mut args = vec!["--scenario", "blocked-lane", "--exit-at-goal", "--duration-s", "150"];
@@ -23,7 +23,16 @@ fn blocked_lane(name: &str, vehicle_extra: &[&str]) -> (Value, Value, Value, Str
     let mut driver_args = vec!["--input", "virtual-operator", "--vehicle", "veh-a", "--headless"];
     driver_args.extend_from_slice(&route);
     let mut driver = spawn_tower(&ep, "rct-a", &driver_args, &logs).unwrap();
-    let mut watcher = spawn_tower(&ep, "rct-w", &["--vehicle", "veh-a", "--headless"], &logs.join("watch")).unwrap();
+    // The watcher records what its operator hears (no media: the alerts only).
+    let sound = logs.join("watch").join("sound");
+    let record = sound.display().to_string();
+    let mut watcher = spawn_tower(
+        &ep,
+        "rct-w",
+        &["--vehicle", "veh-a", "--headless", "--record", &record],
+        &logs.join("watch"),
+    )
+    .unwrap();
     let exit = veh.wait_exit(Duration::from_secs(170));
     for t in [&mut driver, &mut watcher] {
         t.interrupt();
@@ -37,13 +46,14 @@ fn blocked_lane(name: &str, vehicle_extra: &[&str]) -> (Value, Value, Value, Str
     let w = watcher
         .summary()
         .unwrap_or_else(|| panic!("watcher summary: {}", watcher.stderr()));
-    (v, d, w, watcher.stdout())
+    (v, d, w, watcher.stdout(), sound.join("cabin.wav"))
 }
 
 /// What every run must show: a request within `stuck_after_s` + 1 s of
 /// the standstill, answered by the driving tower (the watcher sees it
-/// taken), the whole story in the mode log, handed back, the goal reached.
-fn check_story(v: &Value, d: &Value, w: &Value, watcher_out: &str) -> Value {
+/// taken, its bell rings and its sound output chimes once), the whole story
+/// in the mode log, handed back, the goal reached.
+fn check_story(v: &Value, d: &Value, w: &Value, watcher_out: &str, watcher_wav: &std::path::Path) -> Value {
     let records = v["assistance"].as_array().expect("assistance records");
     assert_eq!(records.len(), 1, "one request: {records:?}");
     let r = records[0].clone();
@@ -99,6 +109,19 @@ fn check_story(v: &Value, d: &Value, w: &Value, watcher_out: &str) -> Value {
         "the bell and the line: {watcher_out}"
     );
     assert!(watcher_out.contains("assistance #1 taken by rct-a"), "{watcher_out}");
+    let tower_cfg = tandem_tower::config::TowerConfig::load(&repo_root().join("config/tower.toml"), &[]).unwrap();
+    let samples: Vec<i16> = hound::WavReader::open(watcher_wav)
+        .unwrap_or_else(|e| panic!("{}: {e}", watcher_wav.display()))
+        .into_samples::<i16>()
+        .collect::<Result<_, _>>()
+        .expect("a finished recording");
+    let chimes = tandem_tower::media::audio_out::find_chimes(&samples, &tower_cfg.media.alert);
+    assert_eq!(
+        chimes.len(),
+        1,
+        "one request, one chime: at {chimes:?} s of {:.1} s",
+        samples.len() as f64 / 48e3
+    );
     assert_eq!(d["grants"], 1, "{d}");
     assert_eq!(w["grants"], 0, "the watcher never drives: {w}");
     r
@@ -109,9 +132,9 @@ fn check_story(v: &Value, d: &Value, w: &Value, watcher_out: &str) -> Value {
 /// contact at all.
 #[test]
 fn blocked_lane_with_oracle_objects_is_passed_remotely_and_handed_back_without_contact() {
-    let (v, d, w, out) = blocked_lane("assist-oracle", &["--set", "autonomy.objects=sim-truth"]);
+    let (v, d, w, out, wav) = blocked_lane("assist-oracle", &["--set", "autonomy.objects=sim-truth"]);
     assert!(v["inputs"].as_str().unwrap().contains("ORACLE"), "{}", v["inputs"]);
-    check_story(&v, &d, &w, &out);
+    check_story(&v, &d, &w, &out, &wav);
     assert_eq!(v["collisions"].as_array().unwrap().len(), 0, "{}", v["collisions"]);
 }
 
@@ -119,8 +142,8 @@ fn blocked_lane_with_oracle_objects_is_passed_remotely_and_handed_back_without_c
 /// defaults): the same story, and no contact either.
 #[test]
 fn blocked_lane_on_lidar_perception_is_passed_remotely_and_handed_back_without_contact() {
-    let (v, d, w, out) = blocked_lane("assist-lidar", &[]);
+    let (v, d, w, out, wav) = blocked_lane("assist-lidar", &[]);
     assert!(!v["inputs"].as_str().unwrap().contains("ORACLE"), "{}", v["inputs"]);
-    check_story(&v, &d, &w, &out);
+    check_story(&v, &d, &w, &out, &wav);
     assert_eq!(v["collisions"].as_array().unwrap().len(), 0, "{}", v["collisions"]);
 }

@@ -8,6 +8,7 @@
 //! main runtime and must never delay a command.
 use crate::config::{CommandExecutor, TowerConfig};
 use crate::input::{DriverInput, InputSource, OperatorRequest};
+use crate::media::audio_out::{Alert, AudioOut};
 use crate::media::client::{MediaClient, MediaClientOptions};
 use anyhow::anyhow;
 use std::collections::{BTreeMap, HashMap};
@@ -372,6 +373,7 @@ pub async fn run(mut opts: StationOptions) -> anyhow::Result<StationSummary> {
         .clone()
         .map(|out| tokio::spawn(keep_bev(out, vid.clone(), seen.clone())));
     let bev_window = open_bev_window(&cfg.bev, opts.headless, &seen, &vid);
+    let sound = start_sound(&cfg.media, opts.headless, opts.record_dir.as_deref());
     let media = if cfg.media.enabled {
         let mopts = MediaClientOptions {
             config: cfg.media.clone(),
@@ -379,6 +381,7 @@ pub async fn run(mut opts: StationOptions) -> anyhow::Result<StationSummary> {
             tower: tid.clone(),
             headless: opts.headless,
             record_dir: opts.record_dir.clone(),
+            sound: sound.clone(),
             report_dir: opts.media_report_dir.clone(),
             world: Some(world_source(&seen, &vid)),
         };
@@ -386,7 +389,7 @@ pub async fn run(mut opts: StationOptions) -> anyhow::Result<StationSummary> {
     } else {
         None
     };
-    let _assist = observe_assistance(&z, &seen, media.clone(), opts.line_end).await?;
+    let _assist = observe_assistance(&z, &seen, media.clone(), sound.clone(), opts.line_end).await?;
     let rtt = Arc::new(Mutex::new(LatencyRecorder::default()));
     let sent = Arc::new(std::sync::atomic::AtomicU64::new(0));
     let status = StatusLines {
@@ -444,6 +447,9 @@ pub async fn run(mut opts: StationOptions) -> anyhow::Result<StationSummary> {
             Ok(m) => summary.media = Some(m.stop().await),
             Err(m) => summary.media = Some(m.report()),
         }
+    }
+    if let Some(s) = sound {
+        s.finish(Duration::from_secs(2));
     }
     let r = lock(&rtt).clone();
     summary.rtt_p50_ms = r.quantile_ms(0.5);
@@ -587,14 +593,44 @@ async fn observe_points(
         .map_err(|e| anyhow!("declaring the points subscriber: {e}"))
 }
 
+/// The operator's sound output (cabin audio and alerts): the default
+/// sound device unless headless or `media.audio_output = "none"`, and
+/// `cabin.wav` in the recording directory. One that fails to open is
+/// logged; a failed sound device still leaves the recording.
+fn start_sound(
+    cfg: &crate::media::MediaConfig,
+    headless: bool,
+    record_dir: Option<&std::path::Path>,
+) -> Option<Arc<AudioOut>> {
+    let play = !headless && cfg.audio_output == crate::media::config::Display::Auto;
+    let record = record_dir.map(|d| {
+        if let Err(e) = std::fs::create_dir_all(d) {
+            warn!(dir = %d.display(), error = %e, "creating the recording directory");
+        }
+        d.join("cabin.wav")
+    });
+    let started = AudioOut::start(play, record.as_deref(), cfg.alert).or_else(|e| {
+        warn!(error = %e, "the sound device did not open: alerts and cabin audio are recorded only");
+        AudioOut::start(false, record.as_deref(), cfg.alert)
+    });
+    match started {
+        Ok(s) => s.map(Arc::new),
+        Err(e) => {
+            warn!(error = %e, "the operator's sound output");
+            None
+        }
+    }
+}
+
 /// Every vehicle's assistance requests (`tandem/v/*/assist`): a new one is
-/// said at once (a warning, a line with the terminal bell, the video
-/// overlay's banner), and so is each change of its status; the latest kept
-/// per vehicle.
+/// said at once (a warning, a line with the terminal bell, the chime on
+/// the operator's sound output, the video overlay's banner), and so is each
+/// change of its status; the latest kept per vehicle.
 async fn observe_assistance(
     z: &zenoh::Session,
     seen: &Arc<Mutex<Seen>>,
     media: Option<Arc<MediaClient>>,
+    sound: Option<Arc<AudioOut>>,
     line_end: &'static str,
 ) -> anyhow::Result<zenoh::pubsub::Subscriber<()>> {
     let seen = seen.clone();
@@ -619,6 +655,12 @@ async fn observe_assistance(
                 .map(|b| b.status);
             if before != Some(r.status) {
                 announce(&mut g, &vid, &r, before.is_none(), line_end);
+                let open = r.status == AssistanceStatus::Open as i32;
+                if let (true, true, Some(out)) = (before.is_none(), open, &sound) {
+                    if let Err(e) = out.alert(Alert::AssistanceRequested) {
+                        warn!(error = %e, "the assistance alert did not sound");
+                    }
+                }
                 if let (Some(m), Some(st)) = (&media, g.states.get(&vid)) {
                     m.set_overlay(overlay_text(&st.state, None, Some(&r)));
                 }

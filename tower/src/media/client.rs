@@ -5,6 +5,7 @@
 //! replaces its peer connection for this tower (new ICE credentials, new
 //! candidates), so a link loss, a vehicle-side failure or a tower restart
 //! all heal the same way.
+use super::audio_decoder::AudioDecoder;
 use super::audio_out::AudioOut;
 use super::camera_overlay::{Pinhole, WorldSource};
 use super::config::{Display, MediaConfig};
@@ -46,8 +47,11 @@ pub struct MediaClientOptions {
     pub tower: String,
     /// Never open windows or sound devices.
     pub headless: bool,
-    /// Record every camera (Matroska) and the audio (WAV) here.
+    /// Record every camera (Matroska) here.
     pub record_dir: Option<PathBuf>,
+    /// The operator's sound (played and/or recorded), which the cabin
+    /// audio joins; none: the audio is decoded and measured only.
+    pub sound: Option<Arc<AudioOut>>,
     /// Write the latency report here (periodically and at the end).
     pub report_dir: Option<PathBuf>,
     /// The latest vehicle state and objects, drawn into the camera windows.
@@ -331,9 +335,7 @@ async fn pump(shared: Arc<Shared>, track: Arc<dyn TrackRemote>, requested: Insta
     let o = &shared.opts;
     let mut first = true;
     if kind == RtpCodecKind::Audio {
-        let play = !o.headless && o.config.audio_output == Display::Auto;
-        let record = o.record_dir.as_ref().map(|d| d.join("cabin.wav"));
-        let out = match AudioOut::start(o.config.jitter_buffer_ms, play, record.as_deref(), shared.audio.clone()) {
+        let out = match AudioDecoder::start(o.config.jitter_buffer_ms, o.sound.clone(), shared.audio.clone()) {
             Ok(a) => a,
             Err(e) => {
                 warn!(error = %e, "cabin audio decoder");

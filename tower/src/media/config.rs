@@ -46,6 +46,8 @@ pub struct MediaConfig {
     pub overlay_argb: u32,
     /// The report is rewritten this often while running, s.
     pub report_interval_s: f64,
+    /// `[media.alert]`: the chime on the operator's sound output.
+    pub alert: super::audio_out::AlertParams,
 }
 
 /// Whether to open an output device.
@@ -95,6 +97,7 @@ impl MediaConfig {
         if self.report_interval_s.is_nan() || self.report_interval_s <= 0.0 {
             return f("report_interval_s", "must be positive");
         }
+        self.alert.validate()?;
         for c in &self.cameras {
             if tandem_common::keys::validate_id(c).is_err() {
                 return f("cameras", "names are [A-Za-z0-9_-]{1,64}");
