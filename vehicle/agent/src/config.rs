@@ -537,7 +537,9 @@ impl VehicleConfig {
         let sh = &self.remote.shield_rollout;
         ck.section("remote.shield_rollout")
             .all_positive(&fields!(sh; horizon_s, dt_s, brake_step_mps2))
+            .non_negative("hold_s", sh.hold_s)
             .at_most("dt_s", sh.dt_s, "remote.shield_rollout.horizon_s", sh.horizon_s)
+            .at_most("hold_s", sh.hold_s, "remote.shield_rollout.horizon_s", sh.horizon_s)
             .at_most("horizon_s", sh.horizon_s, "10 s", 10.0);
         let a = &core.assistance;
         ck.section("core.assistance")

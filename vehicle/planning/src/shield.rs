@@ -1,6 +1,8 @@
 //! Shared control: a safety shield between the remote operator and the
 //! actuators. Each commanded (steering, acceleration) is rolled forward
-//! over a short horizon with the kinematic bicycle, against the
+//! over a short horizon with the kinematic bicycle (an acceleration held
+//! for `hold_s`, by default the whole horizon, then the speed reached
+//! kept; braking is held to a stop), against the
 //! predictions of pedestrians and cyclists and the planner's own chance
 //! constraint; when the rollout would violate it, the closest command that
 //! does not is applied instead: the same steering with the least braking
@@ -37,6 +39,9 @@ pub struct ShieldParams {
     /// A static obstacle counts while the car could still stop before it:
     /// over the stopping time at the hardest braking plus this, s.
     pub static_lookahead_s: f64,
+    /// A commanded acceleration is rolled out held this long, then the
+    /// speed reached is kept, s (a braking command is held throughout).
+    pub hold_s: f64,
     /// ε of each chance constraint (the planner's `planning.mpc.risk`;
     /// filled in, not in the file).
     #[serde(skip_deserializing, default)]
@@ -232,7 +237,8 @@ impl Shield {
         }
     }
 
-    /// Rolls `cmd` forward from `now` and calls `each(object, time ahead,
+    /// Rolls `cmd` forward from `now` (an acceleration held for `hold_s`,
+    /// then the speed kept) and calls `each(object, time ahead,
     /// clearance)` for every ego disc (the body, for a static obstacle) and
     /// obstacle at every step, until it returns true.
     fn rollout(&self, now: &Situation, cmd: Command, mut each: impl FnMut(u32, f64, f64) -> bool) {
@@ -241,8 +247,17 @@ impl Shield {
         }
         let p = self.params;
         let mut x = now.x0;
+        let cruise = Command {
+            accel_mps2: cmd.accel_mps2.min(0.0),
+            ..cmd
+        };
         for k in 1..=self.steps() {
-            x = self.advance(&x, cmd);
+            let held = if k as f64 * p.dt_s <= p.hold_s + 1e-9 {
+                cmd
+            } else {
+                cruise
+            };
+            x = self.advance(&x, held);
             let t = now.t_s + k as f64 * p.dt_s;
             for (o, present) in now.obstacles.iter().zip(&now.present) {
                 if !o.dynamic {
@@ -354,6 +369,7 @@ mod tests {
                 near_standing_m: 4.0,
                 near_standing_speed_mps: 1.5,
                 static_lookahead_s: 1.0,
+                hold_s: 1.0,
                 max_decel_mps2: 6.0,
                 max_accel_mps2: 2.0,
                 steering_rate_radps: 0.6,
@@ -473,6 +489,62 @@ mod tests {
         let tight = barrier(1.3, -1.2);
         assert!(s.body_clearance(&at(2.0), tight.mean[0], &tight.cov[0], 0.3) < 0.0);
         assert!(!s.filter(0.0, &at(2.0), GO, &[tight], 0.0).intervened);
+    }
+
+    /// With a short `hold_s` (1 s here) an acceleration is judged held that
+    /// long and then as the speed it reached: beside a walker who stands at
+    /// the kerb the car starting from rest creeps on at a walking pace, and
+    /// never passes them faster than `near_standing_speed_mps`. Held for the
+    /// whole horizon (the shipped default) the same command is refused at
+    /// rest and the car waits.
+    #[test]
+    fn with_a_short_hold_a_standing_walker_beside_the_path_is_passed_slowly_with_a_full_hold_waited_for() {
+        let s = shield();
+        let kerb = walker(4, 6.0, -2.6, 0.0, 0.0, true);
+        let go = Command {
+            steering_rad: 0.0,
+            accel_mps2: 1.5,
+        };
+        let mut x = at(0.0);
+        let (mut fastest_near, mut t) = (0.0f64, 0.0);
+        while x[ix::X] < 12.0 && t < 20.0 {
+            // The walker's prediction is made afresh at every command.
+            let v = s.filter(0.0, &x, go, std::slice::from_ref(&kerb), 0.0);
+            for _ in 0..5 {
+                x = s.advance(&x, v.command);
+                t += 0.1;
+            }
+            let near = s
+                .disc_offsets_m
+                .iter()
+                .any(|off| s.disc_centre(&x, *off).dist(kerb.mean[0]) < 4.0);
+            if near {
+                fastest_near = fastest_near.max(x[ix::V]);
+            }
+        }
+        assert!(
+            x[ix::X] >= 12.0,
+            "passed the walker: at x = {:.1} m after {t:.1} s",
+            x[ix::X]
+        );
+        assert!(fastest_near > 0.5, "moved on beside them: {fastest_near:.2} m/s");
+        assert!(fastest_near <= 1.5 + 0.1, "slowly: {fastest_near:.2} m/s");
+        // Held for the whole horizon, the same command is refused at rest:
+        // 1.5 m/s² for 7 s would pass them far too fast.
+        let hold_all = Shield::new(
+            ShieldParams {
+                hold_s: 7.0,
+                ..*s.params()
+            },
+            EgoGeometry {
+                wheelbase_m: 2.7,
+                length_m: 4.6,
+                width_m: 1.8,
+                rear_overhang_m: 1.0,
+            },
+        );
+        let v = hold_all.filter(0.0, &at(0.0), go, &[kerb], 0.0);
+        assert!(v.intervened && v.command.accel_mps2 <= 0.0, "{v:?}");
     }
 
     #[test]
