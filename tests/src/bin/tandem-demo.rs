@@ -6,6 +6,8 @@
 //! `tandem-demo --assist` (`make demo-assist`): `blocked-lane`, where the
 //! vehicle stops before a construction zone and asks for help; the tower's
 //! virtual operator accepts, passes on the opposing lane and hands back.
+//! `--runs N` repeats it N times and prints the timings' p50 and p99
+//! (`BENCHMARKS.md`, "Remote assistance").
 use anyhow::{anyhow, Context};
 use std::io::Write;
 use std::time::{Duration, Instant};
@@ -23,9 +25,19 @@ fn main() -> anyhow::Result<()> {
         .enable_all()
         .build()?
         .block_on(async {
-            match std::env::args().any(|a| a == "--assist") {
-                true => assist_demo().await,
-                false => demo().await,
+            let args: Vec<String> = std::env::args().collect();
+            let runs = match args.iter().position(|a| a == "--runs") {
+                Some(i) => args
+                    .get(i + 1)
+                    .and_then(|n| n.parse::<usize>().ok())
+                    .filter(|n| *n > 0)
+                    .ok_or_else(|| anyhow!("--runs takes a positive count"))?,
+                None => 1,
+            };
+            match (args.iter().any(|a| a == "--assist"), runs) {
+                (true, 1) => assist_demo(true).await.map(|_| ()),
+                (true, n) => assist_runs(n).await,
+                (false, _) => demo().await,
             }
         })
 }
@@ -198,9 +210,54 @@ async fn demo() -> anyhow::Result<()> {
     )
 }
 
+/// The timings of one assistance story, s (the tower's display delay, ms).
+#[derive(Debug, Default)]
+struct AssistTimings {
+    standstill_to_request_s: Option<f64>,
+    request_to_shown_ms: Option<f64>,
+    request_to_accepted_s: Option<f64>,
+    request_to_first_command_s: Option<f64>,
+    hand_back_to_moving_s: Option<f64>,
+    contacts: usize,
+}
+
+/// `runs` assistance stories one after the other; each must reach its
+/// goal. Prints every run's timings and their p50 / p99 (nearest rank).
+async fn assist_runs(runs: usize) -> anyhow::Result<()> {
+    let mut all = Vec::new();
+    for run in 1..=runs {
+        println!("\n==== run {run} of {runs} ====");
+        let t = assist_demo(false).await.with_context(|| format!("run {run}"))?;
+        println!("timings              {t:?}");
+        all.push(t);
+    }
+    println!("\n==== {runs} runs: p50 / p99 (nearest rank) / max ====");
+    let row = |name: &str, unit: &str, f: &dyn Fn(&AssistTimings) -> Option<f64>| {
+        let v = tandem_common::stats::sorted(all.iter().filter_map(f).collect());
+        println!(
+            "{name:<28} {:>8.3} / {:>8.3} / {:>8.3} {unit}  (n = {})",
+            tandem_common::stats::quantile(&v, 0.5),
+            tandem_common::stats::quantile(&v, 0.99),
+            v.last().copied().unwrap_or(f64::NAN),
+            v.len()
+        );
+    };
+    row("standstill -> request", "s", &|t| t.standstill_to_request_s);
+    row("request -> tower shows it", "ms", &|t| t.request_to_shown_ms);
+    row("request -> accepted", "s", &|t| t.request_to_accepted_s);
+    row("request -> first command", "s", &|t| t.request_to_first_command_s);
+    row("hand-back -> moving", "s", &|t| t.hand_back_to_moving_s);
+    println!(
+        "contacts                     {}",
+        all.iter().map(|t| t.contacts).sum::<usize>()
+    );
+    Ok(())
+}
+
 /// The assistance story on `blocked-lane`, with the default inputs (LiDAR
-/// perception, NDT + EKF localization).
-async fn assist_demo() -> anyhow::Result<()> {
+/// perception, NDT + EKF localization); `live` prints the tower's lines as
+/// they come.
+async fn assist_demo(live: bool) -> anyhow::Result<AssistTimings> {
     let ep = Endpoints::new();
     let logs = log_dir("demo-assist");
     println!("Tandem assistance demo: veh-1 on blocked-lane (a construction zone closes its lane), tower rct-1 on loopback port {}", ep.port);
@@ -233,7 +290,7 @@ async fn assist_demo() -> anyhow::Result<()> {
     let (mut samples, mut printed, start) = (Vec::new(), 0, Instant::now());
     let status = loop {
         for line in tower.stdout().lines().skip(printed) {
-            if !line.starts_with("SUMMARY") {
+            if live && !line.starts_with("SUMMARY") {
                 println!("{}", line.replace('\u{7}', ""));
             }
             printed += 1;
@@ -265,8 +322,16 @@ async fn assist_demo() -> anyhow::Result<()> {
     }
     let f = |x: &serde_json::Value| x.as_f64();
     let mut marks = Vec::new();
+    let mut timings = AssistTimings::default();
     for r in v["assistance"].as_array().into_iter().flatten() {
         let raised = f(&r["raised_t_s"]).unwrap_or(0.0);
+        if timings.request_to_accepted_s.is_none() {
+            let since = |k: &str| f(&r[k]).map(|x| x - raised);
+            timings.standstill_to_request_s = since("standstill_t_s").map(|x| -x);
+            timings.request_to_accepted_s = since("accepted_t_s");
+            timings.request_to_first_command_s = since("first_command_t_s");
+            timings.hand_back_to_moving_s = f(&r["moving_again_t_s"]).zip(f(&r["closed_t_s"])).map(|(m, c)| m - c);
+        }
         let after = |k: &str| f(&r[k]).map_or("-".to_owned(), |x| format!("{:+.2} s", x - raised));
         println!(
             "request #{}           {} ({}) at {raised:.2} s; standing since {}; accepted by {} {}; first remote command {}; closed ({}) {}; autonomy moving again {}",
@@ -298,6 +363,10 @@ async fn assist_demo() -> anyhow::Result<()> {
             });
         }
     }
+    timings.request_to_shown_ms = t["assistance"]
+        .as_array()
+        .and_then(|a| a.first())
+        .and_then(|s| f(&s["shown_after_ms"]));
     for s in t["assistance"].as_array().into_iter().flatten() {
         println!(
             "tower shown after     {:.1} ms (request #{})",
@@ -306,6 +375,7 @@ async fn assist_demo() -> anyhow::Result<()> {
         );
     }
     let contacts = v["collisions"].as_array().map_or(0, |c| c.len());
+    timings.contacts = contacts;
     println!("contacts             {contacts} {}", v["collisions"]);
     println!("goal reached         {}", v["goal_reached"]);
     let map = LaneletMap::load(&repo_root().join("config/maps/tandem_town.osm"), None)?;
@@ -325,7 +395,8 @@ async fn assist_demo() -> anyhow::Result<()> {
         &samples,
         &marks,
         &v,
-    )
+    )?;
+    Ok(timings)
 }
 
 /// Writes the run's plot, says where, and fails when the vehicle (summary
