@@ -252,8 +252,8 @@ mod tests {
     }
 
     /// The recording holds what the operator heard: the cabin's sound
-    /// throughout, and the chime from when it was sounded, mixed on top;
-    /// none of it before. Real time, about 3 s.
+    /// before and under the chime, and the chime from when it was sounded,
+    /// mixed on top, once; none of it before or after. Real time, about 3 s.
     #[test]
     fn an_alert_is_mixed_into_the_cabin_audio_from_when_it_sounds() {
         let dir = std::env::temp_dir().join(format!("tandem-alert-{}", std::process::id()));
