@@ -654,13 +654,7 @@ async fn observe_assistance(
                 .filter(|b| b.request_id == r.request_id)
                 .map(|b| b.status);
             if before != Some(r.status) {
-                announce(&mut g, &vid, &r, before.is_none(), line_end);
-                let open = r.status == AssistanceStatus::Open as i32;
-                if let (true, true, Some(out)) = (before.is_none(), open, &sound) {
-                    if let Err(e) = out.alert(Alert::AssistanceRequested) {
-                        warn!(error = %e, "the assistance alert did not sound");
-                    }
-                }
+                announce(&mut g, &vid, &r, before.is_none(), line_end, sound.as_deref());
                 if let (Some(m), Some(st)) = (&media, g.states.get(&vid)) {
                     m.set_overlay(overlay_text(&st.state, None, Some(&r)));
                 }
@@ -671,8 +665,16 @@ async fn observe_assistance(
         .map_err(|e| anyhow!("declaring the assistance subscriber: {e}"))
 }
 
-/// Says a new request, or a change of its status, and records it.
-fn announce(g: &mut Seen, vid: &str, r: &AssistanceRequest, new: bool, line_end: &'static str) {
+/// Says a new request (with the chime on `sound`), or a change of its
+/// status, and records it.
+fn announce(
+    g: &mut Seen,
+    vid: &str,
+    r: &AssistanceRequest,
+    new: bool,
+    line_end: &'static str,
+    sound: Option<&AudioOut>,
+) {
     use std::io::Write;
     let (reason, status) = (assistance_reason_name(r.reason), assistance_status_name(r.status));
     let open = r.status == AssistanceStatus::Open as i32;
@@ -698,6 +700,9 @@ fn announce(g: &mut Seen, vid: &str, r: &AssistanceRequest, new: bool, line_end:
             r.request_id, r.detail
         );
         let _ = std::io::stdout().flush();
+        if let Some(Err(e)) = sound.map(|out| out.alert(Alert::AssistanceRequested)) {
+            warn!(error = %e, "the assistance alert did not sound");
+        }
     } else {
         info!(vehicle = vid, request = r.request_id, status, accepted_by = %r.accepted_by, "assistance request");
         if r.status == AssistanceStatus::Accepted as i32 {
